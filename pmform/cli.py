@@ -1,0 +1,96 @@
+"""The ``pmform`` command line.
+
+``pmform run [SCENARIO] [--out DIR] [--set key=value]... [--quiet]`` simulates a scenario
+(the bundled paper scenario by default), prints a summary and writes the output folder.
+``pmform keys`` lists every scenario key with its default.
+
+Exit codes: 0 the run finished (goal reached or duration limit), 1 the run diverged,
+2 bad input (one line on stderr, nothing written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .result import Result
+from .scenario import ScenarioError, describe_keys, load_scenario, parse_override
+from .simulate import simulate
+
+PAPER_SCENARIO = Path(__file__).resolve().parent / "data" / "paper.toml"
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own usage errors also exit with 2, on one line
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="pmform", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    run = sub.add_parser("run", help="simulate a scenario and write its output folder")
+    run.add_argument("scenario", nargs="?", default=str(PAPER_SCENARIO),
+                     help="a .toml or .py scenario (default: the bundled paper scenario)")
+    run.add_argument("--out", help="output folder (default: runs/<scenario name>)")
+    run.add_argument("--set", dest="overrides", action="append", default=[],
+                     metavar="KEY=VALUE", help="override a scenario key by dotted path, "
+                     "e.g. --set control.beta=2.5 (repeatable)")
+    run.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+
+    sub.add_parser("keys", help="list every scenario key with its default and meaning")
+    return parser
+
+
+def format_summary(result: Result, folder: Path | None = None) -> str:
+    """The short human summary ``pmform run`` prints."""
+    m = result.metrics
+    goal = (f"reached at t = {m['time_to_goal']:.2f} s" if m["reached_goal"]
+            else "NOT reached")
+    lines = [
+        f"status            {m['status']} ({m['reason']})",
+        f"goal              {goal}",
+        f"contacts          agent-obstacle {m['contacts_agent_obstacle']}, "
+        f"agent-agent {m['contacts_agent_agent']}",
+        f"min clearance     {m['min_clearance']:.3f} m "
+        f"(obstacles {m['min_clearance_obstacle']:.3f} m, agents "
+        f"{m['min_clearance_agents']:.3f} m)",
+        f"formation error   final {m['final_formation_error']:.3f} m, "
+        f"max {m['max_formation_error']:.3f} m",
+        f"steps             {m['steps']} ({m['sim_time']:.2f} s simulated in "
+        f"{m['wall_time']:.2f} s)",
+    ]
+    if folder is not None:
+        lines.append(f"output            {folder}")
+    return "\n".join(lines)
+
+
+def _run(args) -> int:
+    scenario = load_scenario(args.scenario)
+    if args.overrides:
+        scenario = scenario.with_overrides(dict(parse_override(o) for o in args.overrides))
+    out = Path(args.out) if args.out else Path("runs") / Path(args.scenario).stem
+    result = simulate(scenario, progress=not args.quiet and sys.stderr.isatty())
+    result.save(out)
+    if not args.quiet:
+        print(format_summary(result, out))
+    return EXIT_FAILED if result.metrics["status"] == "diverged" else EXIT_OK
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``pmform`` console script."""
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "run":
+            return _run(args)
+        print(describe_keys())
+        return EXIT_OK
+    except ScenarioError as exc:
+        print(f"pmform: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

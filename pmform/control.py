@@ -1,0 +1,213 @@
+"""Control laws: second-order consensus with formation offsets, the leader's input, and the
+report's switching obstacle-avoidance scheme, as pure NumPy functions of ``(x, v, t)``.
+
+Reference: *Formation Control and Obstacle Avoidance in Second-Order Multi-agent Systems*
+(the report). The laws, with its typos corrected (see ``docs/theory.md``):
+
+* consensus with formation offsets h (eq. 6, 11-14), per axis::
+
+      u = -alpha * L @ (x - h) - beta * L @ v
+
+* velocity tracking of a desired velocity (how a planned heading becomes a force)::
+
+      u = k_v * (v_desired - v)
+
+* paper mode (§IV): every control tick, an agent whose surface distance to some obstacle is
+  below the detection radius runs the sampled-heading planner (eq. 19) toward its formation
+  slot (the target itself for the leader, or when there is no leader) and tracks the chosen
+  heading; the other followers run consensus; the leader heads straight for the target at
+  the cruise speed when clear, slowing down linearly inside ``slow_radius``.
+* blended mode (the report's future work, avoidance with second-order dynamics): consensus
+  plus the negative gradient of the obstacle potential for every follower, and for the leader
+  velocity tracking along the negative gradient of the total potential (eq. 20 + 21); no
+  switching.
+
+Accelerations are limited in magnitude per agent (``accel_limit``). Nothing here knows about
+pymunk: the world turns ``u`` into ``force = mass * u``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse
+
+from . import formation, graph, potentials
+
+FORMATION = 0
+"""Mode of a follower running the consensus law."""
+AVOIDING = 1
+"""Mode of an agent (follower or leader) inside the detection radius, running the planner."""
+LEADER = 2
+"""Mode of the leader cruising toward the target."""
+MODE_NAMES = ("formation", "avoiding", "leader")
+
+
+def consensus(laplacian, x: np.ndarray, v: np.ndarray, h: np.ndarray, alpha: float,
+              beta: float) -> np.ndarray:
+    """Second-order consensus with formation offsets, eq. 6 and 14.
+
+    Parameters
+    ----------
+    laplacian : (N, N) array or sparse array
+        L = D - A of the communication graph.
+    x, v, h : (N, 2) arrays
+        Positions, velocities and formation offsets.
+    alpha, beta : float
+        Position and velocity gains.
+
+    Returns
+    -------
+    (N, 2) array
+        ``-alpha L (x - h) - beta L v``. A row of zeros in L (a leader) gives zero.
+    """
+    return -(laplacian @ (alpha * (x - h) + beta * v))
+
+
+def velocity_tracking(v: np.ndarray, v_desired: np.ndarray, gain: float) -> np.ndarray:
+    """Acceleration ``k_v (v_desired - v)`` that makes a double integrator track a velocity."""
+    return gain * (v_desired - v)
+
+
+def limit_acceleration(u: np.ndarray, limit: float) -> np.ndarray:
+    """Scale every row of ``u`` whose norm exceeds ``limit`` down to ``limit``."""
+    if not np.isfinite(limit):
+        return u
+    norm = np.sqrt(np.einsum("ij,ij->i", u, u))
+    scale = np.minimum(1.0, limit / np.maximum(norm, 1e-300))
+    return u * scale[:, None]
+
+
+def unit(vectors: np.ndarray) -> np.ndarray:
+    """Row-wise unit vectors (zero rows stay zero)."""
+    norm = np.sqrt(np.einsum("ij,ij->i", vectors, vectors))
+    return vectors / np.where(norm > 0, norm, 1.0)[:, None]
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """Gains of the control laws (the ``[control]`` section of a scenario)."""
+
+    mode: str = "paper"
+    alpha: float = 1.0
+    beta: float = 2.0
+    detection_radius: float = 10.0
+    cruise_speed: float = 2.0
+    max_speed: float = 4.0
+    track_gain: float = 2.0
+    slow_radius: float = 10.0
+    accel_limit: float = np.inf
+    obstacle_gain: float = 1.0
+
+
+class FormationController:
+    """The controller of a scenario: ``controller(x, v, t) -> (u, modes)``.
+
+    Parameters
+    ----------
+    adjacency : (N, N) array or sparse array
+        ``A[i, j] > 0`` when agent i receives from agent j.
+    offsets : (N, 2) array
+        Formation offsets h (relative to the leader's slot when there is a leader).
+    leader : int or None
+    goal : (2,) array
+    radius : (N,) array
+        Agent radii.
+    obstacle_centers, obstacle_radii : (M, 2) and (M,) arrays
+    params : ControlParams
+    potential : potentials.PotentialParams
+    """
+
+    def __init__(self, adjacency, offsets, leader, goal, radius, obstacle_centers,
+                 obstacle_radii, params: ControlParams, potential: potentials.PotentialParams):
+        n = len(offsets)
+        lap = graph.laplacian(adjacency)
+        if not scipy.sparse.issparse(lap) and n > 64:
+            lap = scipy.sparse.csr_array(lap)
+        self.laplacian = lap
+        self.offsets = np.asarray(offsets, dtype=float)
+        self.leader = leader
+        self.goal = np.asarray(goal, dtype=float)
+        self.radius = np.asarray(radius, dtype=float)
+        self.centers = np.asarray(obstacle_centers, dtype=float).reshape(-1, 2)
+        self.radii = np.asarray(obstacle_radii, dtype=float)
+        self.params = params
+        self.potential = potential
+        self.is_follower = np.ones(n, dtype=bool)
+        if leader is not None:
+            self.is_follower[leader] = False
+
+    @classmethod
+    def from_scenario(cls, scenario) -> "FormationController":
+        """The controller a :class:`pmform.Scenario` describes."""
+        return cls(scenario.adjacency, scenario.offsets, scenario.leader, scenario.goal,
+                   scenario.radius, scenario.obstacle_centers, scenario.obstacle_radii,
+                   ControlParams(**scenario.data["control"]), scenario.potential)
+
+    def __call__(self, x: np.ndarray, v: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Accelerations (N, 2) and modes (N,) (``FORMATION``, ``AVOIDING``, ``LEADER``)."""
+        near = self._near_obstacle(x)
+        if self.params.mode == "paper":
+            u, modes = self._paper(x, v, near)
+        else:
+            u, modes = self._blended(x, v, near)
+        return limit_acceleration(u, self.params.accel_limit), modes
+
+    def _near_obstacle(self, x: np.ndarray) -> np.ndarray:
+        if len(self.radii) == 0 or self.params.detection_radius <= 0:
+            return np.zeros(len(x), dtype=bool)
+        gap = potentials.surface_distance(x, self.centers, self.radii, self.radius)
+        return gap.min(axis=1) < self.params.detection_radius
+
+    def _leader_speed(self, x_leader: np.ndarray) -> float:
+        """Cruise speed, falling linearly to zero inside ``slow_radius`` of the goal."""
+        distance = float(np.linalg.norm(self.goal - x_leader))
+        return self.params.cruise_speed * min(1.0, distance / self.params.slow_radius)
+
+    def _targets(self, x: np.ndarray) -> np.ndarray:
+        """Where each agent's planner steers: its formation slot, or the goal for the leader
+        and for everyone when there is no leader."""
+        if self.leader is None:
+            return np.broadcast_to(self.goal, x.shape)
+        targets = formation.slots(x, self.offsets, self.leader)
+        targets[self.leader] = self.goal
+        return targets
+
+    def _modes(self, near: np.ndarray) -> np.ndarray:
+        modes = np.where(near, AVOIDING, FORMATION).astype(np.int8)
+        if self.leader is not None and not near[self.leader]:
+            modes[self.leader] = LEADER
+        return modes
+
+    def _paper(self, x, v, near):
+        p = self.params
+        u = consensus(self.laplacian, x, v, self.offsets, p.alpha, p.beta)
+        if self.leader is not None and not near[self.leader]:
+            heading = unit((self.goal - x[self.leader])[None])[0]
+            v_des = self._leader_speed(x[self.leader]) * heading
+            u[self.leader] = velocity_tracking(v[self.leader], v_des, p.track_gain)
+        if near.any():
+            idx = np.flatnonzero(near)
+            targets = self._targets(x)[idx]
+            headings = potentials.plan_headings(x[idx], targets, self.centers, self.radii,
+                                                self.radius[idx], self.potential)
+            speed = np.minimum(p.max_speed, p.track_gain * np.linalg.norm(targets - x[idx], axis=1))
+            if self.leader is not None:
+                speed[idx == self.leader] = self._leader_speed(x[self.leader])
+            u[idx] = velocity_tracking(v[idx], speed[:, None] * headings, p.track_gain)
+        return u, self._modes(near)
+
+    def _blended(self, x, v, near):
+        p = self.params
+        grad = potentials.obstacle_gradient(x, self.centers, self.radii, self.radius,
+                                            self.potential)
+        u = consensus(self.laplacian, x, v, self.offsets, p.alpha, p.beta)
+        u[self.is_follower] -= p.obstacle_gain * grad[self.is_follower]
+        if self.leader is not None:
+            xl = x[self.leader]
+            descent = -(potentials.attraction_gradient(xl[None], self.goal, self.potential.w_a)
+                        + grad[self.leader][None])
+            v_des = self._leader_speed(xl) * unit(descent)[0]
+            u[self.leader] = velocity_tracking(v[self.leader], v_des, p.track_gain)
+        return u, self._modes(near)

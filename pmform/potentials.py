@@ -1,0 +1,674 @@
+"""Artificial potentials and the sampled-heading planner.
+
+Reference
+---------
+*Formation Control and Obstacle Avoidance in Second-Order Multi-agent Systems*
+(the report), §II.B (potential fields, eq. 9), §III.C (planner, eq. 19–21).
+Equations are quoted with the report's typos corrected:
+
+- eq. 20, attraction to the goal ``P_g``::
+
+      U_a(P) = w_a * |P_g - P|**2
+
+- eq. 21, Gaussian obstacle potential of an agent of radius ``R`` and an obstacle of
+  radius ``r`` whose centres are ``d`` apart, summed over the obstacles::
+
+      U_ob(P) = sum_m  w_2 * exp(-(d_m**2 - R**2 - r_m**2) / sigma**2)
+
+- eq. 9, the classical repulsion, kept for comparison, with ``rho = d - R - r`` the
+  distance between the two surfaces::
+
+      U_rep(P) = sum_m  1/2 * eta * (1/rho_m - 1/rho_0)**2   if rho_m <= rho_0, else 0
+
+- eq. 19 (§III.C), the planner: from the current position ``P`` evaluate the total
+  potential ``U_a + U_ob`` at the K points ``P + lambda * (cos theta_k, sin theta_k)``,
+  ``theta_k = 2 pi k / K``, and head for the smallest. The report's "360/9" is read as
+  K = 9 headings 40 degrees apart; K is a parameter.
+
+Conventions
+-----------
+Points ``p`` have shape ``(..., 2)``: ``(N, 2)`` for N agents, ``(N, K, 2)`` for the
+planner's candidates, ``(2,)`` for one point. Obstacles are ``centers`` ``(M, 2)`` and
+``radii`` ``(M,)``; M may be 0. Per-agent arrays (``agent_radius`` of shape ``(N,)``,
+``goal`` of shape ``(N, 2)``) align with the *leading* axes of ``p``, so a radius per agent
+is broadcast over the K candidates of that agent. Potentials have shape ``(...)`` and
+gradients ``(..., 2)``; gradients are with respect to the agent position ``P``.
+
+Everything is vectorized over agents × headings × obstacles; the largest temporaries are
+``(..., M)`` (``(N, K, M)`` in the planner), never ``(N, K, M, 2)``.
+
+The module reads top to bottom: parameters, geometry, eq. 20, eq. 21, eq. 9, dispatch,
+then the planner of eq. 19.
+"""
+
+from __future__ import annotations
+
+import numbers
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+__all__ = [
+    "EXP_MAX",
+    "EXP_MIN",
+    "KINDS",
+    "PotentialParams",
+    "attraction",
+    "attraction_gradient",
+    "candidate_potentials",
+    "classical_repulsion",
+    "classical_repulsion_gradient",
+    "gaussian_obstacle",
+    "gaussian_obstacle_gradient",
+    "heading_directions",
+    "obstacle_gradient",
+    "obstacle_potential",
+    "plan_headings",
+    "surface_distance",
+    "total_potential",
+]
+
+#: Obstacle potentials understood by :func:`obstacle_potential`.
+KINDS = ("gaussian", "classical")
+
+#: Upper clip of the eq. 21 exponent. The exponent ``(R² + r² - d²)/σ²`` is large and
+#: positive only on deep penetration with a small σ; clipping it keeps ``U`` below
+#: ``w_2·e^600 ≈ w_2·3.8e260`` so that potential *and* gradient stay finite.
+EXP_MAX = 600.0
+
+#: Lower clip of the eq. 21 exponent. ``e^-700 ≈ 1e-304`` is negligible next to any other
+#: term, and it keeps ``np.exp`` off its subnormal/underflow path, which is about 10–100
+#: times slower than the normal one (far obstacles are the common case).
+EXP_MIN = -700.0
+
+
+# --------------------------------------------------------------------------------------
+# Parameters
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PotentialParams:
+    """Weights of the potentials (eq. 9, 20, 21) and of the planner (eq. 19).
+
+    Parameters
+    ----------
+    kind : {"gaussian", "classical"}
+        Obstacle potential: the Gaussian of eq. 21 or the classical repulsion of eq. 9.
+    w_a : float
+        Attraction weight ``w_a`` of eq. 20, ``>= 0``.
+    w2 : float
+        Gaussian weight ``w_2`` of eq. 21, ``>= 0``.
+    sigma : float
+        Gaussian width ``σ`` of eq. 21, ``> 0``.
+    eta : float
+        Repulsion gain ``η`` of eq. 9, ``>= 0``.
+    rho0 : float
+        Influence distance ``ρ₀`` of eq. 9 (between surfaces), ``> 0``.
+    headings : int
+        Number K of sampled headings of the planner (§III.C), ``>= 2``.
+    step : float
+        Look-ahead step ``λ`` of the planner (eq. 19), ``> 0``.
+    rho_floor : float
+        Floor applied to the surface distance ``ρ`` in eq. 9 so that the repulsion stays
+        finite on contact or penetration (``ρ <= 0``), ``> 0``. An addition to the report.
+
+    Raises
+    ------
+    ValueError
+        If a field is out of range; the message names the field, its value and what
+        was expected, e.g. ``potential.sigma = -1.0: expected a positive number``.
+
+    Examples
+    --------
+    >>> PotentialParams(sigma=2.0).sigma
+    2.0
+    >>> PotentialParams(sigma=-1.0)
+    Traceback (most recent call last):
+    ...
+    ValueError: potential.sigma = -1.0: expected a positive number
+    """
+
+    kind: str = "gaussian"
+    w_a: float = 1.0
+    w2: float = 1.0
+    sigma: float = 1.0
+    eta: float = 1.0
+    rho0: float = 5.0
+    headings: int = 9
+    step: float = 1.0
+    rho_floor: float = 1e-3
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            expected = ", ".join(repr(k) for k in KINDS)
+            raise ValueError(f"potential.kind = {self.kind!r}: expected one of {expected}")
+        positive = {"sigma", "rho0", "step", "rho_floor"}
+        non_negative = {"w_a", "w2", "eta"}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name in positive | non_negative:
+                strict = f.name in positive
+                ok = (
+                    isinstance(value, numbers.Real)
+                    and not isinstance(value, bool)
+                    and np.isfinite(value)
+                    and (value > 0 if strict else value >= 0)
+                )
+                if not ok:
+                    expected = "a positive number" if strict else "a non-negative number"
+                    raise ValueError(f"potential.{f.name} = {value!r}: expected {expected}")
+                object.__setattr__(self, f.name, float(value))
+        k = self.headings
+        if not isinstance(k, numbers.Integral) or isinstance(k, bool) or k < 2:
+            raise ValueError(f"potential.headings = {k!r}: expected an integer >= 2")
+        object.__setattr__(self, "headings", int(k))
+
+
+# --------------------------------------------------------------------------------------
+# Geometry: points, obstacles, per-agent arrays and centre distances
+# --------------------------------------------------------------------------------------
+
+
+def _points(p):
+    """``p`` as a float array of shape ``(..., 2)``."""
+    p = np.asarray(p, dtype=float)
+    if p.ndim == 0 or p.shape[-1] != 2:
+        raise ValueError(f"points must have shape (..., 2), got {p.shape}")
+    return p
+
+
+def _obstacles(centers, radii):
+    """Obstacle centres ``(M, 2)`` and radii ``(M,)`` as float arrays (M may be 0)."""
+    c = np.asarray(centers, dtype=float)
+    if c.size == 0:
+        c = c.reshape(0, 2)
+    if c.ndim != 2 or c.shape[1] != 2:
+        raise ValueError(f"centers must have shape (M, 2), got {c.shape}")
+    r = np.asarray(radii, dtype=float)
+    if r.shape not in ((), c.shape[:1]):
+        raise ValueError(f"radii must have shape ({c.shape[0]},), got {r.shape}")
+    return c, np.broadcast_to(r, c.shape[:1])
+
+
+def _per_agent(value, batch_ndim, name, point=False):
+    """Align a per-agent array with the leading axes of points of ``batch_ndim`` axes.
+
+    A radius of shape ``(N,)`` used with points ``(N, K, 2)`` becomes ``(N, 1)``; a goal of
+    shape ``(N, 2)`` used with points ``(N, K, 2)`` becomes ``(N, 1, 2)``.
+    """
+    a = np.asarray(value, dtype=float)
+    lead = a.shape[:-1] if point else a.shape
+    if point and (a.ndim == 0 or a.shape[-1] != 2):
+        raise ValueError(f"{name} must have shape (..., 2), got {a.shape}")
+    if len(lead) > batch_ndim:
+        raise ValueError(f"{name} has shape {a.shape}, too many axes for the points")
+    pad = (1,) * (batch_ndim - len(lead))
+    return a.reshape(lead + pad + ((2,) if point else ()))
+
+
+def _offsets(p, c):
+    """Components ``(dx, dy)`` of ``P - c_m``, each of shape ``(..., M)``."""
+    return p[..., 0, None] - c[:, 0], p[..., 1, None] - c[:, 1]
+
+
+def surface_distance(p, centers, radii, agent_radius):
+    """Distance between the agent's and each obstacle's surface, ``ρ = d - R - r``.
+
+    Parameters
+    ----------
+    p : array_like, shape (..., 2)
+        Agent positions (or candidate positions).
+    centers : array_like, shape (M, 2)
+        Obstacle centres.
+    radii : array_like, shape (M,)
+        Obstacle radii.
+    agent_radius : float or array_like, shape (N,)
+        Agent radius, per agent along the first axis of ``p``.
+
+    Returns
+    -------
+    ndarray, shape (..., M)
+        ``ρ`` of eq. 9; negative on penetration.
+
+    Examples
+    --------
+    >>> surface_distance([[0.0, 0.0]], [[5.0, 0.0]], [1.0], 0.5).tolist()
+    [[3.5]]
+    """
+    p = _points(p)
+    c, r = _obstacles(centers, radii)
+    R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]
+    dx, dy = _offsets(p, c)
+    return np.hypot(dx, dy) - R - r
+
+
+# --------------------------------------------------------------------------------------
+# eq. 20: attraction to the goal
+# --------------------------------------------------------------------------------------
+
+
+def attraction(p, goal, w_a):
+    """Attractive potential of eq. 20, ``U_a = w_a·|P_g - P|²``.
+
+    Parameters
+    ----------
+    p : array_like, shape (..., 2)
+        Positions ``P``.
+    goal : array_like, shape (2,) or (N, 2)
+        Goal ``P_g``, shared or per agent (aligned with the first axis of ``p``).
+    w_a : float
+        Weight ``w_a``.
+
+    Returns
+    -------
+    ndarray, shape (...)
+
+    Examples
+    --------
+    >>> float(attraction([0.0, 0.0], [3.0, 4.0], w_a=2.0))
+    50.0
+    """
+    p = _points(p)
+    e = _per_agent(goal, p.ndim - 1, "goal", point=True) - p
+    return w_a * np.einsum("...j,...j->...", e, e)
+
+
+def attraction_gradient(p, goal, w_a):
+    """Gradient of eq. 20 with respect to ``P``, ``∇U_a = -2·w_a·(P_g - P)``.
+
+    Parameters
+    ----------
+    p, goal, w_a
+        As in :func:`attraction`.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+
+    Examples
+    --------
+    >>> attraction_gradient([0.0, 0.0], [3.0, 4.0], w_a=1.0).tolist()
+    [-6.0, -8.0]
+    """
+    p = _points(p)
+    goal = _per_agent(goal, p.ndim - 1, "goal", point=True)
+    return -2.0 * w_a * (goal - p)
+
+
+# --------------------------------------------------------------------------------------
+# eq. 21: Gaussian obstacle potential
+# --------------------------------------------------------------------------------------
+
+
+def _gaussian_terms(d2, rr2, w2, sigma, overwrite=False):
+    """Per-pair eq. 21 terms ``w_2·exp(-(d² - R² - r²)/σ²)`` from squared distances.
+
+    The exponent is clipped to ``[EXP_MIN, EXP_MAX]``. With ``overwrite`` the result is
+    written into ``d2`` (the planner owns that buffer and saves an allocation).
+    """
+    a = np.subtract(rr2, d2, out=d2 if overwrite else None)
+    a *= 1.0 / sigma**2
+    np.clip(a, EXP_MIN, EXP_MAX, out=a)
+    np.exp(a, out=a)
+    a *= w2
+    return a
+
+
+def gaussian_obstacle(p, centers, radii, agent_radius, w2, sigma):
+    """Gaussian obstacle potential of eq. 21, summed over the obstacles.
+
+    ``U_ob = Σ_m w_2·exp(-(d_m² - R² - r_m²)/σ²)``, with ``d_m = |P - c_m|``.
+
+    Parameters
+    ----------
+    p : array_like, shape (..., 2)
+        Agent positions ``P``.
+    centers : array_like, shape (M, 2)
+        Obstacle centres ``c_m``.
+    radii : array_like, shape (M,)
+        Obstacle radii ``r_m``.
+    agent_radius : float or array_like, shape (N,)
+        Agent radius ``R``, per agent along the first axis of ``p``.
+    w2 : float
+        Weight ``w_2``.
+    sigma : float
+        Width ``σ``.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        Zero when there is no obstacle. The exponent is clipped to
+        ``[EXP_MIN, EXP_MAX]`` so the value is always finite.
+
+    Examples
+    --------
+    With ``d² - R² - r² = σ²`` the potential is ``w_2/e``:
+
+    >>> round(float(gaussian_obstacle([0.0, 0.0], [[3.0, 0.0]], [2.0], 2.0, 1.0, 1.0)), 6)
+    0.367879
+    """
+    p = _points(p)
+    c, r = _obstacles(centers, radii)
+    R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]
+    dx, dy = _offsets(p, c)
+    return _gaussian_terms(dx * dx + dy * dy, R * R + r * r, w2, sigma).sum(axis=-1)
+
+
+def gaussian_obstacle_gradient(p, centers, radii, agent_radius, w2, sigma):
+    """Gradient of eq. 21 with respect to ``P``.
+
+    ``∇U_ob = Σ_m -(2/σ²)·U_m·(P - c_m)``, with ``U_m`` the term of obstacle m. It points
+    toward the obstacle centre, so ``-∇U_ob`` pushes the agent away. Where the exponent
+    is clipped at ``EXP_MAX`` (deep penetration) the magnitude saturates and the
+    direction stays exact.
+
+    Parameters
+    ----------
+    p, centers, radii, agent_radius, w2, sigma
+        As in :func:`gaussian_obstacle`.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+
+    Examples
+    --------
+    >>> g = gaussian_obstacle_gradient([0.0, 0.0], [[3.0, 0.0]], [2.0], 2.0, 1.0, 1.0)
+    >>> round(float(g[0]), 6), float(abs(g[1]))  # -(2/σ²)·e^-1·(0 - 3, 0 - 0)
+    (2.207277, 0.0)
+    """
+    p = _points(p)
+    c, r = _obstacles(centers, radii)
+    R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]
+    dx, dy = _offsets(p, c)
+    terms = _gaussian_terms(dx * dx + dy * dy, R * R + r * r, w2, sigma)
+    scale = -2.0 / sigma**2
+    gx = np.einsum("...m,...m->...", terms, dx)
+    gy = np.einsum("...m,...m->...", terms, dy)
+    return scale * np.stack([gx, gy], axis=-1)
+
+
+# --------------------------------------------------------------------------------------
+# eq. 9: classical repulsion (for comparison)
+# --------------------------------------------------------------------------------------
+
+
+def _classical_factor(d, rsum, rho0, rho_floor):
+    """``(1/ρ - 1/ρ₀)⁺`` and the floored ``ρ``, from the centre distance ``d``.
+
+    Clipping the difference at zero switches the repulsion off beyond ``ρ₀``.
+    """
+    rho = np.maximum(d - rsum, rho_floor)
+    return np.maximum(1.0 / rho - 1.0 / rho0, 0.0), rho
+
+
+def classical_repulsion(p, centers, radii, agent_radius, eta, rho0, *, rho_floor=1e-3):
+    """Classical repulsive potential of eq. 9, summed over the obstacles.
+
+    ``U_rep = Σ_m ½·η·(1/ρ_m - 1/ρ₀)²`` where ``ρ_m = d_m - R - r_m <= ρ₀``, else 0.
+
+    Parameters
+    ----------
+    p : array_like, shape (..., 2)
+        Agent positions ``P``.
+    centers : array_like, shape (M, 2)
+        Obstacle centres.
+    radii : array_like, shape (M,)
+        Obstacle radii.
+    agent_radius : float or array_like, shape (N,)
+        Agent radius ``R``, per agent along the first axis of ``p``.
+    eta : float
+        Gain ``η``.
+    rho0 : float
+        Influence distance ``ρ₀`` between the surfaces.
+    rho_floor : float, optional
+        ``ρ`` is clipped to at least this value, so the potential is finite on contact
+        and penetration (``ρ <= 0``): there it is held at ``½·η·(1/ρ_floor - 1/ρ₀)²``.
+
+    Returns
+    -------
+    ndarray, shape (...)
+
+    Examples
+    --------
+    ``ρ = 2``, ``ρ₀ = 4``: ``½·(1/2 - 1/4)² = 1/32``; beyond ``ρ₀`` it is exactly zero.
+
+    >>> float(classical_repulsion([0.0, 0.0], [[3.0, 0.0]], [0.5], 0.5, 1.0, 4.0))
+    0.03125
+    >>> float(classical_repulsion([0.0, 0.0], [[9.0, 0.0]], [0.5], 0.5, 1.0, 4.0))
+    0.0
+    """
+    p = _points(p)
+    c, r = _obstacles(centers, radii)
+    R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]
+    dx, dy = _offsets(p, c)
+    f, _ = _classical_factor(np.hypot(dx, dy), R + r, rho0, rho_floor)
+    return 0.5 * eta * np.einsum("...m,...m->...", f, f)
+
+
+def classical_repulsion_gradient(p, centers, radii, agent_radius, eta, rho0, *,
+                                 rho_floor=1e-3):
+    """Gradient of eq. 9 with respect to ``P``.
+
+    ``∇U_rep = Σ_m -η·(1/ρ_m - 1/ρ₀)·(1/ρ_m²)·(P - c_m)/d_m`` inside ``ρ₀``, else 0.
+    It vanishes continuously at ``ρ = ρ₀``. Below ``rho_floor`` the magnitude is held at
+    its value there and the direction (away from the obstacle under ``-∇``) stays exact;
+    an agent exactly at an obstacle centre gets a zero gradient.
+
+    Parameters
+    ----------
+    p, centers, radii, agent_radius, eta, rho0, rho_floor
+        As in :func:`classical_repulsion`.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+
+    Examples
+    --------
+    ``ρ = 2``, ``ρ₀ = 4``: ``dU/dρ = -(1/2 - 1/4)/4 = -1/16`` along ``(P - c)/d = (-1, 0)``.
+
+    >>> g = classical_repulsion_gradient([0.0, 0.0], [[3.0, 0.0]], [0.5], 0.5, 1.0, 4.0)
+    >>> g.tolist()
+    [0.0625, 0.0]
+    """
+    p = _points(p)
+    c, r = _obstacles(centers, radii)
+    R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]
+    dx, dy = _offsets(p, c)
+    d = np.hypot(dx, dy)
+    f, rho = _classical_factor(d, R + r, rho0, rho_floor)
+    # dU/dρ · ∂ρ/∂P, with ∂ρ/∂P = (P - c)/d; the floor on d only matters where P = c.
+    coef = -eta * f / (rho * rho * np.maximum(d, np.finfo(float).tiny))
+    gx = np.einsum("...m,...m->...", coef, dx)
+    gy = np.einsum("...m,...m->...", coef, dy)
+    return np.stack([gx, gy], axis=-1)
+
+
+# --------------------------------------------------------------------------------------
+# Dispatch on the kind of obstacle potential, and the total potential
+# --------------------------------------------------------------------------------------
+
+
+def obstacle_potential(p, centers, radii, agent_radius, params):
+    """Obstacle potential chosen by ``params.kind``: eq. 21 or eq. 9.
+
+    Parameters
+    ----------
+    p, centers, radii, agent_radius
+        As in :func:`gaussian_obstacle`.
+    params : PotentialParams
+
+    Returns
+    -------
+    ndarray, shape (...)
+    """
+    if params.kind == "gaussian":
+        return gaussian_obstacle(p, centers, radii, agent_radius, params.w2, params.sigma)
+    return classical_repulsion(p, centers, radii, agent_radius, params.eta, params.rho0,
+                               rho_floor=params.rho_floor)
+
+
+def obstacle_gradient(p, centers, radii, agent_radius, params):
+    """Gradient of :func:`obstacle_potential` with respect to ``P``.
+
+    Parameters
+    ----------
+    p, centers, radii, agent_radius
+        As in :func:`gaussian_obstacle`.
+    params : PotentialParams
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    if params.kind == "gaussian":
+        return gaussian_obstacle_gradient(p, centers, radii, agent_radius, params.w2,
+                                          params.sigma)
+    return classical_repulsion_gradient(p, centers, radii, agent_radius, params.eta,
+                                        params.rho0, rho_floor=params.rho_floor)
+
+
+def total_potential(p, goal, centers, radii, agent_radius, params):
+    """Total potential of the planner, ``U = U_a + U_ob`` (eq. 20 + eq. 21 or eq. 9).
+
+    Parameters
+    ----------
+    p : array_like, shape (..., 2)
+        Positions.
+    goal : array_like, shape (2,) or (N, 2)
+        Goal, shared or per agent.
+    centers, radii, agent_radius
+        As in :func:`gaussian_obstacle`.
+    params : PotentialParams
+
+    Returns
+    -------
+    ndarray, shape (...)
+
+    Examples
+    --------
+    >>> params = PotentialParams()
+    >>> float(total_potential([0.0, 0.0], [1.0, 0.0], np.empty((0, 2)), [], 0.5, params))
+    1.0
+    """
+    return (attraction(p, goal, params.w_a)
+            + obstacle_potential(p, centers, radii, agent_radius, params))
+
+
+# --------------------------------------------------------------------------------------
+# §III.C, eq. 19: the sampled-heading planner
+# --------------------------------------------------------------------------------------
+
+
+def heading_directions(k):
+    """The K unit headings ``(cos θ_k, sin θ_k)``, ``θ_k = 2πk/K``, k = 0..K-1 (§III.C).
+
+    Heading ``K - k`` is built as the exact mirror ``(x, -y)`` of heading ``k``, so a
+    situation symmetric about the x axis gives bit-identical candidate potentials and the
+    planner's tie-break (lowest k) is deterministic.
+
+    Parameters
+    ----------
+    k : int
+        Number of headings K, ``>= 1``.
+
+    Returns
+    -------
+    ndarray, shape (K, 2)
+
+    Examples
+    --------
+    >>> np.round(heading_directions(4), 12).tolist()
+    [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]
+    """
+    if not isinstance(k, numbers.Integral) or isinstance(k, bool) or k < 1:
+        raise ValueError(f"headings = {k!r}: expected an integer >= 1")
+    idx = np.arange(k)
+    theta = 2.0 * np.pi * np.minimum(idx, k - idx) / k      # angle in [0, π]
+    sign = np.where(2 * idx > k, -1.0, 1.0)                  # lower half-plane for k > K/2
+    return np.stack([np.cos(theta), sign * np.sin(theta)], axis=-1)
+
+
+def candidate_potentials(p, goal, centers, radii, agent_radius, params):
+    """Total potential at the K candidate points ``P + λ·u_k`` of eq. 19.
+
+    Equal (to rounding) to ``total_potential(p[..., None, :] + λ·u, ...)``, but the
+    candidates' squared centre distances are expanded as
+    ``|P + λu_k - c|² = |P - c|² + 2λ·u_k·(P - c) + λ²``: one ``(..., K, M)`` matrix
+    product, no ``(..., K, M, 2)`` temporary.
+
+    Parameters
+    ----------
+    p : array_like, shape (..., 2)
+        Current positions, typically ``(N, 2)``.
+    goal : array_like, shape (2,) or (N, 2)
+        Goal, shared or per agent.
+    centers, radii, agent_radius
+        As in :func:`gaussian_obstacle`.
+    params : PotentialParams
+        ``headings`` (K), ``step`` (λ) and the potential weights.
+
+    Returns
+    -------
+    ndarray, shape (..., K)
+        Column k is the total potential one step along heading k.
+    """
+    p = _points(p)
+    c, r = _obstacles(centers, radii)
+    u = heading_directions(params.headings)                              # (K, 2)
+    lam = params.step
+    R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None, None]
+
+    cand = p[..., None, :] + lam * u                                     # (..., K, 2)
+    u_a = attraction(cand, _per_agent(goal, p.ndim - 1, "goal", point=True)[..., None, :],
+                     params.w_a)
+
+    dx, dy = _offsets(p, c)                                              # (..., M)
+    d2 = (2.0 * lam * u) @ np.stack([dx, dy], axis=-2)                   # (..., K, M)
+    d2 += (dx * dx + dy * dy + lam * lam)[..., None, :]
+    np.maximum(d2, 0.0, out=d2)                                          # rounding near c
+    if params.kind == "gaussian":
+        terms = _gaussian_terms(d2, R * R + r * r, params.w2, params.sigma, overwrite=True)
+        u_ob = terms.sum(axis=-1)
+    else:
+        f, _ = _classical_factor(np.sqrt(d2, out=d2), R + r, params.rho0, params.rho_floor)
+        u_ob = 0.5 * params.eta * np.einsum("...m,...m->...", f, f)
+    return u_a + u_ob
+
+
+def plan_headings(p, goal, centers, radii, agent_radius, params):
+    """Heading of least total potential for each agent: the planner of §III.C, eq. 19.
+
+    Of the K candidates ``P + λ·(cos θ_k, sin θ_k)``, ``θ_k = 2πk/K``, the one with the
+    smallest ``U_a + U_ob`` wins; ties go to the lowest k. Like any potential-field
+    method this can settle in a local minimum; detecting that is the controller's job
+    (compare :func:`candidate_potentials` with the potential at ``P``).
+
+    Parameters
+    ----------
+    p : array_like, shape (N, 2)
+        Current positions (any ``(..., 2)`` works).
+    goal : array_like, shape (2,) or (N, 2)
+        Goal, shared or per agent.
+    centers, radii, agent_radius
+        As in :func:`gaussian_obstacle`.
+    params : PotentialParams
+
+    Returns
+    -------
+    ndarray, shape (N, 2)
+        One unit heading vector per agent.
+
+    Examples
+    --------
+    No obstacle, goal straight ahead, K = 4:
+
+    >>> params = PotentialParams(headings=4)
+    >>> h = plan_headings([[0.0, 0.0]], [10.0, 0.0], np.empty((0, 2)), [], 0.5, params)
+    >>> h.tolist()
+    [[1.0, 0.0]]
+    """
+    totals = candidate_potentials(p, goal, centers, radii, agent_radius, params)
+    return heading_directions(params.headings)[np.argmin(totals, axis=-1)]

@@ -1,0 +1,123 @@
+"""The outcome of a run: recorded arrays, contact episodes and metrics, saved to a folder.
+
+An output folder holds::
+
+    scenario.toml   the resolved scenario (the run can be repeated from it exactly)
+    result.npz      the recorded arrays (NumPy, no pickles)
+    contacts.csv    one row per contact episode
+    metrics.json    the summary metrics (see pmform.metrics); non-finite numbers as null
+    trajectory.png  paths, obstacles and target
+
+Folders are written under a temporary name and renamed into place when complete, so a folder
+with the final name is never half-written.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .scenario import Scenario, load_scenario
+from .world import CONTACT_KINDS, ContactEpisode
+
+ARRAYS = ("t", "positions", "velocities", "modes", "formation_error", "clearance_obstacle",
+          "clearance_agents")
+CONTACT_FIELDS = tuple(f.name for f in dataclasses.fields(ContactEpisode))
+
+
+@dataclass(eq=False)
+class Result:
+    """Recorded run.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    t : (T,) array
+        Times of the recorded samples (s).
+    positions, velocities : (T, N, 2) arrays
+    modes : (T, N) int8 array
+        ``control.FORMATION``, ``control.AVOIDING`` or ``control.LEADER``.
+    formation_error : (T,) array
+        RMS formation error (m), see :func:`pmform.formation.formation_error`.
+    clearance_obstacle, clearance_agents : (T,) arrays
+        Smallest surface distance over the physics steps since the previous sample (m).
+    contacts : list of ContactEpisode
+    metrics : dict
+    """
+
+    scenario: Scenario
+    t: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    modes: np.ndarray
+    formation_error: np.ndarray
+    clearance_obstacle: np.ndarray
+    clearance_agents: np.ndarray
+    contacts: list[ContactEpisode] = field(default_factory=list)
+    metrics: dict = field(default_factory=dict)
+
+    def contact_count(self, kind: str | None = None) -> int:
+        """Number of contact episodes of ``kind`` ("agent-obstacle", "agent-agent") or all."""
+        if kind is not None and kind not in CONTACT_KINDS:
+            raise ValueError(f"contact kind {kind!r}: expected one of {CONTACT_KINDS} or None")
+        return sum(1 for c in self.contacts if kind is None or c.kind == kind)
+
+    def save(self, folder: str | Path, *, plots: bool = True) -> Path:
+        """Write the output folder (replacing an existing one) and return its path."""
+        folder = Path(folder)
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
+        try:
+            (tmp / "scenario.toml").write_text(self.scenario.to_toml(), encoding="utf-8")
+            np.savez_compressed(tmp / "result.npz", **{k: getattr(self, k) for k in ARRAYS})
+            with open(tmp / "contacts.csv", "w", newline="", encoding="utf-8") as fh:
+                writer = csv.writer(fh)
+                writer.writerow(CONTACT_FIELDS)
+                writer.writerows(dataclasses.astuple(c) for c in self.contacts)
+            (tmp / "metrics.json").write_text(
+                json.dumps(_finite_or_none(self.metrics), indent=2) + "\n", encoding="utf-8")
+            if plots:
+                from .render import plot_trajectory
+
+                plot_trajectory(self, tmp / "trajectory.png")
+            if folder.exists():
+                shutil.rmtree(folder)
+            os.replace(tmp, folder)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return folder
+
+    @classmethod
+    def load(cls, folder: str | Path) -> "Result":
+        """Read an output folder written by :meth:`save`."""
+        folder = Path(folder)
+        missing = [name for name in ("scenario.toml", "result.npz", "contacts.csv",
+                                     "metrics.json") if not (folder / name).is_file()]
+        if missing:
+            raise FileNotFoundError(f"{folder}: not a pmform run folder "
+                                    f"(missing {', '.join(missing)})")
+        scenario = load_scenario(folder / "scenario.toml")
+        with np.load(folder / "result.npz", allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in ARRAYS}
+        with open(folder / "contacts.csv", newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+        contacts = [ContactEpisode(kind=r["kind"], a=int(r["a"]), b=int(r["b"]),
+                                   **{k: float(r[k]) for k in CONTACT_FIELDS[3:]})
+                    for r in rows]
+        metrics = json.loads((folder / "metrics.json").read_text(encoding="utf-8"))
+        return cls(scenario=scenario, contacts=contacts, metrics=metrics, **arrays)
+
+
+def _finite_or_none(metrics: dict) -> dict:
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in metrics.items()}
