@@ -24,6 +24,7 @@ def _show(value):
 
 
 def _positive(value, name):
+    """Validate a finite number > 0."""
     if (
         isinstance(value, bool)
         or not isinstance(value, Real)
@@ -35,6 +36,7 @@ def _positive(value, name):
 
 
 def _agent(value, n, name):
+    """Validate that ``value`` is the index of one of the ``n`` agents."""
     if isinstance(value, bool) or not isinstance(value, Integral) or not 0 <= value < n:
         raise ValueError(
             f"{name} {_show(value)} is not an agent of the {n}-agent formation (0..{n - 1})"
@@ -162,7 +164,12 @@ def offsets(shape, n, *, size=None, spacing=1.0, rotation=0.0, leader=None, poin
     else:
         if points is None:
             raise ValueError("shape 'offsets' needs points, an (n, 2) array of offsets")
-        h = np.array(points, dtype=float)
+        try:
+            h = np.array(points, dtype=float)
+        except (TypeError, ValueError) as error:
+            raise ValueError(
+                f"points must be a ({n}, 2) array of numbers, got {str(points)[:80]}"
+            ) from error
         if h.shape != (n, 2):
             raise ValueError(f"points must have shape ({n}, 2) for n = {n} agents, got {h.shape}")
         if not np.isfinite(h).all():

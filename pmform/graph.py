@@ -51,6 +51,7 @@ def _node(value, n, name):
 
 
 def _flag(value, name):
+    """Validate a yes/no option."""
     if value not in (True, False):
         raise ValueError(f"{name} must be True or False, got {_show(value)}")
     return bool(value)
@@ -89,11 +90,7 @@ def adjacency_from_edges(edges, n):
     A = np.zeros((n, n))
     seen = {}
     for entry, edge in enumerate(edges):
-        if (
-            isinstance(edge, (str, bytes))
-            or not hasattr(edge, "__len__")
-            or len(edge) not in (2, 3)
-        ):
+        if not isinstance(edge, (list, tuple, np.ndarray)) or len(edge) not in (2, 3):
             raise ValueError(
                 f"edge {edge!r} (entry {entry}) must be [i, j] or [i, j, w]: "
                 "agent i receives from agent j with weight w > 0"

@@ -240,7 +240,7 @@ def surface_distance(p, centers, radii, agent_radius):
     c, r = _obstacles(centers, radii)
     R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]
     dx, dy = _offsets(p, c)
-    return np.hypot(dx, dy) - R - r
+    return np.sqrt(dx * dx + dy * dy) - R - r
 
 
 # --------------------------------------------------------------------------------------
@@ -301,18 +301,17 @@ def attraction_gradient(p, goal, w_a):
 # --------------------------------------------------------------------------------------
 
 
-def _gaussian_terms(d2, rr2, w2, sigma, overwrite=False):
-    """Per-pair eq. 21 terms ``w_2·exp(-(d² - R² - r²)/σ²)`` from squared distances.
-
-    The exponent is clipped to ``[EXP_MIN, EXP_MAX]``. With ``overwrite`` the result is
-    written into ``d2`` (the planner owns that buffer and saves an allocation).
-    """
-    a = np.subtract(rr2, d2, out=d2 if overwrite else None)
-    a *= 1.0 / sigma**2
+def _clipped_exp(a):
+    """``exp(a)`` in place, with ``a`` first clipped to ``[EXP_MIN, EXP_MAX]``."""
     np.clip(a, EXP_MIN, EXP_MAX, out=a)
-    np.exp(a, out=a)
-    a *= w2
-    return a
+    return np.exp(a, out=a)
+
+
+def _gaussian_terms(d2, rr2, sigma):
+    """Per-pair eq. 21 terms without the weight, ``exp(-(d² - R² - r²)/σ²)``."""
+    a = rr2 - d2
+    a *= 1.0 / sigma**2
+    return _clipped_exp(a)
 
 
 def gaussian_obstacle(p, centers, radii, agent_radius, w2, sigma):
@@ -352,7 +351,7 @@ def gaussian_obstacle(p, centers, radii, agent_radius, w2, sigma):
     c, r = _obstacles(centers, radii)
     R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]
     dx, dy = _offsets(p, c)
-    return _gaussian_terms(dx * dx + dy * dy, R * R + r * r, w2, sigma).sum(axis=-1)
+    return w2 * _gaussian_terms(dx * dx + dy * dy, R * R + r * r, sigma).sum(axis=-1)
 
 
 def gaussian_obstacle_gradient(p, centers, radii, agent_radius, w2, sigma):
@@ -382,8 +381,8 @@ def gaussian_obstacle_gradient(p, centers, radii, agent_radius, w2, sigma):
     c, r = _obstacles(centers, radii)
     R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]
     dx, dy = _offsets(p, c)
-    terms = _gaussian_terms(dx * dx + dy * dy, R * R + r * r, w2, sigma)
-    scale = -2.0 / sigma**2
+    terms = _gaussian_terms(dx * dx + dy * dy, R * R + r * r, sigma)
+    scale = -2.0 * w2 / sigma**2
     gx = np.einsum("...m,...m->...", terms, dx)
     gy = np.einsum("...m,...m->...", terms, dy)
     return scale * np.stack([gx, gy], axis=-1)
@@ -394,13 +393,17 @@ def gaussian_obstacle_gradient(p, centers, radii, agent_radius, w2, sigma):
 # --------------------------------------------------------------------------------------
 
 
-def _classical_factor(d, rsum, rho0, rho_floor):
-    """``(1/ρ - 1/ρ₀)⁺`` and the floored ``ρ``, from the centre distance ``d``.
+def _classical_factor(d, rsum, rho0, rho_floor, out=None):
+    """``(1/ρ - 1/ρ₀)⁺`` with ``ρ = max(d - R - r, ρ_floor)``, from the centre distance.
 
-    Clipping the difference at zero switches the repulsion off beyond ``ρ₀``.
+    Clipping the difference at zero switches the repulsion off beyond ``ρ₀``. Where the
+    factor ``f`` is positive, ``1/ρ = f + 1/ρ₀``, which the gradient uses.
     """
-    rho = np.maximum(d - rsum, rho_floor)
-    return np.maximum(1.0 / rho - 1.0 / rho0, 0.0), rho
+    f = np.subtract(d, rsum, out=out)
+    np.maximum(f, rho_floor, out=f)
+    np.reciprocal(f, out=f)
+    f -= 1.0 / rho0
+    return np.maximum(f, 0.0, out=f)
 
 
 def classical_repulsion(p, centers, radii, agent_radius, eta, rho0, *, rho_floor=1e-3):
@@ -443,7 +446,7 @@ def classical_repulsion(p, centers, radii, agent_radius, eta, rho0, *, rho_floor
     c, r = _obstacles(centers, radii)
     R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]
     dx, dy = _offsets(p, c)
-    f, _ = _classical_factor(np.hypot(dx, dy), R + r, rho0, rho_floor)
+    f = _classical_factor(np.sqrt(dx * dx + dy * dy), R + r, rho0, rho_floor)
     return 0.5 * eta * np.einsum("...m,...m->...", f, f)
 
 
@@ -477,10 +480,11 @@ def classical_repulsion_gradient(p, centers, radii, agent_radius, eta, rho0, *,
     c, r = _obstacles(centers, radii)
     R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]
     dx, dy = _offsets(p, c)
-    d = np.hypot(dx, dy)
-    f, rho = _classical_factor(d, R + r, rho0, rho_floor)
-    # dU/dρ · ∂ρ/∂P, with ∂ρ/∂P = (P - c)/d; the floor on d only matters where P = c.
-    coef = -eta * f / (rho * rho * np.maximum(d, np.finfo(float).tiny))
+    d = np.sqrt(dx * dx + dy * dy)
+    f = _classical_factor(d, R + r, rho0, rho_floor)
+    inv_rho = f + 1.0 / rho0
+    # dU/dρ · ∂ρ/∂P = -η·f/ρ² · (P - c)/d; the floor on d only matters where P = c.
+    coef = -eta * f * inv_rho * inv_rho / np.maximum(d, np.finfo(float).tiny)
     gx = np.einsum("...m,...m->...", coef, dx)
     gy = np.einsum("...m,...m->...", coef, dy)
     return np.stack([gx, gy], axis=-1)
@@ -619,21 +623,29 @@ def candidate_potentials(p, goal, centers, radii, agent_radius, params):
     c, r = _obstacles(centers, radii)
     u = heading_directions(params.headings)                              # (K, 2)
     lam = params.step
-    R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None, None]
+    R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]     # (..., 1)
 
     cand = p[..., None, :] + lam * u                                     # (..., K, 2)
     u_a = attraction(cand, _per_agent(goal, p.ndim - 1, "goal", point=True)[..., None, :],
                      params.w_a)
 
+    # Candidate-obstacle geometry from the (..., M) offsets at P, expanded as
+    # |P + λu_k - c|² = |P - c|² + 2λ·u_k·(P - c) + λ²: one (..., K, M) product.
     dx, dy = _offsets(p, c)                                              # (..., M)
-    d2 = (2.0 * lam * u) @ np.stack([dx, dy], axis=-2)                   # (..., K, M)
-    d2 += (dx * dx + dy * dy + lam * lam)[..., None, :]
-    np.maximum(d2, 0.0, out=d2)                                          # rounding near c
+    offsets = np.stack([dx, dy], axis=-2)                                # (..., 2, M)
+    base = dx * dx + dy * dy + lam * lam                                 # (..., M)
     if params.kind == "gaussian":
-        terms = _gaussian_terms(d2, R * R + r * r, params.w2, params.sigma, overwrite=True)
-        u_ob = terms.sum(axis=-1)
+        # eq. 21 exponent (R² + r² - d²)/σ², linear in d², built in the same product.
+        inv_s2 = 1.0 / params.sigma**2
+        a = (-2.0 * lam * inv_s2 * u) @ offsets                          # (..., K, M)
+        a += ((R * R + r * r - base) * inv_s2)[..., None, :]
+        u_ob = params.w2 * _clipped_exp(a).sum(axis=-1)
     else:
-        f, _ = _classical_factor(np.sqrt(d2, out=d2), R + r, params.rho0, params.rho_floor)
+        d = (2.0 * lam * u) @ offsets                                    # (..., K, M)
+        d += base[..., None, :]
+        np.maximum(d, 0.0, out=d)                                        # rounding near c
+        np.sqrt(d, out=d)
+        f = _classical_factor(d, (R + r)[..., None, :], params.rho0, params.rho_floor, out=d)
         u_ob = 0.5 * params.eta * np.einsum("...m,...m->...", f, f)
     return u_a + u_ob
 

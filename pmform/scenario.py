@@ -176,8 +176,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "formation": {
         "shape": Key("rectangle", "one of " + ", ".join(formation.FORMATION_SHAPES),
                      _one_of(*formation.FORMATION_SHAPES), "formation shape, §III.A"),
-        "size": Key([6.0, 4.0], "a positive number or [width, height]", _size,
-                    "rectangle [width, height] or polygon circumradius (m)"),
+        "size": Key(None, "a positive number or [width, height]", _size,
+                    "rectangle [width, height] or polygon circumradius (m); default: spacing"),
         "spacing": Key(4.0, "a positive number of metres", _positive,
                        "distance between neighbours in line, wedge and grid formations"),
         "rotation": Key(0.0, "a finite number of degrees", _finite,

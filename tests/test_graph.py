@@ -92,11 +92,15 @@ def test_adjacency_from_edges_accepts_no_edges_and_integer_arrays():
         ([[0, 1, -2.5]], r"weight -2\.5"),
         ([[0, 1, float("nan")]], r"weight nan"),
         ([[0, 1, "x"]], r"weight 'x'"),
-        ([[0, 1], [1, 0], [0, 1, 2.0]], r"edge \[0, 1, 2\.0\] repeats node pair \(0, 1\) of entry 0"),
+        (
+            [[0, 1], [1, 0], [0, 1, 2.0]],
+            r"edge \[0, 1, 2\.0\] repeats node pair \(0, 1\) of entry 0",
+        ),
         ([[0]], r"edge \[0\] \(entry 0\) must be \[i, j\] or \[i, j, w\]"),
         ([[0, 1, 1, 1]], r"\(entry 0\) must be \[i, j\] or \[i, j, w\]"),
         ([[1, 0], 7], r"edge 7 \(entry 1\) must be"),
         (["01"], r"edge '01' \(entry 0\) must be"),
+        ([{"i": 0, "j": 1}], r"edge \{'i': 0, 'j': 1\} \(entry 0\) must be"),
     ],
 )
 def test_adjacency_from_edges_rejects_bad_edges(edges, match):
@@ -383,7 +387,9 @@ def test_undirected_cycle_eigenvalues_closed_form():
 
 def test_eigenvalues_reject_large_and_bad_input():
     big = laplacian(sp.csr_array(cycle(2001)))
-    with pytest.raises(ValueError, match=r"n = 2001 nodes, too large .* scipy\.sparse\.linalg\.eigs"):
+    with pytest.raises(
+        ValueError, match=r"n = 2001 nodes, too large .* scipy\.sparse\.linalg\.eigs"
+    ):
         laplacian_eigenvalues(big)
     with pytest.raises(ValueError, match=r"square \(n, n\) matrix with n >= 1, got shape \(2, 3\)"):
         laplacian_eigenvalues(np.zeros((2, 3)))
@@ -427,17 +433,32 @@ def test_build_ignores_positions_for_other_kinds():
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        (dict(kind="tree", n=3), r"unknown graph kind 'tree'; expected one of complete, cycle, path"),
-        (dict(kind="paper", n=5), r"'paper' is the report's 4-agent graph: n must be 4, got 5"),
-        (dict(kind="paper", n=4, leader=0), r"leader must be 3 or None, got 0"),
-        (dict(kind="paper", n=4, leader=4), r"leader 4 is not a node of the graph with 4 nodes"),
-        (dict(kind="complete", n=3, directed=True), r"directed applies to graph kinds 'cycle'"),
-        (dict(kind="star", n=3, k=2), r"k applies to graph kind 'knn' only, got k=2"),
-        (dict(kind="knn", n=3, k=1), r"'knn' needs both positions \(n, 2\) and k"),
-        (dict(kind="knn", n=3, positions=[[0, 0], [1, 0]], k=1), r"got 2 positions for n = 3"),
-        (dict(kind="cycle", n=4, leader=9), r"leader 9 is not a node of the graph with 4 nodes"),
-        (dict(kind="star", n=4, center=-1), r"center -1 is not a node"),
-        (dict(kind="complete", n=0), r"n must be an integer >= 1, got 0"),
+        (
+            {"kind": "tree", "n": 3},
+            r"unknown graph kind 'tree'; expected one of complete, cycle, path",
+        ),
+        ({"kind": "paper", "n": 5}, r"'paper' is the report's 4-agent graph: n must be 4, got 5"),
+        ({"kind": "paper", "n": 4, "leader": 0}, r"leader must be 3 or None, got 0"),
+        (
+            {"kind": "paper", "n": 4, "leader": 4},
+            r"leader 4 is not a node of the graph with 4 nodes",
+        ),
+        (
+            {"kind": "complete", "n": 3, "directed": True},
+            r"directed applies to graph kinds 'cycle'",
+        ),
+        ({"kind": "star", "n": 3, "k": 2}, r"k applies to graph kind 'knn' only, got k=2"),
+        ({"kind": "knn", "n": 3, "k": 1}, r"'knn' needs both positions \(n, 2\) and k"),
+        (
+            {"kind": "knn", "n": 3, "positions": [[0, 0], [1, 0]], "k": 1},
+            r"got 2 positions for n = 3",
+        ),
+        (
+            {"kind": "cycle", "n": 4, "leader": 9},
+            r"leader 9 is not a node of the graph with 4 nodes",
+        ),
+        ({"kind": "star", "n": 4, "center": -1}, r"center -1 is not a node"),
+        ({"kind": "complete", "n": 0}, r"n must be an integer >= 1, got 0"),
     ],
 )
 def test_build_rejects_bad_arguments(kwargs, match):

@@ -1,0 +1,125 @@
+"""End-to-end runs: the paper scenario avoids contact, the counter sees contact when avoidance
+is off, consensus converges, the leader ignores its followers, divergence is reported."""
+
+import numpy as np
+import pytest
+
+import pmform
+from pmform.control import AVOIDING
+
+PAPER = pmform.load_scenario(pmform.PAPER_SCENARIO)
+AVOIDANCE_OFF = {"paper": {"control.detection_radius": 0.0}, "blended": {"potential.w2": 0.0}}
+
+
+@pytest.fixture(scope="module", params=["paper", "blended"])
+def mode(request):
+    return request.param
+
+
+@pytest.fixture(scope="module")
+def paper_runs(mode):
+    sc = PAPER.with_overrides({"control.mode": mode})
+    return pmform.simulate(sc), pmform.simulate(sc.with_overrides(AVOIDANCE_OFF[mode]))
+
+
+def test_paper_scenario_avoids_contact_and_arrives_in_formation(paper_runs):
+    res, _ = paper_runs
+    m = res.metrics
+    assert m["status"] == "goal_reached" and m["reached_goal"]
+    assert res.contact_count("agent-obstacle") == 0 == m["contacts_agent_obstacle"]
+    assert m["min_clearance_obstacle"] > 0
+    assert m["final_formation_error"] < PAPER.data["goal"]["formation_tolerance"]
+    leader_end = res.positions[-1, PAPER.leader]
+    assert np.linalg.norm(leader_end - PAPER.goal) < PAPER.data["goal"]["tolerance"]
+    # the geometric clearance agrees with the recorded positions
+    gap = (np.linalg.norm(res.positions - PAPER.obstacle_centers[0], axis=-1)
+           - PAPER.radius - PAPER.obstacle_radii[0])
+    assert gap.min() == pytest.approx(m["min_clearance_obstacle"], abs=1e-9)
+
+
+def test_without_avoidance_the_counter_sees_obstacle_contacts(paper_runs):
+    _, off = paper_runs
+    assert off.contact_count("agent-obstacle") >= 1
+    assert off.metrics["min_clearance_obstacle"] <= 0.01
+    first = min(off.contacts, key=lambda c: c.begin)
+    # the first contact point lies on the obstacle's surface
+    assert np.hypot(first.x - 50.0, first.y - 50.0) == pytest.approx(5.0, abs=0.05)
+
+
+def test_paper_mode_switches_into_avoidance_near_the_obstacle():
+    res = pmform.simulate(PAPER)
+    avoiding = (res.modes == AVOIDING).any(axis=1)
+    assert avoiding.any() and not avoiding[0]
+    gap = (np.linalg.norm(res.positions - PAPER.obstacle_centers[0], axis=-1)
+           - PAPER.radius - PAPER.obstacle_radii[0])
+    # every recorded avoid mode was decided within one control period of being near
+    assert gap[res.modes == AVOIDING].max() < 10.0 + 0.05 * 4.0 * 2
+
+
+def test_the_team_splits_around_the_obstacle():
+    res = pmform.simulate(PAPER)
+    rel = res.positions - PAPER.obstacle_centers[0]
+    side = np.sign(rel[..., 1] - rel[..., 0])      # which side of the line to the target
+    near = np.linalg.norm(rel, axis=-1) < 15
+    assert set(side[near].tolist()) == {-1.0, 1.0}
+
+
+def free_team(graph, leader, seed, n=5):
+    return pmform.Scenario.from_dict({
+        "simulation": {"duration": 40.0, "seed": seed, "control_period": 0.01},
+        "agents": {"count": n, "leader": leader, "box": [0, 0, 20, 20]},
+        "graph": graph, "formation": {"shape": "polygon", "size": 4.0},
+        "goal": {"x": 1.0e3, "y": 1.0e3},   # never reached: runs the full duration
+    })
+
+
+@pytest.mark.parametrize("graph", [{"kind": "complete"}, {"kind": "cycle", "directed": False},
+                                   {"kind": "cycle", "directed": True},
+                                   {"kind": "edges", "edges": [[1, 0], [2, 1], [3, 2], [4, 2]]}])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_consensus_without_obstacles_reaches_the_formation(graph, seed):
+    res = pmform.simulate(free_team(graph, "none", seed))
+    assert res.metrics["status"] == "finished"
+    assert res.formation_error[0] > 1.0
+    assert res.metrics["final_formation_error"] < 1e-3
+    # all velocities agree at the end (second-order consensus)
+    v = res.velocities[-1]
+    assert np.abs(v - v.mean(axis=0)).max() < 1e-3
+
+
+def test_the_leader_is_unaffected_by_its_followers():
+    base = PAPER.with_overrides({"simulation.duration": 20.0})
+    moved = base.with_overrides({"agents.positions": [[-5.0, 20.0], [20.0, -6.0],
+                                                      [25.0, 10.0], [4.0, 14.0]]})
+    a, b = pmform.simulate(base), pmform.simulate(moved)
+    assert np.array_equal(a.positions[:, 3], b.positions[:, 3])
+    assert not np.array_equal(a.positions[:, 0], b.positions[:, 0])
+
+
+def test_a_diverging_run_stops_and_says_so():
+    # alpha*T^2 far beyond the sampled closed loop's stability limit
+    sc = free_team({"kind": "complete"}, "none", 0).with_overrides(
+        {"control.alpha": 400.0, "control.beta": 0.0, "simulation.control_period": 0.5})
+    res = pmform.simulate(sc)
+    assert res.metrics["status"] == "diverged"
+    assert not res.metrics["reached_goal"]
+    assert res.metrics["sim_time"] < 40.0
+    assert "runaway" in res.metrics["reason"] or "non-finite" in res.metrics["reason"]
+
+
+def test_result_save_load_round_trip(tmp_path):
+    res = pmform.simulate(PAPER.with_overrides({"control.detection_radius": 0.0,
+                                                "simulation.duration": 40.0}))
+    assert res.contacts, "round trip must cover contact episodes"
+    folder = res.save(tmp_path / "run")
+    for name in ("scenario.toml", "result.npz", "contacts.csv", "metrics.json",
+                 "trajectory.png"):
+        assert (folder / name).is_file()
+    back = pmform.Result.load(folder)
+    for name in ("t", "positions", "velocities", "modes", "formation_error"):
+        assert np.array_equal(getattr(back, name), getattr(res, name))
+    assert back.metrics == res.metrics
+    assert [vars(c) for c in back.contacts] == pytest.approx([vars(c) for c in res.contacts],
+                                                             nan_ok=True)
+    assert back.scenario.data == res.scenario.data
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]   # no temp left
