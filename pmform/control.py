@@ -139,7 +139,7 @@ class FormationController:
             self.is_follower[leader] = False
 
     @classmethod
-    def from_scenario(cls, scenario) -> "FormationController":
+    def from_scenario(cls, scenario) -> FormationController:
         """The controller a :class:`pmform.Scenario` describes."""
         return cls(scenario.adjacency, scenario.offsets, scenario.leader, scenario.goal,
                    scenario.radius, scenario.obstacle_centers, scenario.obstacle_radii,

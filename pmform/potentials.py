@@ -483,10 +483,11 @@ def classical_repulsion_gradient(p, centers, radii, agent_radius, eta, rho0, *,
     d = np.sqrt(dx * dx + dy * dy)
     f = _classical_factor(d, R + r, rho0, rho_floor)
     inv_rho = f + 1.0 / rho0
-    # dU/dρ · ∂ρ/∂P = -η·f/ρ² · (P - c)/d; the floor on d only matters where P = c.
-    coef = -eta * f * inv_rho * inv_rho / np.maximum(d, np.finfo(float).tiny)
-    gx = np.einsum("...m,...m->...", coef, dx)
-    gy = np.einsum("...m,...m->...", coef, dy)
+    du_drho = -eta * f * inv_rho * inv_rho                   # dU/dρ, bounded by the floor
+    # ∂ρ/∂P = (P - c)/d, a unit vector; zero where P = c (no defined direction).
+    inv_d = np.divide(1.0, d, out=np.zeros_like(d), where=d > 0)
+    gx = np.einsum("...m,...m,...m->...", du_drho, dx, inv_d)
+    gy = np.einsum("...m,...m,...m->...", du_drho, dy, inv_d)
     return np.stack([gx, gy], axis=-1)
 
 
@@ -571,7 +572,8 @@ def heading_directions(k):
 
     Heading ``K - k`` is built as the exact mirror ``(x, -y)`` of heading ``k``, so a
     situation symmetric about the x axis gives bit-identical candidate potentials and the
-    planner's tie-break (lowest k) is deterministic.
+    planner's tie-break (lowest k) is deterministic. Components within 1e-15 of zero
+    (``cos π/2``, ``sin π``) are set to exactly zero.
 
     Parameters
     ----------
@@ -584,7 +586,7 @@ def heading_directions(k):
 
     Examples
     --------
-    >>> np.round(heading_directions(4), 12).tolist()
+    >>> heading_directions(4).tolist()
     [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]
     """
     if not isinstance(k, numbers.Integral) or isinstance(k, bool) or k < 1:
@@ -592,7 +594,9 @@ def heading_directions(k):
     idx = np.arange(k)
     theta = 2.0 * np.pi * np.minimum(idx, k - idx) / k      # angle in [0, π]
     sign = np.where(2 * idx > k, -1.0, 1.0)                  # lower half-plane for k > K/2
-    return np.stack([np.cos(theta), sign * np.sin(theta)], axis=-1)
+    u = np.stack([np.cos(theta), sign * np.sin(theta)], axis=-1)
+    u[np.abs(u) < 1e-15] = 0.0                               # exact axis headings
+    return u
 
 
 def candidate_potentials(p, goal, centers, radii, agent_radius, params):

@@ -7,9 +7,9 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.collections import PatchCollection  # noqa: E402
-from matplotlib.patches import Circle  # noqa: E402
+import matplotlib.pyplot as plt
+from matplotlib.collections import PatchCollection
+from matplotlib.patches import Circle
 
 
 def plot_trajectory(result, path: str | Path, *, dpi: int = 120) -> Path:
@@ -25,10 +25,11 @@ def plot_trajectory(result, path: str | Path, *, dpi: int = 120) -> Path:
     sc = result.scenario
     fig, ax = plt.subplots(figsize=(6, 6), dpi=dpi)
     detection = sc.data["control"]["detection_radius"]
-    obstacles = [Circle(c, r) for c, r in zip(sc.obstacle_centers, sc.obstacle_radii)]
-    ax.add_collection(PatchCollection(obstacles, facecolor="0.45", edgecolor="0.2"))
+    obstacles = list(zip(sc.obstacle_centers, sc.obstacle_radii, strict=True))
+    discs = [Circle(c, r) for c, r in obstacles]
+    ax.add_collection(PatchCollection(discs, facecolor="0.45", edgecolor="0.2"))
     if detection > 0:
-        rings = [Circle(c, r + detection) for c, r in zip(sc.obstacle_centers, sc.obstacle_radii)]
+        rings = [Circle(c, r + detection) for c, r in obstacles]
         ax.add_collection(PatchCollection(rings, facecolor="none", edgecolor="0.6",
                                           linestyle="--", linewidth=0.8))
     many = sc.n_agents > 20

@@ -98,7 +98,7 @@ class Result:
         return folder
 
     @classmethod
-    def load(cls, folder: str | Path) -> "Result":
+    def load(cls, folder: str | Path) -> Result:
         """Read an output folder written by :meth:`save`."""
         folder = Path(folder)
         missing = [name for name in ("scenario.toml", "result.npz", "contacts.csv",

@@ -29,9 +29,10 @@ import hashlib
 import importlib.util
 import math
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import tomli_w
@@ -281,7 +282,7 @@ class Scenario:
         return len(self.positions)
 
     @classmethod
-    def from_dict(cls, raw: dict, source: str = "<scenario>") -> "Scenario":
+    def from_dict(cls, raw: dict, source: str = "<scenario>") -> Scenario:
         """Validate a raw scenario table and fill in every default.
 
         Raises
@@ -294,7 +295,7 @@ class Scenario:
         data = _resolve(raw, source)
         return cls(data=data, source=source, **_derive(data, source))
 
-    def with_overrides(self, overrides: dict[str, Any]) -> "Scenario":
+    def with_overrides(self, overrides: dict[str, Any]) -> Scenario:
         """A copy with values replaced by dotted path, e.g. ``{"control.beta": 2.0}`` or
         ``{"obstacles.0.radius": 3}``; validated like a file."""
         raw = copy.deepcopy(self.data)

@@ -135,7 +135,7 @@ class PerBodyIO:
         return x, v
 
     def set_forces(self, forces: np.ndarray) -> None:
-        for body, (fx, fy) in zip(self._bodies, forces.tolist()):
+        for body, (fx, fy) in zip(self._bodies, forces.tolist(), strict=True):
             body.force = fx, fy
 
 
@@ -223,7 +223,7 @@ class World:
         centers = np.zeros((0, 2)) if obstacle_centers is None else np.asarray(
             obstacle_centers, dtype=float).reshape(-1, 2)
         radii = np.zeros(0) if obstacle_radii is None else np.asarray(obstacle_radii, float)
-        for j, (center, r) in enumerate(zip(centers, radii)):
+        for j, (center, r) in enumerate(zip(centers, radii, strict=True)):
             shape = pymunk.Circle(self.space.static_body, float(r), offset=tuple(center))
             shape.collision_type = OBSTACLE
             shape.elasticity, shape.friction = elasticity, friction

@@ -85,7 +85,7 @@ def test_batch_and_per_body_give_bit_identical_trajectories():
                       obstacle_centers=[[15.0, 15.0], [5.0, 25.0]], obstacle_radii=[3.0, 2.0],
                       batch=batch)
         path = []
-        for k in range(400):
+        for _ in range(400):
             x, v = world.state()
             world.apply_accelerations(np.array([15.0, 15.0]) - x - 0.5 * v)
             world.step(0.01)
