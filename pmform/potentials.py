@@ -627,11 +627,11 @@ def candidate_potentials(p, goal, centers, radii, agent_radius, params):
     c, r = _obstacles(centers, radii)
     u = heading_directions(params.headings)                              # (K, 2)
     lam = params.step
-    R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]     # (..., 1)
+    R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]  # (..., 1)
 
     cand = p[..., None, :] + lam * u                                     # (..., K, 2)
-    u_a = attraction(cand, _per_agent(goal, p.ndim - 1, "goal", point=True)[..., None, :],
-                     params.w_a)
+    goal = _per_agent(goal, p.ndim - 1, "goal", point=True)[..., None, :]
+    U_a = attraction(cand, goal, params.w_a)                             # (..., K), eq. 20
 
     # Candidate-obstacle geometry from the (..., M) offsets at P, expanded as
     # |P + λu_k - c|² = |P - c|² + 2λ·u_k·(P - c) + λ²: one (..., K, M) product.
@@ -643,15 +643,15 @@ def candidate_potentials(p, goal, centers, radii, agent_radius, params):
         inv_s2 = 1.0 / params.sigma**2
         a = (-2.0 * lam * inv_s2 * u) @ offsets                          # (..., K, M)
         a += ((R * R + r * r - base) * inv_s2)[..., None, :]
-        u_ob = params.w2 * _clipped_exp(a).sum(axis=-1)
+        U_ob = params.w2 * _clipped_exp(a).sum(axis=-1)
     else:
         d = (2.0 * lam * u) @ offsets                                    # (..., K, M)
         d += base[..., None, :]
         np.maximum(d, 0.0, out=d)                                        # rounding near c
         np.sqrt(d, out=d)
         f = _classical_factor(d, (R + r)[..., None, :], params.rho0, params.rho_floor, out=d)
-        u_ob = 0.5 * params.eta * np.einsum("...m,...m->...", f, f)
-    return u_a + u_ob
+        U_ob = 0.5 * params.eta * np.einsum("...m,...m->...", f, f)    # eq. 9
+    return U_a + U_ob
 
 
 def plan_headings(p, goal, centers, radii, agent_radius, params):

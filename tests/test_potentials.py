@@ -6,7 +6,6 @@ values worked out by hand (with ``math``) for potentials and for the planner.
 
 import doctest
 import math
-import time
 
 import numpy as np
 import pytest
@@ -415,32 +414,10 @@ def test_params_defaults_and_zero_weights():
 
 
 # --------------------------------------------------------------------------------------
-# Docstring examples and speed
+# Docstring examples
 # --------------------------------------------------------------------------------------
 
 
 def test_docstring_examples():
     result = doctest.testmod(pot, optionflags=doctest.ELLIPSIS)
     assert result.attempted > 10 and result.failed == 0
-
-
-def test_large_problem_is_fast():
-    # The controller calls these every tick: N = 1000 agents, M = 100 obstacles.
-    # About 4 ms (planner) and 1 ms (gradient) here; the bound only catches a
-    # non-vectorized regression.
-    rng = np.random.default_rng(0)
-    p = rng.uniform(0, 100, (1000, 2))
-    centers, radii = rng.uniform(0, 100, (100, 2)), rng.uniform(1, 3, 100)
-    R = rng.uniform(0.3, 0.6, 1000)
-    params = PotentialParams(sigma=3.0)
-
-    def best_of(f, n=5):
-        times = []
-        for _ in range(n):
-            t0 = time.perf_counter()
-            f()
-            times.append(time.perf_counter() - t0)
-        return min(times)
-
-    assert best_of(lambda: plan_headings(p, [100.0, 100.0], centers, radii, R, params)) < 0.06
-    assert best_of(lambda: obstacle_gradient(p, centers, radii, R, params)) < 0.03

@@ -1,0 +1,175 @@
+"""Benchmarks of pmform, measured as ratios inside one run (these machines are noisy).
+
+Simulation loop, for N = 4, 100, 1000 agents (grid formation, k-nearest graph, N/10
+obstacles, control every physics step, 1000 steps), median seconds per step of
+
+    (a) pmform.simulate, everything included (control, recording, clearance, goal checks);
+    (b) the bare physics: the same World replaying the forces (a) applied, step by step;
+    (c) a plain per-body Python loop doing the same control (consensus, detection, planner)
+        and setting forces one body at a time;
+
+and the ratios a/b (pmform's overhead over bare pymunk) and c/a (speed-up over the plain loop).
+
+Usage::
+
+    python scripts/bench.py                 # all sections
+    python scripts/bench.py --sizes 4 100   # fewer sizes
+    python scripts/bench.py --repeats 7
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+
+import numpy as np
+
+import pmform
+from pmform.control import FormationController
+from pmform.simulate import build_world
+
+STEPS = 1000
+
+
+def grid_scenario(n: int, steps: int = STEPS) -> pmform.Scenario:
+    """N agents starting in a random box, a grid formation, a k-nearest graph, N/10
+    obstacles on the way to the goal, control every physics step."""
+    side = math.ceil(math.sqrt(n))
+    spacing = 3.0
+    extent = side * spacing * 1.6
+    rng = np.random.default_rng(7)
+    n_obstacles = n // 10
+    centers = rng.uniform([extent + 10, 0], [2.5 * extent + 10, extent], (n_obstacles, 2))
+    dt = 0.01
+    return pmform.Scenario.from_dict({
+        "simulation": {"dt": dt, "control_period": dt, "duration": steps * dt, "seed": 1},
+        "agents": {"count": n, "radius": 0.5, "leader": 0, "box": [0, 0, extent, extent]},
+        "graph": {"kind": "knn", "k": min(4, n - 1)},
+        "formation": {"shape": "grid", "spacing": spacing},
+        "control": {"mode": "paper", "detection_radius": 5.0},
+        "obstacles": [{"x": float(x), "y": float(y), "radius": 2.0} for x, y in centers],
+        "goal": {"x": 4 * extent + 20, "y": extent / 2},
+    })
+
+
+def time_pmform(sc: pmform.Scenario) -> float:
+    """(a) seconds per step of ``pmform.simulate``."""
+    res = pmform.simulate(sc)
+    return res.metrics["wall_time"] / res.metrics["steps"]
+
+
+def recorded_accelerations(sc: pmform.Scenario) -> list[np.ndarray]:
+    """The accelerations pmform's controller applies at every step (untimed)."""
+    world, controller = build_world(sc), FormationController.from_scenario(sc)
+    dt, out = sc.data["simulation"]["dt"], []
+    for step in range(STEPS):
+        x, v = world.state()
+        u, _ = controller(x, v, step * dt)
+        world.apply_accelerations(u)
+        world.step(dt)
+        out.append(u)
+    return out
+
+
+def time_bare_physics(sc: pmform.Scenario, accelerations: list[np.ndarray]) -> float:
+    """(b) seconds per step of replaying the same forces: batch force write + space.step."""
+    world, dt = build_world(sc), sc.data["simulation"]["dt"]
+    started = time.perf_counter()
+    for u in accelerations:
+        world.apply_accelerations(u)
+        world.step(dt)
+    return (time.perf_counter() - started) / len(accelerations)
+
+
+def time_plain_loop(sc: pmform.Scenario) -> float:
+    """(c) seconds per step of the same control written as a plain per-body Python loop."""
+    world = build_world(sc)
+    bodies = world.bodies
+    ctl, pot = sc.data["control"], sc.potential
+    alpha, beta, k_v = ctl["alpha"], ctl["beta"], ctl["track_gain"]
+    adjacency = sc.adjacency.tocsr() if hasattr(sc.adjacency, "tocsr") else sc.adjacency
+    neighbours = [[(j, w) for j, w in _row(adjacency, i)] for i in range(sc.n_agents)]
+    h = sc.offsets.tolist()
+    obstacles = [(c[0], c[1], r) for c, r in zip(sc.obstacle_centers.tolist(),
+                                                 sc.obstacle_radii.tolist(), strict=True)]
+    radius, leader, goal = sc.radius.tolist(), sc.leader, sc.goal.tolist()
+    headings = [(math.cos(2 * math.pi * k / pot.headings), math.sin(2 * math.pi * k / pot.headings))
+                for k in range(pot.headings)]
+    dt = sc.data["simulation"]["dt"]
+
+    def potential_at(px, py, gx, gy, r_agent):
+        total = pot.w_a * ((gx - px) ** 2 + (gy - py) ** 2)
+        for ox, oy, r in obstacles:
+            d2 = (px - ox) ** 2 + (py - oy) ** 2
+            total += pot.w2 * math.exp(-(d2 - r_agent ** 2 - r ** 2) / pot.sigma ** 2)
+        return total
+
+    started = time.perf_counter()
+    for _ in range(STEPS):
+        x = [tuple(b.position) for b in bodies]
+        v = [tuple(b.velocity) for b in bodies]
+        lx, ly = x[leader][0] - h[leader][0], x[leader][1] - h[leader][1]
+        for i, body in enumerate(bodies):
+            near = any(math.hypot(x[i][0] - ox, x[i][1] - oy) - r - radius[i]
+                       < ctl["detection_radius"] for ox, oy, r in obstacles)
+            if near or i == leader:
+                gx, gy = (goal if i == leader else (lx + h[i][0], ly + h[i][1]))
+                if near:
+                    best = min(headings, key=lambda e: potential_at(
+                        x[i][0] + pot.step * e[0], x[i][1] + pot.step * e[1], gx, gy, radius[i]))
+                else:
+                    dist = math.hypot(gx - x[i][0], gy - x[i][1])
+                    best = ((gx - x[i][0]) / dist, (gy - x[i][1]) / dist)
+                speed = ctl["cruise_speed"] if i == leader else min(
+                    ctl["max_speed"], k_v * math.hypot(gx - x[i][0], gy - x[i][1]))
+                ux = k_v * (speed * best[0] - v[i][0])
+                uy = k_v * (speed * best[1] - v[i][1])
+            else:
+                ux = uy = 0.0
+                for j, w in neighbours[i]:
+                    ux -= w * (alpha * (x[i][0] - h[i][0] - x[j][0] + h[j][0])
+                               + beta * (v[i][0] - v[j][0]))
+                    uy -= w * (alpha * (x[i][1] - h[i][1] - x[j][1] + h[j][1])
+                               + beta * (v[i][1] - v[j][1]))
+            body.force = body.mass * ux, body.mass * uy
+        world.space.step(dt)
+    return (time.perf_counter() - started) / STEPS
+
+
+def _row(adjacency, i):
+    if hasattr(adjacency, "indptr"):
+        lo, hi = adjacency.indptr[i], adjacency.indptr[i + 1]
+        return zip(adjacency.indices[lo:hi].tolist(), adjacency.data[lo:hi].tolist(),
+                   strict=True)
+    return ((j, w) for j, w in enumerate(adjacency[i].tolist()) if w > 0)
+
+
+def bench_loop(sizes, repeats: int) -> None:
+    print(f"simulation loop: median seconds per step over {repeats} runs of {STEPS} steps")
+    print(f"{'N':>6} {'(a) pmform':>12} {'(b) bare':>12} {'(c) plain':>12} "
+          f"{'a/b':>6} {'c/a':>6}")
+    for n in sizes:
+        sc = grid_scenario(n)
+        forces = recorded_accelerations(sc)
+        a, b, c = [], [], []
+        for _ in range(repeats):            # interleaved, so drifts in load hit all three
+            a.append(time_pmform(sc))
+            b.append(time_bare_physics(sc, forces))
+            c.append(time_plain_loop(sc))
+        ma, mb, mc = (statistics.median(s) for s in (a, b, c))
+        print(f"{n:>6} {ma * 1e3:>10.3f}ms {mb * 1e3:>10.3f}ms {mc * 1e3:>10.3f}ms "
+              f"{ma / mb:>6.2f} {mc / ma:>6.2f}", flush=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[4, 100, 1000])
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    bench_loop(args.sizes, args.repeats)
+
+
+if __name__ == "__main__":
+    main()
