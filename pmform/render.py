@@ -1,16 +1,501 @@
-"""Pictures of a run, drawn headless with Matplotlib's Agg backend from a Result's arrays."""
+"""Pictures of a run, drawn headless with Matplotlib's Agg backend from a Result's arrays.
+
+Three kinds of picture:
+
+* :func:`plot_trajectory` and :func:`plot_metrics`: the two summary plots of every output
+  folder (``trajectory.png``, ``metrics.png``).
+* :class:`FrameRenderer`: one frame of the run at a recorded sample, at a fixed camera that
+  holds the whole run: potential heat map, obstacles with their detection radius, agents at
+  their true radius coloured by mode, communication graph, target, fading trails, contact
+  episodes, time and status.
+* :func:`render_frames` and :func:`write_video`: every K-th sample as
+  ``frames/frame_00000.png...``, split across worker processes, and optionally a GIF or MP4.
+
+Frames are fast because nothing is rebuilt per frame: the static picture (axes, heat map,
+obstacles, target, legend) is drawn once and kept as a pixel buffer; each frame restores it
+and draws only the moving artists (a handful of collections whose offsets and colours are
+updated in place). A frame is the same bytes whichever worker draws it, and PNGs carry no
+time stamp or software tag, so two renders of one run are byte-identical.
+"""
 
 from __future__ import annotations
 
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt
-from matplotlib.collections import PatchCollection
+import numpy as np
+import scipy.sparse
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import EllipseCollection, LineCollection, PatchCollection
+from matplotlib.colors import ListedColormap, to_rgba_array
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
+from PIL import Image
+from tqdm import tqdm
 
+from .control import AVOIDING, FORMATION, LEADER, MODE_NAMES
+from .potentials import total_potential
+
+MODE_COLORS = {FORMATION: "#1f77b4", AVOIDING: "#ff7f0e", LEADER: "#d62728"}
+"""Face colour of an agent in each mode (formation blue, avoiding orange, leader red)."""
+OBSTACLE_COLOR = "#737373"
+CONTACT_COLOR = "#e7298a"
+TRAIL_COLOR = "#404040"
+BACKGROUND = "white"
+PROGRESS_ABOVE = 8
+"""Renders of more frames than this show a progress bar (when asked to)."""
+VIDEO_SUFFIXES = (".gif", ".mp4")
+
+
+@dataclass(frozen=True)
+class FrameStyle:
+    """How frames look.
+
+    Attributes
+    ----------
+    size : (int, int)
+        Width and height of a frame in pixels (multiples of 16 suit MP4 encoders).
+    dpi : int
+        Dots per inch: sets the size of text and line widths relative to the frame.
+    heatmap : bool
+        Draw a faint heat map of the total potential (eq. 20 + 21) underneath.
+    graph : bool
+        Draw the communication graph, an arrow j -> i for every ``A[i, j] > 0``.
+    max_edges : int
+        Draw at most this many graph edges (an evenly spaced selection beyond that).
+    trail : float
+        Length of the fading trails in simulated seconds (0: no trails).
+    trail_points : int
+        Largest number of line segments per trail.
+    compress_level : int
+        zlib level of the PNG files (0-9): lower is faster and larger.
+    """
+
+    size: tuple[int, int] = (800, 800)
+    dpi: int = 100
+    heatmap: bool = True
+    graph: bool = True
+    max_edges: int = 4000
+    trail: float = 5.0
+    trail_points: int = 12
+    compress_level: int = 3
+
+
+# ----------------------------------------------------------------------------- the scene
+
+def camera(result, margin: float = 0.05) -> tuple[float, float, float, float]:
+    """A box ``(xmin, xmax, ymin, ymax)`` that holds the whole run: every agent at every
+    sample (with its radius), every obstacle with its detection radius, and the target with
+    its tolerance, plus ``margin`` of the larger side all round."""
+    sc = result.scenario
+    pos, radius = result.positions, float(np.max(sc.radius))
+    detection = sc.data["control"]["detection_radius"]
+    tolerance = sc.data["goal"]["tolerance"]
+    low = [pos.reshape(-1, 2).min(axis=0) - radius, sc.goal - tolerance]
+    high = [pos.reshape(-1, 2).max(axis=0) + radius, sc.goal + tolerance]
+    if len(sc.obstacle_radii):
+        reach = (sc.obstacle_radii + detection)[:, None]
+        low.append((sc.obstacle_centers - reach).min(axis=0))
+        high.append((sc.obstacle_centers + reach).max(axis=0))
+    low, high = np.min(low, axis=0), np.max(high, axis=0)
+    pad = margin * float(np.max(high - low))
+    return low[0] - pad, high[0] + pad, low[1] - pad, high[1] + pad
+
+
+def _fit_aspect(box, width: float, height: float) -> tuple[float, float, float, float]:
+    """Grow ``box`` along one axis so that one metre is as wide as it is high in an axes of
+    ``width`` x ``height`` pixels."""
+    xmin, xmax, ymin, ymax = box
+    dx, dy = xmax - xmin, ymax - ymin
+    if dx / dy < width / height:
+        grow = (dy * width / height - dx) / 2
+        return xmin - grow, xmax + grow, ymin, ymax
+    grow = (dx * height / width - dy) / 2
+    return xmin, xmax, ymin - grow, ymax + grow
+
+
+def _draw_obstacles_and_target(ax, scenario) -> None:
+    """The static scene: obstacles filled at their true radius, the detection radius dashed
+    around them, the target as a star inside its tolerance circle."""
+    detection = scenario.data["control"]["detection_radius"]
+    obstacles = list(zip(scenario.obstacle_centers, scenario.obstacle_radii, strict=True))
+    ax.add_collection(PatchCollection([Circle(c, r) for c, r in obstacles],
+                                      facecolor=OBSTACLE_COLOR, edgecolor="#333333",
+                                      linewidth=0.8, zorder=2))
+    if detection > 0:
+        ax.add_collection(PatchCollection([Circle(c, r + detection) for c, r in obstacles],
+                                          facecolor="none", edgecolor="#999999",
+                                          linestyle="--", linewidth=0.8, zorder=2))
+    ax.add_patch(Circle(scenario.goal, scenario.data["goal"]["tolerance"], facecolor="none",
+                        edgecolor="#b8860b", linestyle=":", linewidth=0.8, zorder=2))
+    ax.scatter(*scenario.goal, marker="*", s=160, color="gold", edgecolor="k", zorder=6,
+               label="target")
+
+
+def _potential_image(result, box, pixels: int = 200) -> np.ndarray:
+    """``log(1 + U)`` of the total potential on a ``pixels`` x ``pixels`` grid over ``box``
+    (rows from ``ymin`` up), for an agent of the median radius."""
+    sc = result.scenario
+    xmin, xmax, ymin, ymax = box
+    grid = np.stack(np.meshgrid(np.linspace(xmin, xmax, pixels),
+                                np.linspace(ymin, ymax, pixels)), axis=-1)
+    u = total_potential(grid, sc.goal, sc.obstacle_centers, sc.obstacle_radii,
+                        float(np.median(sc.radius)), sc.potential)
+    return np.log1p(np.maximum(u, 0.0))
+
+
+def graph_edges(adjacency, max_edges: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Receivers ``i`` and senders ``j`` of the edges ``A[i, j] > 0`` (dense or sparse ``A``),
+    an evenly spaced selection of at most ``max_edges`` of them, and the total count."""
+    if scipy.sparse.issparse(adjacency):
+        coo = scipy.sparse.coo_array(adjacency)
+        keep = coo.data > 0
+        i, j = coo.row[keep], coo.col[keep]
+        order = np.lexsort((j, i))
+        i, j = i[order], j[order]
+    else:
+        i, j = np.nonzero(np.asarray(adjacency) > 0)
+    total = len(i)
+    if total > max_edges:
+        pick = np.linspace(0, total - 1, max_edges).round().astype(int)
+        i, j = i[pick], j[pick]
+    return i, j, total
+
+
+def _arrows(x, radius, receivers, senders, shift: float):
+    """Tails and vectors of arrows from each sender's surface to its receiver's, moved
+    ``shift`` metres to their right so that the two directions of a pair stay apart."""
+    d = x[receivers] - x[senders]
+    length = np.sqrt(np.einsum("ij,ij->i", d, d))
+    unit = d / np.maximum(length, 1e-12)[:, None]
+    gap = np.minimum(radius[senders] + radius[receivers], length)
+    right = np.stack([unit[:, 1], -unit[:, 0]], axis=1) * shift
+    tail = x[senders] + unit * (radius[senders] * gap / np.maximum(gap, 1e-12))[:, None] + right
+    return tail, unit * (length - gap)[:, None]
+
+
+# ----------------------------------------------------------------------------- frames
+
+class FrameRenderer:
+    """Draws frames of one run into one reused figure.
+
+    Parameters
+    ----------
+    result : Result
+    style : FrameStyle, optional
+
+    Examples
+    --------
+    >>> renderer = FrameRenderer(result)                      # doctest: +SKIP
+    >>> renderer.save(len(result.t) - 1, "last.png")          # doctest: +SKIP
+    """
+
+    def __init__(self, result, style: FrameStyle | None = None):
+        self.result = result
+        self.style = style = style or FrameStyle()
+        sc = result.scenario
+        width, height = style.size
+        self.figure = fig = Figure(figsize=(width / style.dpi, height / style.dpi),
+                                   dpi=style.dpi, facecolor=BACKGROUND)
+        self.canvas = FigureCanvasAgg(fig)
+        self.axes = ax = fig.add_axes((0.08, 0.1, 0.9, 0.8))
+        box = _fit_aspect(camera(result), 0.9 * width, 0.8 * height)
+        ax.set_xlim(box[0], box[1])
+        ax.set_ylim(box[2], box[3])
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_facecolor(BACKGROUND)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        if style.heatmap:
+            ax.imshow(_potential_image(result, box), extent=box, origin="lower",
+                      cmap="viridis", alpha=0.22, interpolation="bilinear", zorder=0)
+        _draw_obstacles_and_target(ax, sc)
+        self._legend()
+
+        self._palette = to_rgba_array([MODE_COLORS[m] for m in (FORMATION, AVOIDING, LEADER)])
+        self._radius = np.asarray(sc.radius, dtype=float)
+        dynamic = []
+        self._trails = LineCollection([], linewidths=1.6, zorder=3)
+        dynamic.append(self._trails)
+        ax.add_collection(self._trails)
+        self._receivers, self._senders, self._edge_total = graph_edges(
+            sc.adjacency, style.max_edges if style.graph else 0)
+        self._quiver = None
+        if len(self._receivers):
+            tail, vec = self._edge_vectors(0)
+            self._quiver = ax.quiver(tail[:, 0], tail[:, 1], vec[:, 0], vec[:, 1],
+                                     angles="xy", scale_units="xy", scale=1, units="dots",
+                                     width=1.2, headwidth=4, headlength=6, headaxislength=5,
+                                     color="#555555", alpha=0.7, zorder=4)
+            dynamic.append(self._quiver)
+        self._agents = EllipseCollection(2 * self._radius, 2 * self._radius, 0.0, units="xy",
+                                         offsets=result.positions[0],
+                                         offset_transform=ax.transData,
+                                         edgecolors="k", linewidths=0.6, zorder=5)
+        ax.add_collection(self._agents)
+        dynamic.append(self._agents)
+        self._contacts_past = ax.scatter([], [], marker="x", s=18, color=CONTACT_COLOR,
+                                         alpha=0.35, linewidths=1.0, zorder=7)
+        self._contacts_now = ax.scatter([], [], marker="o", s=160, facecolor="none",
+                                        edgecolor=CONTACT_COLOR, linewidths=2.0, zorder=7)
+        dynamic += [self._contacts_past, self._contacts_now]
+        self._clock = fig.text(0.01, 0.985, "", va="top", ha="left", family="monospace",
+                               fontsize=11, fontweight="bold")
+        self._status = fig.text(0.01, 0.95, "", va="top", ha="left", family="monospace",
+                                fontsize=9)
+        dynamic += [self._clock, self._status]
+        for artist in dynamic:
+            artist.set_animated(True)
+        self._dynamic = dynamic
+
+        contacts = result.contacts
+        self._contact_begin = np.array([c.begin for c in contacts], dtype=float)
+        self._contact_end = np.array([np.inf if math.isnan(c.end) else c.end
+                                      for c in contacts], dtype=float)
+        self._contact_xy = np.array([(c.x, c.y) for c in contacts], dtype=float).reshape(-1, 2)
+
+        self.canvas.draw()
+        self._background = self.canvas.copy_from_bbox(fig.bbox)
+
+    def _legend(self) -> None:
+        handles = [Line2D([], [], marker="o", linestyle="", markersize=8,
+                          markerfacecolor=MODE_COLORS[m], markeredgecolor="k",
+                          label=MODE_NAMES[m]) for m in (FORMATION, AVOIDING, LEADER)]
+        handles += [
+            Line2D([], [], marker="o", linestyle="", markersize=8, markerfacecolor="none",
+                   markeredgecolor=CONTACT_COLOR, markeredgewidth=2, label="contact"),
+            Line2D([], [], marker="*", linestyle="", markersize=11, markerfacecolor="gold",
+                   markeredgecolor="k", label="target"),
+            Line2D([], [], color=OBSTACLE_COLOR, linewidth=6, label="obstacle"),
+        ]
+        self.figure.legend(handles=handles, loc="lower center", ncol=len(handles),
+                           frameon=False, fontsize=8, handlelength=1.5, columnspacing=1.2)
+
+    def _edge_vectors(self, k: int):
+        shift = 0.25 * float(np.min(self._radius))
+        return _arrows(self.result.positions[k], self._radius, self._receivers,
+                       self._senders, shift)
+
+    def _trail_segments(self, k: int):
+        """Segments of the last ``style.trail`` seconds before sample ``k`` and their
+        colours, fading with age."""
+        t, style = self.result.t, self.style
+        first = int(np.searchsorted(t, t[k] - style.trail)) if style.trail > 0 else k
+        if first >= k:
+            return np.empty((0, 2, 2)), np.empty((0, 4))
+        picks = np.unique(np.linspace(first, k, style.trail_points + 1).round().astype(int))
+        path = self.result.positions[picks]                      # (P, N, 2)
+        segments = np.stack([path[:-1], path[1:]], axis=2)      # (P-1, N, 2, 2)
+        age = (t[k] - t[picks[1:]]) / max(style.trail, 1e-12)
+        colors = np.tile(to_rgba_array(TRAIL_COLOR), (len(age), 1))
+        colors[:, 3] = 0.9 * (1.0 - np.clip(age, 0.0, 1.0))
+        n = path.shape[1]
+        return segments.reshape(-1, 2, 2), np.repeat(colors, n, axis=0)
+
+    def _status_line(self, k: int, contacts_so_far: int) -> str:
+        r = self.result
+        gap = min(r.clearance_obstacle[k], r.clearance_agents[k])
+        avoiding = int(np.count_nonzero(r.modes[k] == AVOIDING))
+        edges = ""
+        if self._quiver is not None and len(self._receivers) < self._edge_total:
+            edges = f" | graph {len(self._receivers)}/{self._edge_total} edges shown"
+        return (f"formation error {r.formation_error[k]:.2f} m | min clearance {gap:.2f} m | "
+                f"contacts {contacts_so_far} | avoiding {avoiding}{edges}")
+
+    def draw(self, k: int, *, since: int | None = None, title: str | None = None) -> None:
+        """Draw the frame of sample ``k``.
+
+        Parameters
+        ----------
+        k : int
+            Index into ``result.t``.
+        since : int, optional
+            Sample of the previous frame: contact episodes that touched any time in
+            ``(t[since], t[k]]`` are marked as happening, so that a contact shorter than the
+            frame interval still shows. Default ``k`` (only contacts ongoing at ``t[k]``).
+        title : str, optional
+            Words shown after the time.
+        """
+        r = self.result
+        t = r.t[k]
+        t_since = r.t[k if since is None else since]
+        segments, colors = self._trail_segments(k)
+        self._trails.set_segments(segments)
+        self._trails.set_color(colors)
+        if self._quiver is not None:
+            tail, vec = self._edge_vectors(k)
+            self._quiver.set_offsets(tail)
+            self._quiver.set_UVC(vec[:, 0], vec[:, 1])
+        self._agents.set_offsets(r.positions[k])
+        self._agents.set_facecolor(self._palette[r.modes[k]])
+        begun = self._contact_begin <= t
+        now = begun & (self._contact_end >= t_since)
+        self._contacts_now.set_offsets(self._contact_xy[now])
+        self._contacts_past.set_offsets(self._contact_xy[begun & ~now])
+        self._clock.set_text(f"t = {t:.2f} s" + (f"   {title}" if title else ""))
+        self._status.set_text(self._status_line(k, int(np.count_nonzero(begun))))
+
+        self.canvas.restore_region(self._background)
+        for artist in self._dynamic:
+            self.figure.draw_artist(artist)
+
+    def image(self) -> np.ndarray:
+        """The frame last drawn, as a ``(height, width, 3)`` uint8 array."""
+        return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
+
+    def save(self, k: int, path: str | Path, *, since: int | None = None,
+             title: str | None = None) -> Path:
+        """Draw the frame of sample ``k`` (see :meth:`draw`) and write it as a PNG."""
+        self.draw(k, since=since, title=title)
+        Image.fromarray(self.image()).save(path, format="PNG",
+                                           compress_level=self.style.compress_level)
+        return Path(path)
+
+    def pixel(self, xy) -> tuple[int, int]:
+        """Row and column of the frame's pixel at world point ``xy``."""
+        x, y = self.axes.transData.transform(np.asarray(xy, dtype=float))
+        return int(self.style.size[1] - y), int(x)
+
+
+def frame_samples(n_samples: int, every: int) -> range:
+    """Samples that get a frame when every ``every``-th one does: 0, K, 2K, ... < T."""
+    if every < 1:
+        raise ValueError(f"every = {every!r}: expected an integer >= 1")
+    return range(0, n_samples, every)
+
+
+def frame_path(folder: Path, number: int) -> Path:
+    """``folder / frame_00000.png`` for frame ``number``."""
+    return folder / f"frame_{number:05d}.png"
+
+
+_WORKER: FrameRenderer | None = None
+
+
+def _start_worker(result, style: FrameStyle) -> None:
+    global _WORKER
+    _WORKER = FrameRenderer(result, style)
+
+
+def _render_chunk(folder: Path, every: int, first: int, stop: int,
+                  renderer: FrameRenderer | None = None) -> int:
+    """Render frames ``first .. stop - 1`` (frame f shows sample ``f * every``)."""
+    renderer = renderer or _WORKER
+    for number in range(first, stop):
+        k = number * every
+        renderer.save(k, frame_path(folder, number), since=max(k - every, 0))
+    return stop - first
+
+
+def default_workers() -> int:
+    """The number of CPU cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on every platform
+        return os.cpu_count() or 1
+
+
+def render_frames(result, folder: str | Path, *, every: int = 1,
+                  style: FrameStyle | None = None, workers: int | None = None,
+                  progress: bool = False) -> list[Path]:
+    """Write ``frame_00000.png...`` for every ``every``-th recorded sample into ``folder``.
+
+    Parameters
+    ----------
+    result : Result
+    folder : str or Path
+        Created if needed; frames already there are removed first.
+    every : int
+        Frame f shows sample ``f * every`` (see :func:`frame_samples`).
+    style : FrameStyle, optional
+    workers : int, optional
+        Worker processes (default: the usable cores; 1 renders in this process). Each takes
+        contiguous chunks of frames and keeps one figure for all of them.
+    progress : bool
+        Show a progress bar on stderr when there are more than :data:`PROGRESS_ABOVE` frames.
+
+    Returns
+    -------
+    list of Path
+        The frames, in order.
+    """
+    style = style or FrameStyle()
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    for old in folder.glob("frame_*.png"):
+        old.unlink()
+    n_frames = len(frame_samples(len(result.t), every))
+    workers = max(1, min(workers or default_workers(), n_frames))
+    chunk = max(1, min(32, math.ceil(n_frames / (4 * workers))))
+    chunks = [(first, min(first + chunk, n_frames)) for first in range(0, n_frames, chunk)]
+    with tqdm(total=n_frames, unit="frame", leave=False,
+              disable=not progress or n_frames <= PROGRESS_ABOVE) as bar:
+        if workers == 1:
+            renderer = FrameRenderer(result, style)
+            for first, stop in chunks:
+                bar.update(_render_chunk(folder, every, first, stop, renderer))
+        else:
+            with ProcessPoolExecutor(workers, initializer=_start_worker,
+                                     initargs=(result, style)) as pool:
+                jobs = [pool.submit(_render_chunk, folder, every, first, stop)
+                        for first, stop in chunks]
+                for job in as_completed(jobs):
+                    bar.update(job.result())
+    return [frame_path(folder, number) for number in range(n_frames)]
+
+
+def video_support(path: str | Path) -> str | None:
+    """Why a video cannot be written to ``path`` (wrong suffix, missing optional extra), or
+    None when it can."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in VIDEO_SUFFIXES:
+        return f"video {path}: expected a file name ending in {' or '.join(VIDEO_SUFFIXES)}"
+    needed = ["imageio"] + (["imageio_ffmpeg"] if suffix == ".mp4" else [])
+    for module in needed:
+        try:
+            __import__(module)
+        except ImportError:
+            return (f"video {path}: needs the optional extra 'video' "
+                    f"(pip install 'pmform[video]', i.e. imageio and imageio-ffmpeg); "
+                    f"{module} is not installed")
+    return None
+
+
+def write_video(frames: list[Path], path: str | Path, *, fps: float = 20.0) -> Path:
+    """Encode PNG frames as a GIF or an MP4 (H.264 through imageio-ffmpeg's own ffmpeg).
+
+    Frames are read one at a time; an MP4 is streamed to the encoder, a GIF is assembled by
+    Pillow in memory (keep GIFs short).
+
+    Raises
+    ------
+    RuntimeError
+        When the optional extra ``pmform[video]`` is missing or the suffix is not supported.
+    """
+    problem = video_support(path)
+    if problem:
+        raise RuntimeError(problem)
+    import imageio.v2 as imageio
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    options = ({"duration": 1.0 / fps, "loop": 0} if path.suffix.lower() == ".gif"
+               else {"fps": fps, "codec": "libx264", "pixelformat": "yuv420p",
+                     "macro_block_size": 16})
+    with imageio.get_writer(path, **options) as writer:
+        for frame in frames:
+            writer.append_data(imageio.imread(frame))
+    return path
+
+
+# ----------------------------------------------------------------------------- plots
 
 def plot_trajectory(result, path: str | Path, *, dpi: int = 120) -> Path:
     """Save a plot of every agent's path with start and end markers, the obstacles at their
@@ -21,35 +506,103 @@ def plot_trajectory(result, path: str | Path, *, dpi: int = 120) -> Path:
     result : Result
     path : str or Path
         PNG file to write.
+    dpi : int
     """
     sc = result.scenario
-    fig, ax = plt.subplots(figsize=(6, 6), dpi=dpi)
-    detection = sc.data["control"]["detection_radius"]
-    obstacles = list(zip(sc.obstacle_centers, sc.obstacle_radii, strict=True))
-    discs = [Circle(c, r) for c, r in obstacles]
-    ax.add_collection(PatchCollection(discs, facecolor="0.45", edgecolor="0.2"))
-    if detection > 0:
-        rings = [Circle(c, r + detection) for c, r in obstacles]
-        ax.add_collection(PatchCollection(rings, facecolor="none", edgecolor="0.6",
-                                          linestyle="--", linewidth=0.8))
+    fig = Figure(figsize=(6, 6), dpi=dpi)
+    ax = fig.add_subplot()
+    _draw_obstacles_and_target(ax, sc)
     many = sc.n_agents > 20
-    for i in range(sc.n_agents):
-        p = result.positions[:, i]
-        is_leader = i == sc.leader
-        ax.plot(p[:, 0], p[:, 1], lw=0.6 if many else 1.2, color="C3" if is_leader else None,
-                label=None if many else ("leader" if is_leader else f"agent {i}"))
+    if many:
+        ax.add_collection(LineCollection(result.positions.transpose(1, 0, 2), linewidths=0.5,
+                                         colors="#1f77b4", alpha=0.5))
+    else:
+        for i in range(sc.n_agents):
+            is_leader = i == sc.leader
+            ax.plot(*result.positions[:, i].T, lw=1.2,
+                    color=MODE_COLORS[LEADER] if is_leader else f"C{i % 3 * 2}",
+                    label="leader" if is_leader else f"agent {i}")
     ax.scatter(*result.positions[0].T, marker="o", s=12, facecolor="none", edgecolor="k",
                label="start", zorder=3)
     ax.scatter(*result.positions[-1].T, marker="s", s=12, color="k", label="end", zorder=3)
-    ax.scatter(*sc.goal, marker="*", s=160, color="gold", edgecolor="k", label="target",
-               zorder=4)
+    xmin, xmax, ymin, ymax = camera(result)
+    ax.set_xlim(xmin, xmax)
+    ax.set_ylim(ymin, ymax)
     ax.set_aspect("equal")
-    ax.autoscale_view()
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(f"{Path(sc.source).name}: {result.metrics.get('status', '')}")
     ax.legend(loc="upper left", fontsize=7)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save_figure(fig, path)
     return Path(path)
+
+
+def plot_metrics(result, path: str | Path, *, dpi: int = 120) -> Path:
+    """Save the run's measurements against time on shared axes: formation error, minimum
+    clearance (zero line, contact episodes shaded), speed of every agent, mode timeline.
+
+    Parameters
+    ----------
+    result : Result
+    path : str or Path
+        PNG file to write.
+    dpi : int
+    """
+    sc, t = result.scenario, result.t
+    fig = Figure(figsize=(8, 9), dpi=dpi)
+    error_ax, gap_ax, speed_ax, mode_ax = fig.subplots(
+        4, 1, sharex=True, gridspec_kw={"height_ratios": [1, 1, 1, 0.8]})
+
+    error_ax.plot(t, result.formation_error, color="k", lw=1.0)
+    error_ax.axhline(sc.data["goal"]["formation_tolerance"], color="0.5", ls="--", lw=0.8,
+                     label="formation tolerance")
+    error_ax.set_ylabel("formation error (m)")
+    error_ax.legend(loc="upper right", fontsize=7)
+
+    gap_ax.plot(t, result.clearance_obstacle, lw=1.0, label="agent-obstacle")
+    if sc.n_agents > 1:
+        gap_ax.plot(t, result.clearance_agents, lw=1.0, label="agent-agent")
+    gap_ax.axhline(0.0, color="k", lw=0.8)
+    end = t[-1]
+    spans = [(c.begin, (end if math.isnan(c.end) else c.end) - c.begin)
+             for c in result.contacts]
+    if spans:
+        gap_ax.broken_barh(spans, (0, 1), transform=gap_ax.get_xaxis_transform(),
+                           color=CONTACT_COLOR, alpha=0.3, label="contact")
+    gap_ax.set_ylabel("min clearance (m)")
+    gap_ax.legend(loc="upper right", fontsize=7)
+
+    speed = np.linalg.norm(result.velocities, axis=2)
+    if sc.n_agents > 20:
+        lines = np.stack([np.broadcast_to(t, speed.T.shape), speed.T], axis=-1)
+        speed_ax.add_collection(LineCollection(lines, linewidths=0.4, colors="0.6", alpha=0.5))
+        speed_ax.plot(t, speed.mean(axis=1), color="k", lw=1.0, label="mean")
+        speed_ax.autoscale_view()
+    else:
+        for i in range(sc.n_agents):
+            speed_ax.plot(t, speed[:, i], lw=1.0, label="leader" if i == sc.leader
+                          else f"agent {i}")
+    speed_ax.set_ylabel("speed (m/s)")
+    speed_ax.legend(loc="upper right", fontsize=7, ncol=2)
+
+    modes = ListedColormap([MODE_COLORS[m] for m in (FORMATION, AVOIDING, LEADER)])
+    mode_ax.imshow(result.modes.T, aspect="auto", interpolation="nearest", cmap=modes,
+                   vmin=-0.5, vmax=2.5, origin="lower",
+                   extent=(t[0], t[-1] if len(t) > 1 else t[0] + 1, -0.5, sc.n_agents - 0.5))
+    mode_ax.set_ylabel("agent")
+    mode_ax.set_xlabel("t (s)")
+    mode_ax.legend(handles=[Line2D([], [], color=MODE_COLORS[m], lw=6, label=MODE_NAMES[m])
+                            for m in (FORMATION, AVOIDING, LEADER)],
+                   loc="upper right", fontsize=7, ncol=3)
+    error_ax.set_title(f"{Path(sc.source).name}: {result.metrics.get('status', '')}")
+    fig.align_ylabels()
+    fig.tight_layout()
+    _save_figure(fig, path)
+    return Path(path)
+
+
+def _save_figure(fig: Figure, path: str | Path) -> None:
+    """Write a figure as a PNG without the software tag, so equal figures are equal files."""
+    FigureCanvasAgg(fig)
+    fig.savefig(path, metadata={"Software": None})
