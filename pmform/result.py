@@ -7,6 +7,8 @@ An output folder holds::
     contacts.csv    one row per contact episode
     metrics.json    the summary metrics (see pmform.metrics); non-finite numbers as null
     trajectory.png  paths, obstacles and target
+    metrics.png     formation error, clearance, speeds and modes against time
+    frames/         frame_00000.png... when asked for (see pmform.render.render_frames)
 
 Folders are written under a temporary name and renamed into place when complete, so a folder
 with the final name is never half-written.
@@ -71,8 +73,13 @@ class Result:
             raise ValueError(f"contact kind {kind!r}: expected one of {CONTACT_KINDS} or None")
         return sum(1 for c in self.contacts if kind is None or c.kind == kind)
 
-    def save(self, folder: str | Path, *, plots: bool = True) -> Path:
-        """Write the output folder (replacing an existing one) and return its path."""
+    def save(self, folder: str | Path, *, plots: bool = True, frames_every: int | None = None,
+             progress: bool = False) -> Path:
+        """Write the output folder (replacing an existing one) and return its path.
+
+        ``plots`` writes ``trajectory.png`` and ``metrics.png``; ``frames_every = K`` also
+        renders every K-th recorded sample into ``frames/`` (``progress``: a progress bar).
+        """
         folder = Path(folder)
         folder.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
@@ -86,9 +93,14 @@ class Result:
             (tmp / "metrics.json").write_text(
                 json.dumps(_finite_or_none(self.metrics), indent=2) + "\n", encoding="utf-8")
             if plots:
-                from .render import plot_trajectory
+                from .render import plot_metrics, plot_trajectory
 
                 plot_trajectory(self, tmp / "trajectory.png")
+                plot_metrics(self, tmp / "metrics.png")
+            if frames_every is not None:
+                from .render import render_frames
+
+                render_frames(self, tmp / "frames", every=frames_every, progress=progress)
             if folder.exists():
                 shutil.rmtree(folder)
             os.replace(tmp, folder)
