@@ -6,10 +6,12 @@
 (4, 3)
 """
 
+from .check import CheckReport, check
 from .cli import PAPER_SCENARIO
 from .result import Result
 from .scenario import Scenario, ScenarioError, load_scenario
 from .simulate import simulate
 
-__all__ = ["PAPER_SCENARIO", "Result", "Scenario", "ScenarioError", "load_scenario", "simulate"]
+__all__ = ["PAPER_SCENARIO", "CheckReport", "Result", "Scenario", "ScenarioError", "check",
+           "load_scenario", "simulate"]
 __version__ = "0.1.0"
