@@ -2,10 +2,12 @@
 
 ``pmform run [SCENARIO] [--out DIR] [--set key=value]... [--quiet]`` simulates a scenario
 (the bundled paper scenario by default), prints a summary and writes the output folder.
+``pmform render RUN_DIR [--every K] [--video out.mp4|out.gif] [--workers N]`` draws the frames
+of a saved run into ``RUN_DIR/frames`` without simulating again, and optionally a video.
 ``pmform keys`` lists every scenario key with its default.
 
-Exit codes: 0 the run finished (goal reached or duration limit), 1 the run diverged,
-2 bad input (one line on stderr, nothing written).
+Exit codes: 0 the run finished (goal reached or duration limit), 1 the run diverged or
+stalled, 2 bad input (one line on stderr, nothing written).
 """
 
 from __future__ import annotations
@@ -38,10 +40,32 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--set", dest="overrides", action="append", default=[],
                      metavar="KEY=VALUE", help="override a scenario key by dotted path, "
                      "e.g. --set control.beta=2.5 (repeatable)")
+    run.add_argument("--frames-every", type=_positive_int, metavar="K",
+                     help="also draw every K-th recorded sample into OUT/frames/")
     run.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+
+    render = sub.add_parser("render", help="draw the frames (and a video) of a saved run")
+    render.add_argument("run_dir", metavar="RUN_DIR", help="an output folder of pmform run")
+    render.add_argument("--every", type=_positive_int, default=10, metavar="K",
+                        help="one frame every K recorded samples (default 10)")
+    render.add_argument("--video", metavar="FILE", help="also encode the frames as FILE "
+                        "(.mp4 or .gif; needs pip install 'pmform[video]')")
+    render.add_argument("--fps", type=float, default=20.0, help="video frame rate (default 20)")
+    render.add_argument("--workers", type=_positive_int, metavar="N",
+                        help="worker processes (default: the usable cores)")
+    render.add_argument("--no-heatmap", action="store_true",
+                        help="leave out the potential heat map")
+    render.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
 
     sub.add_parser("keys", help="list every scenario key with its default and meaning")
     return parser
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1")
+    return value
 
 
 def format_summary(result: Result, folder: Path | None = None) -> str:
@@ -72,11 +96,37 @@ def _run(args) -> int:
     if args.overrides:
         scenario = scenario.with_overrides(dict(parse_override(o) for o in args.overrides))
     out = Path(args.out) if args.out else Path("runs") / Path(args.scenario).stem
-    result = simulate(scenario, progress=not args.quiet and sys.stderr.isatty())
-    result.save(out)
+    progress = not args.quiet and sys.stderr.isatty()
+    result = simulate(scenario, progress=progress)
+    result.save(out, frames_every=args.frames_every, progress=progress)
     if not args.quiet:
         print(format_summary(result, out))
-    return EXIT_FAILED if result.metrics["status"] == "diverged" else EXIT_OK
+    return EXIT_FAILED if result.metrics["status"] in ("diverged", "stalled") else EXIT_OK
+
+
+def _render(args) -> int:
+    from . import render
+
+    problem = args.video and render.video_support(args.video)
+    if problem:
+        print(f"pmform: error: {problem}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        result = Result.load(args.run_dir)
+    except FileNotFoundError as exc:
+        print(f"pmform: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    folder = Path(args.run_dir) / "frames"
+    frames = render.render_frames(
+        result, folder, every=args.every, workers=args.workers,
+        style=render.FrameStyle(heatmap=not args.no_heatmap),
+        progress=not args.quiet and sys.stderr.isatty())
+    if args.video:
+        render.write_video(frames, args.video, fps=args.fps)
+    if not args.quiet:
+        print(f"{len(frames)} frames in {folder}" + (f", video {args.video}" if args.video
+                                                      else ""))
+    return EXIT_OK
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -85,6 +135,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "run":
             return _run(args)
+        if args.command == "render":
+            return _render(args)
         print(describe_keys())
         return EXIT_OK
     except ScenarioError as exc:

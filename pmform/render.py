@@ -169,9 +169,27 @@ def graph_edges(adjacency, max_edges: int) -> tuple[np.ndarray, np.ndarray, int]
     return i, j, total
 
 
-def _arrows(x, radius, receivers, senders, shift: float):
-    """Tails and vectors of arrows from each sender's surface to its receiver's, moved
-    ``shift`` metres to their right so that the two directions of a pair stay apart."""
+def edge_arrows(x, radius, receivers, senders, shift: float = 0.0):
+    """Arrows in the direction information flows, from each sender's surface to its
+    receiver's.
+
+    Parameters
+    ----------
+    x : (N, 2) array
+        Positions.
+    radius : (N,) array
+    receivers, senders : (E,) int arrays
+        Edge e carries information from ``senders[e]`` to ``receivers[e]`` (``A[i, j] > 0``).
+    shift : float
+        Move every arrow this far to its right, so that the two directions of a pair stay
+        apart.
+
+    Returns
+    -------
+    tail, vector : (E, 2) arrays
+        Arrow e runs from ``tail[e]`` to ``tail[e] + vector[e]``; zero length when the two
+        agents overlap.
+    """
     d = x[receivers] - x[senders]
     length = np.sqrt(np.einsum("ij,ij->i", d, d))
     unit = d / np.maximum(length, 1e-12)[:, None]
@@ -280,7 +298,7 @@ class FrameRenderer:
 
     def _edge_vectors(self, k: int):
         shift = 0.25 * float(np.min(self._radius))
-        return _arrows(self.result.positions[k], self._radius, self._receivers,
+        return edge_arrows(self.result.positions[k], self._radius, self._receivers,
                        self._senders, shift)
 
     def _trail_segments(self, k: int):
@@ -598,6 +616,36 @@ def plot_metrics(result, path: str | Path, *, dpi: int = 120) -> Path:
     error_ax.set_title(f"{Path(sc.source).name}: {result.metrics.get('status', '')}")
     fig.align_ylabels()
     fig.tight_layout()
+    _save_figure(fig, path)
+    return Path(path)
+
+
+def contact_sheet(images, captions, path: str | Path, *, columns: int = 5,
+                  panel: float = 3.2, dpi: int = 150) -> Path:
+    """Save PNG images side by side, each under its caption, as one PNG.
+
+    Parameters
+    ----------
+    images : list of str or Path
+    captions : list of str
+    path : str or Path
+        PNG file to write.
+    columns : int
+        Panels per row.
+    panel : float
+        Width of one panel in inches.
+    dpi : int
+    """
+    rows = math.ceil(len(images) / columns)
+    fig = Figure(figsize=(columns * panel, rows * (panel + 0.35)), dpi=dpi)
+    axes = np.atleast_1d(fig.subplots(rows, columns, squeeze=False)).ravel()
+    for ax in axes:
+        ax.set_axis_off()
+    for ax, image, caption in zip(axes[:len(images)], images, captions, strict=True):
+        with Image.open(image) as picture:
+            ax.imshow(np.asarray(picture.convert("RGB")), interpolation="antialiased")
+        ax.set_title(caption, fontsize=9)
+    fig.tight_layout(pad=0.4)
     _save_figure(fig, path)
     return Path(path)
 
