@@ -34,6 +34,7 @@ import numpy as np
 import scipy.sparse
 
 from . import formation, graph, potentials
+from .proximity import ObstacleNeighbours
 
 FORMATION = 0
 """Mode of a follower running the consensus law."""
@@ -134,6 +135,11 @@ class FormationController:
         self.radii = np.asarray(obstacle_radii, dtype=float)
         self.params = params
         self.potential = potential
+        self._detected = ObstacleNeighbours(self.centers, self.radii, self.radius,
+                                            horizon=params.detection_radius)
+        reach = potentials.influence_distance(potential, self.radius.max(),
+                                              self.radii.max(initial=0.0)) + potential.step
+        self._influencing = ObstacleNeighbours(self.centers, self.radii, self.radius, reach)
         self.is_follower = np.ones(n, dtype=bool)
         if leader is not None:
             self.is_follower[leader] = False
@@ -157,8 +163,7 @@ class FormationController:
     def _near_obstacle(self, x: np.ndarray) -> np.ndarray:
         if len(self.radii) == 0 or self.params.detection_radius <= 0:
             return np.zeros(len(x), dtype=bool)
-        gap = potentials.surface_distance(x, self.centers, self.radii, self.radius)
-        return gap.min(axis=1) < self.params.detection_radius
+        return self._detected.near(x, self.params.detection_radius)
 
     def _leader_speed(self, x_leader: np.ndarray) -> float:
         """Cruise speed, falling linearly to zero inside ``slow_radius`` of the goal."""
@@ -190,8 +195,11 @@ class FormationController:
         if near.any():
             idx = np.flatnonzero(near)
             targets = self._targets(x)[idx]
-            headings = potentials.plan_headings(x[idx], targets, self.centers, self.radii,
-                                                self.radius[idx], self.potential)
+            # obstacles farther than the potential's reach change no decision
+            nearby = self._influencing.obstacles_of(x, idx)
+            headings = potentials.plan_headings(x[idx], targets, self.centers[nearby],
+                                                self.radii[nearby], self.radius[idx],
+                                                self.potential)
             speed = np.minimum(p.max_speed, p.track_gain * np.linalg.norm(targets - x[idx], axis=1))
             if self.leader is not None:
                 speed[idx == self.leader] = self._leader_speed(x[self.leader])

@@ -232,7 +232,8 @@ def formation_error(positions, h, leader=None):
     0.0
     """
     e, c = _reference(positions, h, leader)
-    error = np.sqrt(np.mean(np.sum((e - c) ** 2, axis=-1), axis=-1))
+    d = e - c
+    error = np.sqrt(np.einsum("...ij,...ij->...", d, d) / d.shape[-2])
     return float(error) if error.ndim == 0 else error
 
 

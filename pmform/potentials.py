@@ -43,6 +43,7 @@ then the planner of eq. 19.
 
 from __future__ import annotations
 
+import functools
 import numbers
 from dataclasses import dataclass, fields
 
@@ -61,6 +62,7 @@ __all__ = [
     "gaussian_obstacle",
     "gaussian_obstacle_gradient",
     "heading_directions",
+    "influence_distance",
     "obstacle_gradient",
     "obstacle_potential",
     "plan_headings",
@@ -535,6 +537,38 @@ def obstacle_gradient(p, centers, radii, agent_radius, params):
                                         params.rho0, rho_floor=params.rho_floor)
 
 
+NEGLIGIBLE_EXPONENT = 30.0
+"""Beyond :func:`influence_distance` an obstacle's Gaussian term is below ``w2·e^-30``."""
+
+
+def influence_distance(params, agent_radius, obstacle_radius):
+    """Surface distance ``d - R - r`` beyond which an obstacle's potential is negligible.
+
+    For the classical repulsion (eq. 9) the potential is exactly zero beyond ``ρ₀``. For the
+    Gaussian (eq. 21), ``w2·exp(-(d² - R² - r²)/σ²) < w2·e^-30`` once
+    ``d² > R² + r² + 30σ²``; the returned gap is a safe bound for the largest radii given.
+
+    Parameters
+    ----------
+    params : PotentialParams
+    agent_radius, obstacle_radius : float
+        Largest agent and obstacle radius.
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> influence_distance(PotentialParams(kind="classical", rho0=5.0), 1.0, 3.0)
+    5.0
+    """
+    if params.kind == "classical":
+        return float(params.rho0)
+    return float(np.sqrt(agent_radius**2 + obstacle_radius**2
+                         + NEGLIGIBLE_EXPONENT * params.sigma**2))
+
+
 def total_potential(p, goal, centers, radii, agent_radius, params):
     """Total potential of the planner, ``U = U_a + U_ob`` (eq. 20 + eq. 21 or eq. 9).
 
@@ -567,8 +601,11 @@ def total_potential(p, goal, centers, radii, agent_radius, params):
 # --------------------------------------------------------------------------------------
 
 
+@functools.lru_cache(maxsize=16)
 def heading_directions(k):
     """The K unit headings ``(cos θ_k, sin θ_k)``, ``θ_k = 2πk/K``, k = 0..K-1 (§III.C).
+
+    The array is computed once per K and returned read-only.
 
     Heading ``K - k`` is built as the exact mirror ``(x, -y)`` of heading ``k``, so a
     situation symmetric about the x axis gives bit-identical candidate potentials and the
@@ -596,6 +633,7 @@ def heading_directions(k):
     sign = np.where(2 * idx > k, -1.0, 1.0)                  # lower half-plane for k > K/2
     u = np.stack([np.cos(theta), sign * np.sin(theta)], axis=-1)
     u[np.abs(u) < 1e-15] = 0.0                               # exact axis headings
+    u.flags.writeable = False
     return u
 
 

@@ -8,7 +8,8 @@ Per physics step ``dt``::
 
 The run stops when the goal is reached (the formation reference within ``goal.tolerance`` of
 the target and the formation error below ``goal.formation_tolerance``), when the state stops
-being finite or runs away (status ``diverged``), or at ``simulation.duration``.
+being finite or runs away (status ``diverged``), when the leader has come no closer to the
+target for ``simulation.stall_time`` (status ``stalled``), or at ``simulation.duration``.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from tqdm import tqdm
 
 from . import formation, metrics
 from .control import FormationController
+from .proximity import AgentNeighbours, ObstacleNeighbours
 from .result import Result
 from .scenario import Scenario
 from .world import World
@@ -58,6 +60,21 @@ class _Recorder:
                     clearance_agents=self.clearance_agents[:k])
 
 
+class _StallWatch:
+    """Notices a leader that has stopped getting closer to the goal (a planner caught in a
+    local minimum of the potential must give up, not run silently to the time limit)."""
+
+    def __init__(self, goal: np.ndarray, patience: float, tolerance: float):
+        self.goal, self.patience, self.tolerance = goal, patience, tolerance
+        self.best, self.since = math.inf, 0.0
+
+    def stuck(self, position: np.ndarray, t: float) -> bool:
+        distance = math.dist(position, self.goal)
+        if distance < self.tolerance or distance < self.best - 0.1 * self.tolerance:
+            self.best, self.since = distance, t
+        return self.patience > 0 and t - self.since > self.patience
+
+
 def build_world(scenario: Scenario) -> World:
     """The pymunk world a scenario describes (agents at their start, static obstacles)."""
     sim = scenario.data["simulation"]
@@ -88,44 +105,51 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
     world = build_world(scenario)
     controller = FormationController.from_scenario(scenario)
     h, leader = scenario.offsets, scenario.leader
-    centers, radii, radius = scenario.obstacle_centers, scenario.obstacle_radii, scenario.radius
+    horizon = sim["clearance_horizon"]
+    obstacle_gaps = ObstacleNeighbours(scenario.obstacle_centers, scenario.obstacle_radii,
+                                       scenario.radius, horizon)
+    agent_gaps = AgentNeighbours(scenario.radius, horizon)
     rec = _Recorder(n_steps // every + 2, scenario.n_agents)
 
     x, v = world.state()
     u, modes = controller(x, v, 0.0)
     rec.append(0.0, x, v, modes, formation.formation_error(x, h, leader),
-               metrics.obstacle_clearance(x, radius, centers, radii),
-               metrics.agent_clearance(x, radius))
+               obstacle_gaps.min_gap(x), agent_gaps.min_gap(x))
     gap_obstacle, gap_agents = np.inf, np.inf
+    stall = _StallWatch(scenario.goal, sim["stall_time"], goal["tolerance"])
     status, reason, time_to_goal = "finished", "reached simulation.duration", None
     bar = tqdm(total=round(n_steps * dt, 6), unit="s", disable=not progress, leave=False,
                bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s simulated [{elapsed}<{remaining}]")
     started = time.perf_counter()
     step = 0
     while step < n_steps:
-        if step % substeps == 0 and step > 0:
-            u, modes = controller(x, v, step * dt)
         if step % substeps == 0:
+            if step > 0:
+                u, modes = controller(x, v, step * dt)
             world.apply_accelerations(u)
         world.step(dt)
         step += 1
         t = step * dt
         x, v = world.state()
-        gap_obstacle = min(gap_obstacle, metrics.obstacle_clearance(x, radius, centers, radii))
-        gap_agents = min(gap_agents, metrics.agent_clearance(x, radius))
+        gap_obstacle = min(gap_obstacle, obstacle_gaps.min_gap(x))
+        gap_agents = min(gap_agents, agent_gaps.min_gap(x))
         error = formation.formation_error(x, h, leader)
 
-        finite = bool(np.isfinite(x).all() and np.isfinite(v).all())
-        far = finite and float(np.abs(x - scenario.goal).max()) > sim["runaway_distance"]
-        if not finite or far:
+        spread = float(np.abs(x - scenario.goal).max())    # nan or inf when not finite
+        if not spread <= sim["runaway_distance"]:
             status = "diverged"
-            reason = (f"non-finite state at t = {t:.3f} s" if not finite else
-                      f"an agent ran more than simulation.runaway_distance = "
-                      f"{sim['runaway_distance']} m from the goal at t = {t:.3f} s")
+            reason = (f"an agent ran more than simulation.runaway_distance = "
+                      f"{sim['runaway_distance']} m from the goal at t = {t:.3f} s"
+                      if math.isfinite(spread) else f"non-finite state at t = {t:.3f} s")
         elif error < goal["formation_tolerance"] and np.linalg.norm(
                 metrics.formation_reference(x, h, leader) - scenario.goal) < goal["tolerance"]:
             status, time_to_goal = "goal_reached", t
             reason = f"goal reached in formation at t = {t:.3f} s"
+        elif leader is not None and step % substeps == 0 and stall.stuck(x[leader], t):
+            status = "stalled"
+            reason = (f"the leader came no closer to the goal for simulation.stall_time = "
+                      f"{sim['stall_time']} s (a local minimum of the potential?) at "
+                      f"t = {t:.3f} s")
         stopping = status != "finished" or step == n_steps
         if step % every == 0 or stopping:
             rec.append(t, x, v, modes, error, gap_obstacle, gap_agents)

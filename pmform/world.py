@@ -168,7 +168,7 @@ class BatchIO:
         self._state_buffer.clear()
         pymunk.batch.get_space_bodies(self._space, self._STATE, self._state_buffer)
         rows = np.frombuffer(self._state_buffer.float_buf(), dtype=float).reshape(-1, 4)
-        mine = rows[self._rows]
+        mine = np.take(rows, self._rows, axis=0)
         return mine[:, 0:2], mine[:, 2:4]
 
     def set_forces(self, forces: np.ndarray) -> None:

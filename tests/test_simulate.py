@@ -123,3 +123,22 @@ def test_result_save_load_round_trip(tmp_path):
                                                              nan_ok=True)
     assert back.scenario.data == res.scenario.data
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]   # no temp left
+
+
+def test_a_leader_trapped_in_a_local_minimum_stops_as_stalled():
+    # Blended mode, leader heading straight at an obstacle on the line to the goal: attraction
+    # and repulsion cancel in front of it (the classic potential-field trap).
+    sc = pmform.Scenario.from_dict({
+        "simulation": {"duration": 200.0, "stall_time": 15.0},
+        "agents": {"count": 1, "leader": 0, "positions": [[0.0, 0.0]]},
+        "graph": {"kind": "complete"}, "formation": {"shape": "line"},
+        "control": {"mode": "blended"},
+        "obstacles": [{"x": 40.0, "y": 0.0, "radius": 5.0}],
+        "goal": {"x": 80.0, "y": 0.0},
+    })
+    res = pmform.simulate(sc)
+    assert res.metrics["status"] == "stalled" and not res.metrics["reached_goal"]
+    assert res.metrics["sim_time"] < 200.0
+    assert res.positions[-1, 0, 0] < 40.0 - 5.0          # still in front of the obstacle
+    assert "stall_time" in res.metrics["reason"]
+    assert res.contact_count() == 0

@@ -1,0 +1,36 @@
+"""Small helpers for arrays of planar vectors, shape (N, 2), on the per-step path.
+
+For (N, 2) arrays NumPy's general machinery (``np.linalg.norm(a, axis=1)``, ``a[rows]``,
+``a.mean(axis=0)``) costs several times more than the explicit forms below; at N = 1000 the
+difference is a good part of a physics step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def norm2(a: np.ndarray) -> np.ndarray:
+    """Squared length of every row: ``a[:, 0]**2 + a[:, 1]**2``."""
+    return a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1]
+
+
+def norm(a: np.ndarray) -> np.ndarray:
+    """Length of every row."""
+    return np.sqrt(norm2(a))
+
+
+def unit(a: np.ndarray) -> np.ndarray:
+    """Row-wise unit vectors; zero rows stay zero."""
+    length = norm(a)
+    return a / np.where(length > 0, length, 1.0)[:, None]
+
+
+def rows(a: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``a[index]`` for an integer index array, through the faster ``np.take``."""
+    return np.take(a, index, axis=0)
+
+
+def column_mean(a: np.ndarray) -> np.ndarray:
+    """``a.mean(axis=0)`` as a matrix product, (2,)."""
+    return np.ones(len(a)) @ a / len(a)
