@@ -29,6 +29,7 @@ import numpy as np
 from .control import AVOIDING
 from .world import AGENT_AGENT, AGENT_OBSTACLE
 
+
 def formation_reference(x: np.ndarray, offsets: np.ndarray, leader) -> np.ndarray:
     """The point the formation is placed at: the leader's position, or without a leader the
     mean of ``x_i - h_i``. Works over a leading time axis."""
