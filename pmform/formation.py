@@ -199,6 +199,23 @@ def _reference(positions, h, leader):
     return e, e[..., leader : leader + 1, :]
 
 
+def reference(positions, h, leader=None):
+    """The formation's reference point ``c`` (see :func:`formation_error`): where the
+    formation is placed, ``x_leader - h_leader`` with a leader, else ``mean_i (x_i - h_i)``.
+
+    Parameters
+    ----------
+    positions : array_like, shape (..., N, 2)
+    h : array_like, shape (N, 2)
+    leader : int, optional
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 2)
+    """
+    return _reference(positions, h, leader)[1][..., 0, :]
+
+
 def formation_error(positions, h, leader=None):
     """Deviation from formation ``h`` (§III.A, definition 2).
 

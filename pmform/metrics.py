@@ -27,22 +27,15 @@ from __future__ import annotations
 import numpy as np
 
 from .control import AVOIDING
+from .formation import reference
 from .world import AGENT_AGENT, AGENT_OBSTACLE
-
-
-def formation_reference(x: np.ndarray, offsets: np.ndarray, leader) -> np.ndarray:
-    """The point the formation is placed at: the leader's position, or without a leader the
-    mean of ``x_i - h_i``. Works over a leading time axis."""
-    if leader is not None:
-        return x[..., leader, :] - offsets[leader]
-    return (x - offsets).mean(axis=-2)
 
 
 def summarize(result, *, status: str, reason: str, time_to_goal, steps: int,
               wall_time: float) -> dict:
     """The metrics dict of a finished run (see the module docstring)."""
     sc = result.scenario
-    ref = formation_reference(result.positions[-1], sc.offsets, sc.leader)
+    ref = reference(result.positions[-1], sc.offsets, sc.leader)
     return {
         "status": status,
         "reason": reason,

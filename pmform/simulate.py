@@ -142,7 +142,7 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
                       f"{sim['runaway_distance']} m from the goal at t = {t:.3f} s"
                       if math.isfinite(spread) else f"non-finite state at t = {t:.3f} s")
         elif error < goal["formation_tolerance"] and np.linalg.norm(
-                metrics.formation_reference(x, h, leader) - scenario.goal) < goal["tolerance"]:
+                formation.reference(x, h, leader) - scenario.goal) < goal["tolerance"]:
             status, time_to_goal = "goal_reached", t
             reason = f"goal reached in formation at t = {t:.3f} s"
         elif leader is not None and step % substeps == 0 and stall.stuck(x[leader], t):
