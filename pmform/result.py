@@ -74,18 +74,22 @@ class Result:
         return sum(1 for c in self.contacts if kind is None or c.kind == kind)
 
     def save(self, folder: str | Path, *, plots: bool = True, frames_every: int | None = None,
-             progress: bool = False) -> Path:
+             progress: bool = False, arrays: bool = True) -> Path:
         """Write the output folder (replacing an existing one) and return its path.
 
         ``plots`` writes ``trajectory.png`` and ``metrics.png``; ``frames_every = K`` also
         renders every K-th recorded sample into ``frames/`` (``progress``: a progress bar).
+        ``arrays=False`` leaves out ``result.npz``, the bulk of the folder (as sweeps do by
+        default); such a folder keeps scenario, contacts and metrics but :meth:`load` cannot
+        read it.
         """
         folder = Path(folder)
         folder.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
         try:
             (tmp / "scenario.toml").write_text(self.scenario.to_toml(), encoding="utf-8")
-            np.savez_compressed(tmp / "result.npz", **{k: getattr(self, k) for k in ARRAYS})
+            if arrays:
+                np.savez_compressed(tmp / "result.npz", **{k: getattr(self, k) for k in ARRAYS})
             with open(tmp / "contacts.csv", "w", newline="", encoding="utf-8") as fh:
                 writer = csv.writer(fh)
                 writer.writerow(CONTACT_FIELDS)
