@@ -112,3 +112,13 @@ def test_resolved_scenario_round_trips_through_toml(tmp_path):
     again = pmform.load_scenario(file)
     assert again.data == sc.data
     assert again.digest() == sc.digest()
+
+
+def test_docs_list_every_key_as_pmform_keys_does():
+    from pathlib import Path
+
+    from pmform.scenario import describe_keys
+
+    text = (Path(__file__).parents[1] / "docs" / "scenarios.md").read_text()
+    listed = text.split("## Every key", 1)[1].split("```")[1].strip("\n")
+    assert listed == describe_keys()
