@@ -4,10 +4,14 @@
 (the bundled paper scenario by default), prints a summary and writes the output folder.
 ``pmform render RUN_DIR [--every K] [--video out.mp4|out.gif] [--workers N]`` draws the frames
 of a saved run into ``RUN_DIR/frames`` without simulating again, and optionally a video.
+``pmform check [SCENARIO] [--set key=value]...`` prints whether the graph, gains and control
+period satisfy the stability conditions of the linear theory (see pmform.check; exit code 0
+when all hold, 1 when one fails). ``pmform run`` refuses, with exit code 1 and one line on
+stderr, a scenario that fails them unless ``--allow-unstable`` is given.
 ``pmform keys`` lists every scenario key with its default.
 
 Exit codes: 0 the run finished (goal reached or duration limit), 1 the run diverged or
-stalled, 2 bad input (one line on stderr, nothing written).
+stalled, or was refused as unstable, 2 bad input (one line on stderr, nothing written).
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from .check import check
 from .result import Result
 from .scenario import ScenarioError, describe_keys, load_scenario, parse_override
 from .simulate import simulate
@@ -43,6 +48,14 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--frames-every", type=_positive_int, metavar="K",
                      help="also draw every K-th recorded sample into OUT/frames/")
     run.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    run.add_argument("--allow-unstable", action="store_true",
+                     help="run even when the scenario fails pmform check (to study instability)")
+
+    checks = sub.add_parser("check", help="check the stability conditions of a scenario")
+    checks.add_argument("scenario", nargs="?", default=str(PAPER_SCENARIO),
+                        help="a .toml or .py scenario (default: the bundled paper scenario)")
+    checks.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="KEY=VALUE", help="override a scenario key by dotted path")
 
     render = sub.add_parser("render", help="draw the frames (and a video) of a saved run")
     render.add_argument("run_dir", metavar="RUN_DIR", help="an output folder of pmform run")
@@ -91,10 +104,27 @@ def format_summary(result: Result, folder: Path | None = None) -> str:
     return "\n".join(lines)
 
 
-def _run(args) -> int:
+def _load(args):
     scenario = load_scenario(args.scenario)
     if args.overrides:
         scenario = scenario.with_overrides(dict(parse_override(o) for o in args.overrides))
+    return scenario
+
+
+def _check(args) -> int:
+    report = check(_load(args))
+    print(report)
+    return EXIT_OK if report.ok else EXIT_FAILED
+
+
+def _run(args) -> int:
+    scenario = _load(args)
+    failed = [] if args.allow_unstable else check(scenario).failures
+    if failed:
+        print(f"pmform: refusing to run {args.scenario}: {failed[0].name} fails "
+              f"({failed[0].detail}); details: pmform check; run anyway: --allow-unstable",
+              file=sys.stderr)
+        return EXIT_FAILED
     out = Path(args.out) if args.out else Path("runs") / Path(args.scenario).stem
     progress = not args.quiet and sys.stderr.isatty()
     result = simulate(scenario, progress=progress)
@@ -135,6 +165,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "run":
             return _run(args)
+        if args.command == "check":
+            return _check(args)
         if args.command == "render":
             return _render(args)
         print(describe_keys())
