@@ -115,7 +115,8 @@ def test_contact_is_marked_while_it_happens_and_a_short_one_is_not_skipped():
 def test_graph_edges_point_the_way_information_flows():
     adjacency = np.array([[0, 1, 0], [0, 0, 0], [1, 1, 0]], dtype=float)  # 0 <- 1, 2 <- 0, 1
     receivers, senders, total = render.graph_edges(adjacency, max_edges=10)
-    assert total == 3 and list(zip(receivers, senders)) == [(0, 1), (2, 0), (2, 1)]
+    assert total == 3 and list(zip(receivers, senders, strict=True)) == [
+        (0, 1), (2, 0), (2, 1)]
     sparse = render.graph_edges(scipy.sparse.csr_array(adjacency), max_edges=10)
     assert [list(a) for a in sparse[:2]] == [list(receivers), list(senders)]
     assert len(render.graph_edges(adjacency, max_edges=2)[0]) == 2
