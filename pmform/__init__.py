@@ -6,11 +6,11 @@
 (4, 3)
 """
 
-from .check import CheckReport, check
 from .cli import PAPER_SCENARIO
 from .result import Result
 from .scenario import Scenario, ScenarioError, load_scenario
 from .simulate import simulate
+from .stability import CheckReport, check
 
 __all__ = ["PAPER_SCENARIO", "CheckReport", "Result", "Scenario", "ScenarioError", "check",
            "load_scenario", "simulate"]

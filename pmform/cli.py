@@ -20,10 +20,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from .check import check
 from .result import Result
 from .scenario import ScenarioError, describe_keys, load_scenario, parse_override
 from .simulate import simulate
+from .stability import check
 
 PAPER_SCENARIO = Path(__file__).resolve().parent / "data" / "paper.toml"
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
