@@ -6,6 +6,7 @@ the Euler stability limit and full Kronecker matrices.
 """
 
 import doctest
+import re
 from pathlib import Path
 
 import numpy as np
@@ -270,3 +271,13 @@ def test_run_refuses_an_unstable_scenario_unless_allowed(tmp_path, capsys):
 
     assert main(["run", unstable, "--out", str(out), "--quiet", "--allow-unstable"]) == 0
     assert (out / "metrics.json").exists()
+
+
+def test_theory_page_examples_print_what_their_comments_say(capsys):
+    text = (Path(__file__).resolve().parents[1] / "docs" / "theory.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
+    assert len(blocks) >= 3
+    for block in blocks:
+        exec(compile(block, "docs/theory.md", "exec"), {})
+        expected = [c.strip() for c in re.findall(r"#(.*)$", block, re.M)]
+        assert capsys.readouterr().out.splitlines() == expected
