@@ -34,28 +34,30 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
 
 
+def _scenario_arguments(command: argparse.ArgumentParser) -> None:
+    """The SCENARIO argument and ``--set`` overrides that ``run`` and ``check`` share."""
+    command.add_argument("scenario", nargs="?", default=str(PAPER_SCENARIO),
+                         help="a .toml or .py scenario (default: the bundled paper scenario)")
+    command.add_argument("--set", dest="overrides", action="append", default=[],
+                         metavar="KEY=VALUE", help="override a scenario key by dotted path, "
+                         "e.g. --set control.beta=2.5 (repeatable)")
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="pmform", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     run = sub.add_parser("run", help="simulate a scenario and write its output folder")
-    run.add_argument("scenario", nargs="?", default=str(PAPER_SCENARIO),
-                     help="a .toml or .py scenario (default: the bundled paper scenario)")
+    _scenario_arguments(run)
     run.add_argument("--out", help="output folder (default: runs/<scenario name>)")
-    run.add_argument("--set", dest="overrides", action="append", default=[],
-                     metavar="KEY=VALUE", help="override a scenario key by dotted path, "
-                     "e.g. --set control.beta=2.5 (repeatable)")
     run.add_argument("--frames-every", type=_positive_int, metavar="K",
                      help="also draw every K-th recorded sample into OUT/frames/")
     run.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     run.add_argument("--allow-unstable", action="store_true",
                      help="run even when the scenario fails pmform check (to study instability)")
 
-    checks = sub.add_parser("check", help="check the stability conditions of a scenario")
-    checks.add_argument("scenario", nargs="?", default=str(PAPER_SCENARIO),
-                        help="a .toml or .py scenario (default: the bundled paper scenario)")
-    checks.add_argument("--set", dest="overrides", action="append", default=[],
-                        metavar="KEY=VALUE", help="override a scenario key by dotted path")
+    _scenario_arguments(sub.add_parser("check", help="check the stability conditions of a "
+                                       "scenario (see docs/theory.md)"))
 
     render = sub.add_parser("render", help="draw the frames (and a video) of a saved run")
     render.add_argument("run_dir", metavar="RUN_DIR", help="an output folder of pmform run")
