@@ -32,11 +32,17 @@ matplotlib.use("Agg")
 import numpy as np
 import scipy.sparse
 from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.collections import EllipseCollection, LineCollection, PatchCollection
+from matplotlib.collections import (
+    EllipseCollection,
+    LineCollection,
+    PatchCollection,
+    PolyCollection,
+)
 from matplotlib.colors import ListedColormap, to_rgba_array
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
+from matplotlib.path import Path as MplPath
 from PIL import Image
 from tqdm import tqdm
 
@@ -52,6 +58,8 @@ BACKGROUND = "white"
 PROGRESS_ABOVE = 8
 """Renders of more frames than this show a progress bar (when asked to)."""
 VIDEO_SUFFIXES = (".gif", ".mp4")
+AXES_RECT = (0.1, 0.1, 0.88, 0.8)
+"""Where the map sits in a frame (left, bottom, width, height as fractions)."""
 
 
 @dataclass(frozen=True)
@@ -193,10 +201,48 @@ def edge_arrows(x, radius, receivers, senders, shift: float = 0.0):
     d = x[receivers] - x[senders]
     length = np.sqrt(np.einsum("ij,ij->i", d, d))
     unit = d / np.maximum(length, 1e-12)[:, None]
-    gap = np.minimum(radius[senders] + radius[receivers], length)
+    start = np.minimum(radius[senders], length)
+    stop = np.maximum(length - radius[receivers], start)
     right = np.stack([unit[:, 1], -unit[:, 0]], axis=1) * shift
-    tail = x[senders] + unit * (radius[senders] * gap / np.maximum(gap, 1e-12))[:, None] + right
-    return tail, unit * (length - gap)[:, None]
+    return x[senders] + unit * start[:, None] + right, unit * (stop - start)[:, None]
+
+
+def _segments(starts: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and codes of one compound path made of the segments ``starts -> ends``."""
+    verts = np.stack([starts, ends], axis=1).reshape(-1, 2)
+    codes = np.array([MplPath.MOVETO, MplPath.LINETO], dtype=MplPath.code_type)
+    return verts, np.tile(codes, len(starts))
+
+
+def arrow_paths(tail, vector, head_length: float, head_width: float):
+    """Two compound paths for a set of arrows: the shafts and the closed triangular heads.
+
+    Drawing thousands of arrows as two paths (instead of a path each) keeps a frame's cost
+    nearly independent of the number of edges.
+
+    Parameters
+    ----------
+    tail, vector : (E, 2) arrays
+        See :func:`edge_arrows`.
+    head_length, head_width : float
+        Size of the heads in data units; an arrow shorter than ``head_length`` is all head,
+        narrowed in proportion.
+
+    Returns
+    -------
+    (verts, codes), (verts, codes)
+        The shafts' and the heads' path vertices and codes.
+    """
+    length = np.sqrt(np.einsum("ij,ij->i", vector, vector))
+    unit = vector / np.maximum(length, 1e-12)[:, None]
+    head = np.minimum(head_length, length)[:, None]
+    tip = tail + vector
+    base = tip - unit * head
+    side = np.stack([-unit[:, 1], unit[:, 0]], axis=1) * (0.5 * head_width / head_length) * head
+    heads = np.stack([tip, base + side, base - side, tip], axis=1).reshape(-1, 2)
+    codes = np.tile(np.array([MplPath.MOVETO, MplPath.LINETO, MplPath.LINETO, MplPath.CLOSEPOLY],
+                             dtype=MplPath.code_type), len(tail))
+    return _segments(tail, base), (heads, codes)
 
 
 # ----------------------------------------------------------------------------- frames
@@ -223,8 +269,8 @@ class FrameRenderer:
         self.figure = fig = Figure(figsize=(width / style.dpi, height / style.dpi),
                                    dpi=style.dpi, facecolor=BACKGROUND)
         self.canvas = FigureCanvasAgg(fig)
-        self.axes = ax = fig.add_axes((0.08, 0.1, 0.9, 0.8))
-        box = _fit_aspect(camera(result), 0.9 * width, 0.8 * height)
+        self.axes = ax = fig.add_axes(AXES_RECT)
+        box = _fit_aspect(camera(result), AXES_RECT[2] * width, AXES_RECT[3] * height)
         ax.set_xlim(box[0], box[1])
         ax.set_ylim(box[2], box[3])
         ax.set_aspect("equal", adjustable="box")
@@ -239,39 +285,39 @@ class FrameRenderer:
 
         self._palette = to_rgba_array([MODE_COLORS[m] for m in (FORMATION, AVOIDING, LEADER)])
         self._radius = np.asarray(sc.radius, dtype=float)
-        dynamic = []
-        self._trails = LineCollection([], linewidths=1.6, zorder=3)
-        dynamic.append(self._trails)
-        ax.add_collection(self._trails)
+        metre = AXES_RECT[2] * width / (box[1] - box[0])                 # pixels per metre
+        agent_points = 2 * float(np.median(self._radius)) * metre * 72 / style.dpi
+        self._pixel = 1.0 / metre
+
+        self._trails = PolyCollection([], closed=False, facecolors="none", linewidths=1.6,
+                                      zorder=3)
         self._receivers, self._senders, self._edge_total = graph_edges(
             sc.adjacency, style.max_edges if style.graph else 0)
-        self._quiver = None
-        if len(self._receivers):
-            tail, vec = self._edge_vectors(0)
-            self._quiver = ax.quiver(tail[:, 0], tail[:, 1], vec[:, 0], vec[:, 1],
-                                     angles="xy", scale_units="xy", scale=1, units="dots",
-                                     width=1.2, headwidth=4, headlength=6, headaxislength=5,
-                                     color="#555555", alpha=0.7, zorder=4)
-            dynamic.append(self._quiver)
+        crowded = len(self._receivers) > 200
+        edge_color = to_rgba_array("#555555", alpha=0.3 if crowded else 0.7)[0]
+        self._graph = PolyCollection([], closed=False, zorder=4,
+                                     facecolors=[(0, 0, 0, 0), edge_color],
+                                     edgecolors=[edge_color, (0, 0, 0, 0)],
+                                     linewidths=[0.5 if crowded else 1.0, 0.0])
         self._agents = EllipseCollection(2 * self._radius, 2 * self._radius, 0.0, units="xy",
                                          offsets=result.positions[0],
                                          offset_transform=ax.transData,
                                          edgecolors="k", linewidths=0.6, zorder=5)
-        ax.add_collection(self._agents)
-        dynamic.append(self._agents)
-        self._contacts_past = ax.scatter([], [], marker="x", s=18, color=CONTACT_COLOR,
+        ring = max(1.6 * agent_points, 6.0) ** 2
+        self._contacts_past = ax.scatter([], [], marker="x", s=0.4 * ring, color=CONTACT_COLOR,
                                          alpha=0.35, linewidths=1.0, zorder=7)
-        self._contacts_now = ax.scatter([], [], marker="o", s=160, facecolor="none",
+        self._contacts_now = ax.scatter([], [], marker="o", s=ring, facecolor="none",
                                         edgecolor=CONTACT_COLOR, linewidths=2.0, zorder=7)
-        dynamic += [self._contacts_past, self._contacts_now]
+        for collection in (self._trails, self._graph, self._agents):
+            ax.add_collection(collection)
         self._clock = fig.text(0.01, 0.985, "", va="top", ha="left", family="monospace",
                                fontsize=11, fontweight="bold")
         self._status = fig.text(0.01, 0.95, "", va="top", ha="left", family="monospace",
                                 fontsize=9)
-        dynamic += [self._clock, self._status]
-        for artist in dynamic:
+        self._dynamic = [self._trails, self._graph, self._agents, self._contacts_past,
+                         self._contacts_now, self._clock, self._status]
+        for artist in self._dynamic:
             artist.set_animated(True)
-        self._dynamic = dynamic
 
         contacts = result.contacts
         self._contact_begin = np.array([c.begin for c in contacts], dtype=float)
@@ -296,36 +342,35 @@ class FrameRenderer:
         self.figure.legend(handles=handles, loc="lower center", ncol=len(handles),
                            frameon=False, fontsize=8, handlelength=1.5, columnspacing=1.2)
 
-    def _edge_vectors(self, k: int):
-        shift = 0.25 * float(np.min(self._radius))
-        return edge_arrows(self.result.positions[k], self._radius, self._receivers,
-                       self._senders, shift)
+    def _graph_paths(self, k: int):
+        r = float(np.min(self._radius))
+        tail, vector = edge_arrows(self.result.positions[k], self._radius, self._receivers,
+                                   self._senders, shift=0.25 * r)
+        head = max(1.2 * r, 5 * self._pixel)
+        return arrow_paths(tail, vector, head_length=head, head_width=0.75 * head)
 
-    def _trail_segments(self, k: int):
-        """Segments of the last ``style.trail`` seconds before sample ``k`` and their
-        colours, fading with age."""
+    def _trail_paths(self, k: int):
+        """One path per age step of the trails over the last ``style.trail`` seconds before
+        sample ``k``, and their colours, fading with age."""
         t, style = self.result.t, self.style
         first = int(np.searchsorted(t, t[k] - style.trail)) if style.trail > 0 else k
         if first >= k:
-            return np.empty((0, 2, 2)), np.empty((0, 4))
+            return [], [], np.empty((0, 4))
         picks = np.unique(np.linspace(first, k, style.trail_points + 1).round().astype(int))
         path = self.result.positions[picks]                      # (P, N, 2)
-        segments = np.stack([path[:-1], path[1:]], axis=2)      # (P-1, N, 2, 2)
-        age = (t[k] - t[picks[1:]]) / max(style.trail, 1e-12)
+        verts, codes = zip(*(_segments(a, b) for a, b in zip(path[:-1], path[1:],
+                                                                strict=True)), strict=True)
+        age = (t[k] - t[picks[1:]]) / style.trail
         colors = np.tile(to_rgba_array(TRAIL_COLOR), (len(age), 1))
         colors[:, 3] = 0.9 * (1.0 - np.clip(age, 0.0, 1.0))
-        n = path.shape[1]
-        return segments.reshape(-1, 2, 2), np.repeat(colors, n, axis=0)
+        return list(verts), list(codes), colors
 
     def _status_line(self, k: int, contacts_so_far: int) -> str:
         r = self.result
         gap = min(r.clearance_obstacle[k], r.clearance_agents[k])
         avoiding = int(np.count_nonzero(r.modes[k] == AVOIDING))
-        edges = ""
-        if self._quiver is not None and len(self._receivers) < self._edge_total:
-            edges = f" | graph {len(self._receivers)}/{self._edge_total} edges shown"
         return (f"formation error {r.formation_error[k]:.2f} m | min clearance {gap:.2f} m | "
-                f"contacts {contacts_so_far} | avoiding {avoiding}{edges}")
+                f"contacts {contacts_so_far} | avoiding {avoiding}")
 
     def draw(self, k: int, *, since: int | None = None, title: str | None = None) -> None:
         """Draw the frame of sample ``k``.
@@ -344,20 +389,22 @@ class FrameRenderer:
         r = self.result
         t = r.t[k]
         t_since = r.t[k if since is None else since]
-        segments, colors = self._trail_segments(k)
-        self._trails.set_segments(segments)
-        self._trails.set_color(colors)
-        if self._quiver is not None:
-            tail, vec = self._edge_vectors(k)
-            self._quiver.set_offsets(tail)
-            self._quiver.set_UVC(vec[:, 0], vec[:, 1])
+        verts, codes, colors = self._trail_paths(k)
+        self._trails.set_verts_and_codes(verts, codes)
+        self._trails.set_edgecolor(colors)
+        if len(self._receivers):
+            shafts, heads = self._graph_paths(k)
+            self._graph.set_verts_and_codes([shafts[0], heads[0]], [shafts[1], heads[1]])
         self._agents.set_offsets(r.positions[k])
         self._agents.set_facecolor(self._palette[r.modes[k]])
         begun = self._contact_begin <= t
         now = begun & (self._contact_end >= t_since)
         self._contacts_now.set_offsets(self._contact_xy[now])
         self._contacts_past.set_offsets(self._contact_xy[begun & ~now])
-        self._clock.set_text(f"t = {t:.2f} s" + (f"   {title}" if title else ""))
+        words = [f"t = {t:.2f} s"] + ([title] if title else [])
+        if len(self._receivers) < self._edge_total:
+            words.append(f"(graph: {len(self._receivers)} of {self._edge_total} edges drawn)")
+        self._clock.set_text("   ".join(words))
         self._status.set_text(self._status_line(k, int(np.count_nonzero(begun))))
 
         self.canvas.restore_region(self._background)

@@ -99,7 +99,7 @@ def test_contact_is_marked_while_it_happens_and_a_short_one_is_not_skipped():
     marker = rgb(render.CONTACT_COLOR)
 
     def ring_drawn() -> bool:
-        window = renderer.image()[row - 12:row + 13, col - 12:col + 13].astype(int)
+        window = renderer.image()[row - 40:row + 41, col - 40:col + 41].astype(int)
         return bool((np.abs(window - marker).max(axis=2) <= 8).sum() > 20)
 
     renderer.draw(2)                # t = 0.2: before it
