@@ -11,7 +11,8 @@ from .result import Result
 from .scenario import Scenario, ScenarioError, load_scenario
 from .simulate import simulate
 from .stability import CheckReport, check
+from .sweep import SweepSpec, sweep
 
-__all__ = ["PAPER_SCENARIO", "CheckReport", "Result", "Scenario", "ScenarioError", "check",
-           "load_scenario", "simulate"]
+__all__ = ["PAPER_SCENARIO", "CheckReport", "Result", "Scenario", "ScenarioError", "SweepSpec",
+           "check", "load_scenario", "simulate", "sweep"]
 __version__ = "0.1.0"

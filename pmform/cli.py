@@ -4,6 +4,9 @@
 (the bundled paper scenario by default), prints a summary and writes the output folder.
 ``pmform render RUN_DIR [--every K] [--video out.mp4|out.gif] [--workers N]`` draws the frames
 of a saved run into ``RUN_DIR/frames`` without simulating again, and optionally a video.
+``pmform sweep [SWEEP_FILE | SCENARIO] [--grid key=v1,v2]... [--seeds N] [--workers N]
+[--dask ADDRESS] [--out DIR]`` runs many scenarios in parallel, resumably (see pmform.sweep;
+exit code 1 when some run diverged, stalled or raised).
 ``pmform check [SCENARIO] [--set key=value]...`` prints whether the graph, gains and control
 period satisfy the stability conditions of the linear theory (see pmform.check; exit code 0
 when all hold, 1 when one fails). ``pmform run`` refuses, with exit code 1 and one line on
@@ -24,9 +27,12 @@ from .result import Result
 from .scenario import ScenarioError, describe_keys, load_scenario, parse_override
 from .simulate import simulate
 from .stability import check
+from .sweep import add_arguments as add_sweep_arguments
+from .sweep import main as sweep_main
 
 PAPER_SCENARIO = Path(__file__).resolve().parent / "data" / "paper.toml"
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_INTERRUPTED = 130
 
 
 class _Parser(argparse.ArgumentParser):
@@ -71,6 +77,10 @@ def _parser() -> argparse.ArgumentParser:
     render.add_argument("--no-heatmap", action="store_true",
                         help="leave out the potential heat map")
     render.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+
+    sweep = sub.add_parser("sweep", help="many runs over a parameter grid, in parallel, "
+                           "resumable (locally or on Dask)")
+    add_sweep_arguments(sweep, PAPER_SCENARIO)
 
     sub.add_parser("keys", help="list every scenario key with its default and meaning")
     return parser
@@ -161,6 +171,15 @@ def _render(args) -> int:
     return EXIT_OK
 
 
+def _sweep(args) -> int:
+    try:
+        return EXIT_OK if sweep_main(args) else EXIT_FAILED
+    except KeyboardInterrupt:
+        print("pmform: interrupted; finished runs are kept, the same command resumes",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pmform`` console script."""
     args = _parser().parse_args(argv)
@@ -171,6 +190,8 @@ def main(argv: list[str] | None = None) -> int:
             return _check(args)
         if args.command == "render":
             return _render(args)
+        if args.command == "sweep":
+            return _sweep(args)
         print(describe_keys())
         return EXIT_OK
     except ScenarioError as exc:
