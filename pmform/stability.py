@@ -200,6 +200,12 @@ def check(scenario: Scenario) -> CheckReport:
     Returns
     -------
     CheckReport
+
+    References
+    ----------
+    W. Yu, G. Chen and M. Cao, "Some necessary and sufficient conditions for second-order
+    consensus in multi-agent dynamical systems", *Automatica* 46(6), 1089-1095, 2010.
+    The report: the law eq. 6 / 14, the digitisation §III.B, the leader §IV.
     """
     sim, ctl = scenario.data["simulation"], scenario.data["control"]
     alpha, beta, period, dt = ctl["alpha"], ctl["beta"], sim["control_period"], sim["dt"]

@@ -128,8 +128,7 @@ def formation_eigenvalues(eigenvalues) -> np.ndarray:
     mu = np.asarray(eigenvalues, dtype=complex).ravel()
     if mu.size == 0:
         return mu
-    scale = max(1.0, float(np.abs(mu).max()))
-    return np.delete(mu, np.argmin(np.abs(mu) / scale))
+    return np.delete(mu, np.argmin(np.abs(mu)))
 
 
 def closed_loop_matrix(laplacian, alpha: float, beta: float) -> np.ndarray:
@@ -343,35 +342,47 @@ def largest_stable_period(mu, alpha: float, beta: float, method: str = "zoh",
     if method == "pymunk":
         if dt is None:
             raise ValueError("method 'pymunk' needs the physics step dt")
+        return _largest_stable_substeps(mu, alpha, beta, dt) * dt
 
-        def growth(m):
-            return sampled_spectral_radius(mu, alpha, beta, m * dt, "pymunk", m) - 1.0
+    def margin(period):
+        return sampled_spectral_radius(mu, alpha, beta, period, method) - (
+            1.0 - STABILITY_TOLERANCE)
 
-        m, previous = 1, 0
-        while growth(m) < -STABILITY_TOLERANCE:
-            if m * dt > _LONGEST_PERIOD_SEARCH:
-                return math.inf
-            previous, m = m, max(m + 1, math.ceil(m * _PERIOD_GROWTH))
-        while m - previous > 1:
-            middle = (m + previous) // 2
-            previous, m = (middle, m) if growth(middle) < -STABILITY_TOLERANCE else (
-                previous, middle)
-        return previous * dt
-
-    def growth(period):
-        return sampled_spectral_radius(mu, alpha, beta, period, method) - 1.0
+    def stable(period):
+        return margin(period) < 0
 
     fastest = float(np.abs(closed_loop_poles(mu, alpha, beta)).max())
     period = 1e-3 / fastest if fastest > 0 else 1e-3
-    if growth(period) >= -STABILITY_TOLERANCE:
+    if not stable(period):
         return 0.0
-    while True:
-        longer = period * _PERIOD_GROWTH
-        if growth(longer) >= -STABILITY_TOLERANCE:
-            return brentq(growth, period, longer, xtol=1e-12 * longer)
-        if longer > _LONGEST_PERIOD_SEARCH:
+    while stable(period * _PERIOD_GROWTH):
+        period *= _PERIOD_GROWTH
+        if period > _LONGEST_PERIOD_SEARCH:
             return math.inf
-        period = longer
+    longer = period * _PERIOD_GROWTH
+    return brentq(margin, period, longer, xtol=1e-12 * longer)
+
+
+def _largest_stable_substeps(mu, alpha: float, beta: float, dt: float) -> int | float:
+    """Largest ``m`` such that ``1..m`` pymunk steps of ``dt`` per period all give a stable
+    loop: a geometric search over ``m``, then bisection over whole numbers."""
+
+    def stable(m):
+        radius = sampled_spectral_radius(mu, alpha, beta, m * dt, "pymunk", m)
+        return radius < 1.0 - STABILITY_TOLERANCE
+
+    previous, m = 0, 1
+    while stable(m):
+        if m * dt > _LONGEST_PERIOD_SEARCH:
+            return math.inf
+        previous, m = m, max(m + 1, math.ceil(m * _PERIOD_GROWTH))
+    while m - previous > 1:
+        middle = (m + previous) // 2
+        if stable(middle):
+            previous = middle
+        else:
+            m = middle
+    return previous
 
 
 def convergence_rate(poles) -> float:
