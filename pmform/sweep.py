@@ -487,27 +487,29 @@ def execute(runs: list[Run], spec: SweepSpec, base: Scenario, out: Path, *,
         again next time.
     """
     folder = out / "runs"
-    folder.mkdir(parents=True, exist_ok=True)
     tally = Tally(total=len(runs))
     started = time.perf_counter()
-    with _exclusive(out):
-        _remove_stale(folder)
-        (out / "base.toml").write_text(base.to_toml(), encoding="utf-8")
-        (out / "sweep.toml").write_text(spec.to_toml("base.toml", "."), encoding="utf-8")
-        complete = set(os.listdir(folder))
-        pending = [run for run in runs if run.run_id not in complete]
-        tally.skipped = len(runs) - len(pending)
-        try:
-            if pending:
-                pool = (nullcontext(executor) if executor is not None else
-                        open_executor(min(workers or default_workers(), len(pending)), dask))
-                with pool as chosen:
+    pending = _incomplete(runs, folder)
+    if executor is not None or not pending:
+        pool = nullcontext(executor)
+    else:  # opened before anything is written: a bad --dask leaves no folder behind
+        pool = open_executor(min(workers or default_workers(), len(pending)), dask)
+    with pool as chosen:
+        folder.mkdir(parents=True, exist_ok=True)
+        with _exclusive(out):
+            _remove_stale(folder)
+            (out / "base.toml").write_text(base.to_toml(), encoding="utf-8")
+            (out / "sweep.toml").write_text(spec.to_toml("base.toml", "."), encoding="utf-8")
+            pending = _incomplete(pending, folder)  # again, now that no one else writes
+            tally.skipped = len(runs) - len(pending)
+            try:
+                if pending:
                     _submit_all(chosen, pending, folder, tally, full=full, progress=progress)
-        finally:
-            tally.seconds = time.perf_counter() - started
-            rows = collect(runs, folder, spec.paths)
-            _write_table(rows, out / "results.csv")
-            plot_summary(rows, _plot_params(spec), out / "summary.png")
+            finally:
+                tally.seconds = time.perf_counter() - started
+                rows = collect(runs, folder, spec.paths)
+                _write_table(rows, out / "results.csv")
+                plot_summary(rows, _plot_params(spec), out / "summary.png")
     return rows, tally
 
 
@@ -534,6 +536,12 @@ def _submit_all(executor: Executor, runs: list[Run], folder: Path, tally: Tally,
         for future in futures:
             future.cancel()
         bar.close()
+
+
+def _incomplete(runs: list[Run], folder: Path) -> list[Run]:
+    """The runs without a folder (a run folder only ever appears complete)."""
+    complete = set(os.listdir(folder)) if folder.is_dir() else set()
+    return [run for run in runs if run.run_id not in complete]
 
 
 @contextmanager
@@ -808,14 +816,13 @@ def _spec_from_args(args) -> tuple[SweepSpec, Path, Path | None]:
 
 
 def _format_plan(runs: list[Run], out: Path) -> str:
-    folder = out / "runs"
-    complete = set(os.listdir(folder)) if folder.is_dir() else set()
+    todo = {run.run_id for run in _incomplete(runs, out / "runs")}
     lines = [f"{k:>5}  {run.run_id}  "
              + " ".join(f"{p}={_show(v)}" for p, v in run.params.items())
-             + ("  [complete]" if run.run_id in complete else "")
+             + ("" if run.run_id in todo else "  [complete]")
              for k, run in enumerate(runs)]
-    done = sum(run.run_id in complete for run in runs)
-    lines.append(f"{len(runs)} runs into {out}: {done} complete, {len(runs) - done} to run")
+    lines.append(f"{len(runs)} runs into {out}: {len(runs) - len(todo)} complete, "
+                 f"{len(todo)} to run")
     return "\n".join(lines)
 
 

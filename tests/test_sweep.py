@@ -215,6 +215,13 @@ def test_dask_local_cluster_gives_the_rows_of_local_processes(tmp_path):
     assert len(local) == 4
     assert [without_volatile(r) for r in on_dask] == [without_volatile(r) for r in local]
 
+    cli = tmp_path / "cli"                      # the command line's own local Dask cluster
+    assert main(["sweep", str(base), "--grid", "control.detection_radius=0,10", "--seeds", "2",
+                 "--set", "control.alpha=1.5", "--dask", "local", "--workers", "2",
+                 "--out", str(cli), "--quiet"]) == 0
+    assert [without_volatile(r) for r in read_rows(cli)] == [
+        without_volatile(r) for r in read_rows(tmp_path / "local")]
+
 
 @pytest.mark.parametrize("args, shown", [
     (["--grid", "control.gain=1,2"], "control.gain"),
