@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import math
 import os
+import struct
+import zlib
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -83,7 +85,8 @@ class FrameStyle:
     trail_points : int
         Largest number of line segments per trail.
     compress_level : int
-        zlib level of the PNG files (0-9): lower is faster and larger.
+        zlib level of the PNG files (0-9): lower is faster and larger (see
+        :func:`encode_png`).
     """
 
     size: tuple[int, int] = (800, 800)
@@ -415,18 +418,46 @@ class FrameRenderer:
         """The frame last drawn, as a ``(height, width, 3)`` uint8 array."""
         return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
 
-    def save(self, k: int, path: str | Path, *, since: int | None = None,
-             title: str | None = None) -> Path:
-        """Draw the frame of sample ``k`` (see :meth:`draw`) and write it as a PNG."""
-        self.draw(k, since=since, title=title)
-        Image.fromarray(self.image()).save(path, format="PNG",
-                                           compress_level=self.style.compress_level)
-        return Path(path)
-
     def pixel(self, xy) -> tuple[int, int]:
         """Row and column of the frame's pixel at world point ``xy``."""
         x, y = self.axes.transData.transform(np.asarray(xy, dtype=float))
         return int(self.style.size[1] - y), int(x)
+
+    def save(self, k: int, path: str | Path, *, since: int | None = None,
+             title: str | None = None) -> Path:
+        """Draw the frame of sample ``k`` (see :meth:`draw`) and write it as a PNG."""
+        self.draw(k, since=since, title=title)
+        rgb = np.asarray(self.canvas.buffer_rgba())[..., :3]
+        Path(path).write_bytes(encode_png(rgb, self.style.compress_level))
+        return Path(path)
+
+
+def _png_chunk(tag: bytes, body: bytes) -> bytes:
+    return (struct.pack(">I", len(body)) + tag + body
+            + struct.pack(">I", zlib.crc32(tag + body)))
+
+
+def encode_png(rgb: np.ndarray, level: int = 3) -> bytes:
+    """An RGB image as PNG bytes: 8-bit truecolour, rows unfiltered, zlib at ``level``.
+
+    Frames are large flat areas, where unfiltered rows compress as well as Pillow's adaptive
+    filters at a third of the time. The file holds no time stamp or text, so equal pixels
+    give equal bytes.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) uint8 array
+    level : int
+        zlib level, 0-9.
+    """
+    height, width, _ = rgb.shape
+    rows = np.empty((height, 1 + 3 * width), dtype=np.uint8)
+    rows[:, 0] = 0                                          # filter type "none"
+    rows[:, 1:] = rgb.reshape(height, 3 * width)
+    header = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + _png_chunk(b"IHDR", header)
+            + _png_chunk(b"IDAT", zlib.compress(rows.tobytes(), level))
+            + _png_chunk(b"IEND", b""))
 
 
 def frame_samples(n_samples: int, every: int) -> range:

@@ -10,24 +10,49 @@ obstacles, control every physics step, 1000 steps), median seconds per step of
 
 and the ratios a/b (pmform's overhead over bare pymunk) and c/a (speed-up over the plain loop).
 
+Rendering, for N = 4 (the paper run) and N = 1000 (the grid scenario, 240 steps), median
+frames per second of
+
+    (p) a plain loop: a new pyplot figure per frame, one Circle patch per agent and obstacle,
+        savefig;
+    (r) pmform.render.render_frames with every layer on (heat map, graph, trails, contacts,
+        status), with one worker process (x1) and two (x2), start-up included;
+
+the ratios r2/p and r1/p, and the peak memory of a one-worker render of few and of many
+frames (equal when memory does not grow with the number of frames).
+
 Usage::
 
     python scripts/bench.py                 # all sections
     python scripts/bench.py --sizes 4 100   # fewer sizes
     python scripts/bench.py --repeats 7
+    python scripts/bench.py --sections render --render-sizes 4 1000 --frames 48
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
 import pmform
 from pmform.control import FormationController
+from pmform.render import (
+    MODE_COLORS,
+    OBSTACLE_COLOR,
+    FrameStyle,
+    camera,
+    frame_samples,
+    render_frames,
+)
 from pmform.simulate import build_world
 
 STEPS = 1000
@@ -163,12 +188,106 @@ def bench_loop(sizes, repeats: int) -> None:
               f"{ma / mb:>6.2f} {mc / ma:>6.2f}", flush=True)
 
 
+# ----------------------------------------------------------------------------- rendering
+
+RENDER_FRAMES = 48
+_PEAK_RSS = """
+import resource, sys
+import pmform
+from pmform import render
+render.render_frames(pmform.Result.load(sys.argv[1]), sys.argv[2], every=int(sys.argv[3]),
+                     workers=1)
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def render_case(n: int) -> pmform.Result:
+    """The run to draw: the paper scenario for N = 4, else the loop section's grid scenario
+    (240 steps)."""
+    if n == 4:
+        return pmform.simulate(pmform.load_scenario(pmform.PAPER_SCENARIO))
+    return pmform.simulate(grid_scenario(n, steps=240))
+
+
+def time_plain_frames(result: pmform.Result, samples, folder: Path) -> float:
+    """(p) seconds per frame of a plain loop: a new pyplot figure each frame with one Circle
+    patch per obstacle and per agent (coloured by mode), the target and the time, saved."""
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle
+
+    sc, style = result.scenario, FrameStyle()
+    xmin, xmax, ymin, ymax = camera(result)
+    started = time.perf_counter()
+    for number, k in enumerate(samples):
+        fig, ax = plt.subplots(figsize=(style.size[0] / style.dpi, style.size[1] / style.dpi),
+                               dpi=style.dpi)
+        for c, r in zip(sc.obstacle_centers, sc.obstacle_radii, strict=True):
+            ax.add_patch(Circle(c, r, color=OBSTACLE_COLOR))
+        for i in range(sc.n_agents):
+            ax.add_patch(Circle(result.positions[k, i], sc.radius[i],
+                                color=MODE_COLORS[int(result.modes[k, i])]))
+        ax.plot(*sc.goal, marker="*", color="gold")
+        ax.set_xlim(xmin, xmax)
+        ax.set_ylim(ymin, ymax)
+        ax.set_aspect("equal")
+        ax.set_title(f"t = {result.t[k]:.2f} s")
+        fig.savefig(folder / f"plain_{number:05d}.png")
+        plt.close(fig)
+    return (time.perf_counter() - started) / len(samples)
+
+
+def time_pmform_frames(result: pmform.Result, every: int, folder: Path, workers: int) -> float:
+    """(r) seconds per frame of ``pmform.render.render_frames``, worker start-up included."""
+    started = time.perf_counter()
+    frames = render_frames(result, folder, every=every, workers=workers)
+    return (time.perf_counter() - started) / len(frames)
+
+
+def peak_rss_mb(run: Path, every: int, folder: Path) -> float:
+    """Peak resident memory (MB) of a fresh process rendering a saved run with one worker."""
+    done = subprocess.run([sys.executable, "-c", _PEAK_RSS, str(run), str(folder), str(every)],
+                          capture_output=True, text=True, check=True)
+    return int(done.stdout.split()[-1]) / 1024
+
+
+def bench_render(sizes, repeats: int, n_frames: int) -> None:
+    print(f"rendering: median frames per second over {repeats} runs of up to {n_frames} "
+          f"frames ({FrameStyle().size[0]}x{FrameStyle().size[1]} px), {os.cpu_count()} cores")
+    print(f"{'N':>6} {'(p) plain':>10} {'(r) x1':>8} {'(r) x2':>8} {'r2/p':>6} {'r1/p':>6}"
+          f"   peak RSS, x1: {n_frames // 2} / {2 * n_frames} frames")
+    for n in sizes:
+        result = render_case(n)
+        every = math.ceil(len(result.t) / n_frames)
+        samples = frame_samples(len(result.t), every)
+        with tempfile.TemporaryDirectory() as tmp:
+            tmp = Path(tmp)
+            run = result.save(tmp / "run", plots=False)
+            plain, one, two = [], [], []
+            for _ in range(repeats):            # interleaved, so drifts in load hit all three
+                plain.append(time_plain_frames(result, samples, tmp))
+                one.append(time_pmform_frames(result, every, tmp / "frames", workers=1))
+                two.append(time_pmform_frames(result, every, tmp / "frames", workers=2))
+            memory = [peak_rss_mb(run, math.ceil(len(result.t) / frames), tmp / "memory")
+                      for frames in (n_frames // 2, 2 * n_frames)]
+        p, r1, r2 = (1 / statistics.median(s) for s in (plain, one, two))
+        print(f"{n:>6} {p:>8.1f}/s {r1:>6.1f}/s {r2:>6.1f}/s {r2 / p:>6.2f} {r1 / p:>6.2f}"
+              f"   {memory[0]:.0f} MB / {memory[1]:.0f} MB", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[4, 100, 1000])
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--sections", nargs="+", choices=["loop", "render"],
+                        default=["loop", "render"])
+    parser.add_argument("--render-sizes", type=int, nargs="+", default=[4, 1000])
+    parser.add_argument("--render-repeats", type=int, default=3)
+    parser.add_argument("--frames", type=int, default=RENDER_FRAMES)
     args = parser.parse_args()
-    bench_loop(args.sizes, args.repeats)
+    if "loop" in args.sections:
+        bench_loop(args.sizes, args.repeats)
+    if "render" in args.sections:
+        bench_render(args.render_sizes, args.render_repeats, args.frames)
 
 
 if __name__ == "__main__":
