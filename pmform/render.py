@@ -150,6 +150,12 @@ def _draw_obstacles_and_target(ax, scenario) -> None:
                label="target")
 
 
+def clearance_horizon(scenario) -> float:
+    """Distance up to which clearances are measured (``simulation.clearance_horizon``; the
+    recorded clearance never exceeds it), ``inf`` when the scenario has no such key."""
+    return float(scenario.data["simulation"].get("clearance_horizon", math.inf))
+
+
 def _potential_image(result, box, pixels: int = 200) -> np.ndarray:
     """``log(1 + U)`` of the total potential on a ``pixels`` x ``pixels`` grid over ``box``
     (rows from ``ymin`` up), for an agent of the median radius."""
@@ -371,8 +377,10 @@ class FrameRenderer:
     def _status_line(self, k: int, contacts_so_far: int) -> str:
         r = self.result
         gap = min(r.clearance_obstacle[k], r.clearance_agents[k])
+        horizon = clearance_horizon(r.scenario)
+        shown = f">= {horizon:.2f}" if gap >= horizon else f"{gap:.2f}"
         avoiding = int(np.count_nonzero(r.modes[k] == AVOIDING))
-        return (f"formation error {r.formation_error[k]:.2f} m | min clearance {gap:.2f} m | "
+        return (f"formation error {r.formation_error[k]:.2f} m | min clearance {shown} m | "
                 f"contacts {contacts_so_far} | avoiding {avoiding}")
 
     def draw(self, k: int, *, since: int | None = None, title: str | None = None) -> None:
@@ -660,6 +668,10 @@ def plot_metrics(result, path: str | Path, *, dpi: int = 120) -> Path:
     if sc.n_agents > 1:
         gap_ax.plot(t, result.clearance_agents, lw=1.0, label="agent-agent")
     gap_ax.axhline(0.0, color="k", lw=0.8)
+    horizon = clearance_horizon(sc)
+    if math.isfinite(horizon):
+        gap_ax.axhline(horizon, color="0.5", ls=":", lw=0.8,
+                       label="horizon (larger gaps are not measured)")
     end = t[-1]
     spans = [(c.begin, (end if math.isnan(c.end) else c.end) - c.begin)
              for c in result.contacts]
