@@ -601,6 +601,15 @@ def write_video(frames: list[Path], path: str | Path, *, fps: float = 20.0) -> P
 
 # ----------------------------------------------------------------------------- plots
 
+_FOLLOWER_COLORS = ("C0", "C2", "C4", "C5", "C6", "C7", "C8", "C9")
+"""Line colours of followers in the plots: the default cycle without orange and red."""
+
+
+def _agent_color(i: int, leader: int | None) -> str:
+    """Line colour of agent ``i``: the leader's red, or a follower colour."""
+    return MODE_COLORS[LEADER] if i == leader else _FOLLOWER_COLORS[i % len(_FOLLOWER_COLORS)]
+
+
 def plot_trajectory(result, path: str | Path, *, dpi: int = 120) -> Path:
     """Save a plot of every agent's path with start and end markers, the obstacles at their
     true radius (detection radius dashed) and the target.
@@ -623,8 +632,7 @@ def plot_trajectory(result, path: str | Path, *, dpi: int = 120) -> Path:
     else:
         for i in range(sc.n_agents):
             is_leader = i == sc.leader
-            ax.plot(*result.positions[:, i].T, lw=1.2,
-                    color=MODE_COLORS[LEADER] if is_leader else f"C{i % 3 * 2}",
+            ax.plot(*result.positions[:, i].T, lw=1.2, color=_agent_color(i, sc.leader),
                     label="leader" if is_leader else f"agent {i}")
     ax.scatter(*result.positions[0].T, marker="o", s=12, facecolor="none", edgecolor="k",
                label="start", zorder=3)
@@ -689,8 +697,8 @@ def plot_metrics(result, path: str | Path, *, dpi: int = 120) -> Path:
         speed_ax.autoscale_view()
     else:
         for i in range(sc.n_agents):
-            speed_ax.plot(t, speed[:, i], lw=1.0, label="leader" if i == sc.leader
-                          else f"agent {i}")
+            speed_ax.plot(t, speed[:, i], lw=1.0, color=_agent_color(i, sc.leader),
+                          label="leader" if i == sc.leader else f"agent {i}")
     speed_ax.set_ylabel("speed (m/s)")
     speed_ax.legend(loc="upper right", fontsize=7, ncol=2)
 
