@@ -37,8 +37,12 @@ gradients ``(..., 2)``; gradients are with respect to the agent position ``P``.
 Everything is vectorized over agents × headings × obstacles; the largest temporaries are
 ``(..., M)`` (``(N, K, M)`` in the planner), never ``(N, K, M, 2)``.
 
+Walls (an addition to the report) are line segments with a half-thickness ``r``; their
+potential is eq. 21 or eq. 9 with ``d`` the distance from ``P`` to the nearest point of the
+segment, i.e. that of a circular obstacle of radius ``r`` at that point.
+
 The module reads top to bottom: parameters, geometry, eq. 20, eq. 21, eq. 9, dispatch,
-then the planner of eq. 19.
+walls, then the planner of eq. 19.
 """
 
 from __future__ import annotations
@@ -63,11 +67,15 @@ __all__ = [
     "gaussian_obstacle_gradient",
     "heading_directions",
     "influence_distance",
+    "nearest_wall_points",
     "obstacle_gradient",
     "obstacle_potential",
     "plan_headings",
     "surface_distance",
     "total_potential",
+    "wall_distance",
+    "wall_gradient",
+    "wall_potential",
 ]
 
 #: Obstacle potentials understood by :func:`obstacle_potential`.
@@ -214,6 +222,16 @@ def _offsets(p, c):
     return p[..., 0, None] - c[:, 0], p[..., 1, None] - c[:, 1]
 
 
+def _geometry(p, centers, radii, agent_radius):
+    """``(dx, dy, R, r)``: offsets ``P - c_m`` (each ``(..., M)``), the agent radius aligned
+    with them (``(..., 1)``) and the obstacle radii ``(M,)``: what every obstacle term needs."""
+    p = _points(p)
+    c, r = _obstacles(centers, radii)
+    R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]
+    dx, dy = _offsets(p, c)
+    return dx, dy, R, r
+
+
 def surface_distance(p, centers, radii, agent_radius):
     """Distance between the agent's and each obstacle's surface, ``ρ = d - R - r``.
 
@@ -238,10 +256,7 @@ def surface_distance(p, centers, radii, agent_radius):
     >>> surface_distance([[0.0, 0.0]], [[5.0, 0.0]], [1.0], 0.5).tolist()
     [[3.5]]
     """
-    p = _points(p)
-    c, r = _obstacles(centers, radii)
-    R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]
-    dx, dy = _offsets(p, c)
+    dx, dy, R, r = _geometry(p, centers, radii, agent_radius)
     return np.sqrt(dx * dx + dy * dy) - R - r
 
 
@@ -316,6 +331,21 @@ def _gaussian_terms(d2, rr2, sigma):
     return _clipped_exp(a)
 
 
+def _gaussian_sum(dx, dy, R, r, w2, sigma):
+    """eq. 21 summed over the last axis, from the offsets ``(dx, dy)`` of ``P`` from each
+    obstacle's nearest centre point."""
+    return w2 * _gaussian_terms(dx * dx + dy * dy, R * R + r * r, sigma).sum(axis=-1)
+
+
+def _gaussian_sum_gradient(dx, dy, R, r, w2, sigma):
+    """Gradient of :func:`_gaussian_sum`, ``Σ -(2/σ²)·U_m·(dx, dy)``."""
+    terms = _gaussian_terms(dx * dx + dy * dy, R * R + r * r, sigma)
+    scale = -2.0 * w2 / sigma**2
+    gx = np.einsum("...m,...m->...", terms, dx)
+    gy = np.einsum("...m,...m->...", terms, dy)
+    return scale * np.stack([gx, gy], axis=-1)
+
+
 def gaussian_obstacle(p, centers, radii, agent_radius, w2, sigma):
     """Gaussian obstacle potential of eq. 21, summed over the obstacles.
 
@@ -349,11 +379,7 @@ def gaussian_obstacle(p, centers, radii, agent_radius, w2, sigma):
     >>> round(float(gaussian_obstacle([0.0, 0.0], [[3.0, 0.0]], [2.0], 2.0, 1.0, 1.0)), 6)
     0.367879
     """
-    p = _points(p)
-    c, r = _obstacles(centers, radii)
-    R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]
-    dx, dy = _offsets(p, c)
-    return w2 * _gaussian_terms(dx * dx + dy * dy, R * R + r * r, sigma).sum(axis=-1)
+    return _gaussian_sum(*_geometry(p, centers, radii, agent_radius), w2, sigma)
 
 
 def gaussian_obstacle_gradient(p, centers, radii, agent_radius, w2, sigma):
@@ -379,15 +405,7 @@ def gaussian_obstacle_gradient(p, centers, radii, agent_radius, w2, sigma):
     >>> round(float(g[0]), 6), float(abs(g[1]))  # -(2/σ²)·e^-1·(0 - 3, 0 - 0)
     (2.207277, 0.0)
     """
-    p = _points(p)
-    c, r = _obstacles(centers, radii)
-    R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]
-    dx, dy = _offsets(p, c)
-    terms = _gaussian_terms(dx * dx + dy * dy, R * R + r * r, sigma)
-    scale = -2.0 * w2 / sigma**2
-    gx = np.einsum("...m,...m->...", terms, dx)
-    gy = np.einsum("...m,...m->...", terms, dy)
-    return scale * np.stack([gx, gy], axis=-1)
+    return _gaussian_sum_gradient(*_geometry(p, centers, radii, agent_radius), w2, sigma)
 
 
 # --------------------------------------------------------------------------------------
@@ -406,6 +424,26 @@ def _classical_factor(d, rsum, rho0, rho_floor, out=None):
     np.reciprocal(f, out=f)
     f -= 1.0 / rho0
     return np.maximum(f, 0.0, out=f)
+
+
+def _classical_sum(dx, dy, R, r, eta, rho0, rho_floor):
+    """eq. 9 summed over the last axis, from the offsets ``(dx, dy)`` of ``P`` from each
+    obstacle's nearest centre point."""
+    f = _classical_factor(np.sqrt(dx * dx + dy * dy), R + r, rho0, rho_floor)
+    return 0.5 * eta * np.einsum("...m,...m->...", f, f)
+
+
+def _classical_sum_gradient(dx, dy, R, r, eta, rho0, rho_floor):
+    """Gradient of :func:`_classical_sum`."""
+    d = np.sqrt(dx * dx + dy * dy)
+    f = _classical_factor(d, R + r, rho0, rho_floor)
+    inv_rho = f + 1.0 / rho0
+    du_drho = -eta * f * inv_rho * inv_rho                   # dU/dρ, bounded by the floor
+    # ∂ρ/∂P = (P - c)/d, a unit vector; zero where P = c (no defined direction).
+    inv_d = np.divide(1.0, d, out=np.zeros_like(d), where=d > 0)
+    gx = np.einsum("...m,...m,...m->...", du_drho, dx, inv_d)
+    gy = np.einsum("...m,...m,...m->...", du_drho, dy, inv_d)
+    return np.stack([gx, gy], axis=-1)
 
 
 def classical_repulsion(p, centers, radii, agent_radius, eta, rho0, *, rho_floor=1e-3):
@@ -444,12 +482,7 @@ def classical_repulsion(p, centers, radii, agent_radius, eta, rho0, *, rho_floor
     >>> float(classical_repulsion([0.0, 0.0], [[9.0, 0.0]], [0.5], 0.5, 1.0, 4.0))
     0.0
     """
-    p = _points(p)
-    c, r = _obstacles(centers, radii)
-    R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]
-    dx, dy = _offsets(p, c)
-    f = _classical_factor(np.sqrt(dx * dx + dy * dy), R + r, rho0, rho_floor)
-    return 0.5 * eta * np.einsum("...m,...m->...", f, f)
+    return _classical_sum(*_geometry(p, centers, radii, agent_radius), eta, rho0, rho_floor)
 
 
 def classical_repulsion_gradient(p, centers, radii, agent_radius, eta, rho0, *,
@@ -478,19 +511,8 @@ def classical_repulsion_gradient(p, centers, radii, agent_radius, eta, rho0, *,
     >>> g.tolist()
     [0.0625, 0.0]
     """
-    p = _points(p)
-    c, r = _obstacles(centers, radii)
-    R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]
-    dx, dy = _offsets(p, c)
-    d = np.sqrt(dx * dx + dy * dy)
-    f = _classical_factor(d, R + r, rho0, rho_floor)
-    inv_rho = f + 1.0 / rho0
-    du_drho = -eta * f * inv_rho * inv_rho                   # dU/dρ, bounded by the floor
-    # ∂ρ/∂P = (P - c)/d, a unit vector; zero where P = c (no defined direction).
-    inv_d = np.divide(1.0, d, out=np.zeros_like(d), where=d > 0)
-    gx = np.einsum("...m,...m,...m->...", du_drho, dx, inv_d)
-    gy = np.einsum("...m,...m,...m->...", du_drho, dy, inv_d)
-    return np.stack([gx, gy], axis=-1)
+    return _classical_sum_gradient(*_geometry(p, centers, radii, agent_radius), eta, rho0,
+                                   rho_floor)
 
 
 # --------------------------------------------------------------------------------------
@@ -511,10 +533,7 @@ def obstacle_potential(p, centers, radii, agent_radius, params):
     -------
     ndarray, shape (...)
     """
-    if params.kind == "gaussian":
-        return gaussian_obstacle(p, centers, radii, agent_radius, params.w2, params.sigma)
-    return classical_repulsion(p, centers, radii, agent_radius, params.eta, params.rho0,
-                               rho_floor=params.rho_floor)
+    return _kind_sum(_geometry(p, centers, radii, agent_radius), params)
 
 
 def obstacle_gradient(p, centers, radii, agent_radius, params):
@@ -530,11 +549,161 @@ def obstacle_gradient(p, centers, radii, agent_radius, params):
     -------
     ndarray, shape (..., 2)
     """
+    return _kind_sum_gradient(_geometry(p, centers, radii, agent_radius), params)
+
+
+def _kind_sum(geometry, params):
+    """eq. 21 or eq. 9 (by ``params.kind``) from ``(dx, dy, R, r)``."""
     if params.kind == "gaussian":
-        return gaussian_obstacle_gradient(p, centers, radii, agent_radius, params.w2,
-                                          params.sigma)
-    return classical_repulsion_gradient(p, centers, radii, agent_radius, params.eta,
-                                        params.rho0, rho_floor=params.rho_floor)
+        return _gaussian_sum(*geometry, params.w2, params.sigma)
+    return _classical_sum(*geometry, params.eta, params.rho0, params.rho_floor)
+
+
+def _kind_sum_gradient(geometry, params):
+    """Gradient of :func:`_kind_sum`."""
+    if params.kind == "gaussian":
+        return _gaussian_sum_gradient(*geometry, params.w2, params.sigma)
+    return _classical_sum_gradient(*geometry, params.eta, params.rho0, params.rho_floor)
+
+
+# --------------------------------------------------------------------------------------
+# Walls: the same potentials measured from the nearest point of a line segment
+# --------------------------------------------------------------------------------------
+
+
+def _walls(starts, ends, radii):
+    """Wall end points ``(W, 2)`` twice and half-thicknesses ``(W,)`` as float arrays."""
+    a, r = _obstacles(starts, radii)
+    b, _ = _obstacles(ends, r)
+    if b.shape != a.shape:
+        raise ValueError(f"ends must have shape {a.shape} like starts, got {b.shape}")
+    return a, b, r
+
+
+def _segment_geometry(p, starts, ends, radii, agent_radius):
+    """``(dx, dy, R, r)`` as :func:`_geometry`, with ``(dx, dy) = P - q_w`` the offset of
+    ``P`` from the nearest point ``q_w`` of each wall's centre line.
+
+    ``q_w = a_w + t·(b_w - a_w)`` with ``t = clip((P - a_w)·(b_w - a_w) / |b_w - a_w|², 0, 1)``.
+    """
+    p = _points(p)
+    a, b, r = _walls(starts, ends, radii)
+    R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]
+    ax, ay = _offsets(p, a)                                   # P - a_w, each (..., W)
+    ex, ey = (b - a).T
+    length2 = ex * ex + ey * ey
+    t = np.divide(ax * ex + ay * ey, length2, out=np.zeros_like(ax), where=length2 > 0)
+    np.clip(t, 0.0, 1.0, out=t)
+    return ax - t * ex, ay - t * ey, R, r
+
+
+def nearest_wall_points(p, starts, ends):
+    """The nearest point of each segment ``[a_w, b_w]`` to each point ``P``.
+
+    Parameters
+    ----------
+    p : array_like, shape (..., 2)
+    starts, ends : array_like, shape (W, 2)
+        End points ``a_w`` and ``b_w`` of the segments.
+
+    Returns
+    -------
+    ndarray, shape (..., W, 2)
+
+    Examples
+    --------
+    >>> nearest_wall_points([[1.0, 3.0], [-2.0, 1.0]], [[0.0, 0.0]], [[4.0, 0.0]]).tolist()
+    [[[1.0, 0.0]], [[0.0, 0.0]]]
+    """
+    p = _points(p)
+    dx, dy, _, _ = _segment_geometry(p, starts, ends, np.zeros(len(np.asarray(starts))), 0.0)
+    return np.stack([p[..., 0, None] - dx, p[..., 1, None] - dy], axis=-1)
+
+
+def wall_distance(p, starts, ends, radii, agent_radius):
+    """Distance between the agent's surface and each wall's, ``ρ = d - R - r``.
+
+    ``d`` is the distance from ``P`` to the nearest point of the wall's centre line and
+    ``r`` the wall's half-thickness: a wall is the set of points within ``r`` of a segment
+    (a pymunk ``Segment`` of that radius).
+
+    Parameters
+    ----------
+    p : array_like, shape (..., 2)
+        Agent positions.
+    starts, ends : array_like, shape (W, 2)
+        End points of the walls' centre lines.
+    radii : array_like, shape (W,)
+        Half-thicknesses ``r``.
+    agent_radius : float or array_like, shape (N,)
+
+    Returns
+    -------
+    ndarray, shape (..., W)
+
+    Examples
+    --------
+    >>> wall_distance([[1.0, 3.0]], [[0.0, 0.0]], [[4.0, 0.0]], [0.5], 1.0).tolist()
+    [[1.5]]
+    """
+    dx, dy, R, r = _segment_geometry(p, starts, ends, radii, agent_radius)
+    return np.sqrt(dx * dx + dy * dy) - R - r
+
+
+def wall_potential(p, starts, ends, radii, agent_radius, params):
+    """Obstacle potential of walls: eq. 21 or eq. 9 (by ``params.kind``) with ``d`` the
+    distance from ``P`` to the nearest point of each wall, summed over the walls.
+
+    Gaussian: ``U_w = Σ_w w_2·exp(-(d_w² - R² - r_w²)/σ²)``; classical:
+    ``U_w = Σ_w ½·η·(1/ρ_w - 1/ρ₀)²`` inside ``ρ₀``, with ``ρ_w = d_w - R - r_w``. A wall
+    acts on an agent like a circular obstacle of radius ``r_w`` centred at the wall's
+    nearest point.
+
+    Parameters
+    ----------
+    p : array_like, shape (..., 2)
+        Agent positions ``P``.
+    starts, ends : array_like, shape (W, 2)
+        End points of the walls' centre lines.
+    radii : array_like, shape (W,)
+        Half-thicknesses ``r_w``.
+    agent_radius : float or array_like, shape (N,)
+    params : PotentialParams
+
+    Returns
+    -------
+    ndarray, shape (...)
+
+    Examples
+    --------
+    Beside a wall the potential is that of a circle at the foot of the perpendicular:
+
+    >>> params = PotentialParams(w2=1.0, sigma=1.0)
+    >>> wall = float(wall_potential([2.0, 3.0], [[0.0, 0.0]], [[4.0, 0.0]], [1.0], 1.0, params))
+    >>> circle = float(obstacle_potential([2.0, 3.0], [[2.0, 0.0]], [1.0], 1.0, params))
+    >>> wall == circle
+    True
+    """
+    return _kind_sum(_segment_geometry(p, starts, ends, radii, agent_radius), params)
+
+
+def wall_gradient(p, starts, ends, radii, agent_radius, params):
+    """Gradient of :func:`wall_potential` with respect to ``P``.
+
+    The distance to a segment has gradient ``(P - q_w)/d_w`` (the nearest point moves along
+    the segment, perpendicular to ``P - q_w``, or sits at an end), so the gradient is that
+    of a circular obstacle centred at ``q_w``; ``-∇U_w`` points away from the wall.
+
+    Parameters
+    ----------
+    p, starts, ends, radii, agent_radius, params
+        As in :func:`wall_potential`.
+
+    Returns
+    -------
+    ndarray, shape (..., 2)
+    """
+    return _kind_sum_gradient(_segment_geometry(p, starts, ends, radii, agent_radius), params)
 
 
 NEGLIGIBLE_EXPONENT = 30.0
@@ -569,8 +738,9 @@ def influence_distance(params, agent_radius, obstacle_radius):
                          + NEGLIGIBLE_EXPONENT * params.sigma**2))
 
 
-def total_potential(p, goal, centers, radii, agent_radius, params):
-    """Total potential of the planner, ``U = U_a + U_ob`` (eq. 20 + eq. 21 or eq. 9).
+def total_potential(p, goal, centers, radii, agent_radius, params, *, walls=None):
+    """Total potential of the planner, ``U = U_a + U_ob`` (eq. 20 + eq. 21 or eq. 9), plus
+    :func:`wall_potential` when there are walls.
 
     Parameters
     ----------
@@ -581,6 +751,8 @@ def total_potential(p, goal, centers, radii, agent_radius, params):
     centers, radii, agent_radius
         As in :func:`gaussian_obstacle`.
     params : PotentialParams
+    walls : tuple of (starts, ends, radii), optional
+        Wall segments, as in :func:`wall_potential`.
 
     Returns
     -------
@@ -592,8 +764,11 @@ def total_potential(p, goal, centers, radii, agent_radius, params):
     >>> float(total_potential([0.0, 0.0], [1.0, 0.0], np.empty((0, 2)), [], 0.5, params))
     1.0
     """
-    return (attraction(p, goal, params.w_a)
-            + obstacle_potential(p, centers, radii, agent_radius, params))
+    total = attraction(p, goal, params.w_a) + obstacle_potential(p, centers, radii,
+                                                                 agent_radius, params)
+    if walls is not None:
+        total += wall_potential(p, *walls, agent_radius, params)
+    return total
 
 
 # --------------------------------------------------------------------------------------
@@ -637,7 +812,7 @@ def heading_directions(k):
     return u
 
 
-def candidate_potentials(p, goal, centers, radii, agent_radius, params):
+def candidate_potentials(p, goal, centers, radii, agent_radius, params, *, walls=None):
     """Total potential at the K candidate points ``P + λ·u_k`` of eq. 19.
 
     Equal (to rounding) to ``total_potential(p[..., None, :] + λ·u, ...)``, but the
@@ -655,6 +830,9 @@ def candidate_potentials(p, goal, centers, radii, agent_radius, params):
         As in :func:`gaussian_obstacle`.
     params : PotentialParams
         ``headings`` (K), ``step`` (λ) and the potential weights.
+    walls : tuple of (starts, ends, radii), optional
+        Wall segments, as in :func:`wall_potential`; their potential is evaluated at the
+        candidates directly (walls are few).
 
     Returns
     -------
@@ -689,10 +867,12 @@ def candidate_potentials(p, goal, centers, radii, agent_radius, params):
         np.sqrt(d, out=d)
         f = _classical_factor(d, (R + r)[..., None, :], params.rho0, params.rho_floor, out=d)
         U_ob = 0.5 * params.eta * np.einsum("...m,...m->...", f, f)    # eq. 9
+    if walls is not None:
+        U_ob += wall_potential(cand, *walls, agent_radius, params)     # (..., K, W) inside
     return U_a + U_ob
 
 
-def plan_headings(p, goal, centers, radii, agent_radius, params):
+def plan_headings(p, goal, centers, radii, agent_radius, params, *, walls=None):
     """Heading of least total potential for each agent: the planner of §III.C, eq. 19.
 
     Of the K candidates ``P + λ·(cos θ_k, sin θ_k)``, ``θ_k = 2πk/K``, the one with the
@@ -709,6 +889,8 @@ def plan_headings(p, goal, centers, radii, agent_radius, params):
     centers, radii, agent_radius
         As in :func:`gaussian_obstacle`.
     params : PotentialParams
+    walls : tuple of (starts, ends, radii), optional
+        Wall segments, as in :func:`wall_potential`.
 
     Returns
     -------
@@ -724,5 +906,5 @@ def plan_headings(p, goal, centers, radii, agent_radius, params):
     >>> h.tolist()
     [[1.0, 0.0]]
     """
-    totals = candidate_potentials(p, goal, centers, radii, agent_radius, params)
+    totals = candidate_potentials(p, goal, centers, radii, agent_radius, params, walls=walls)
     return heading_directions(params.headings)[np.argmin(totals, axis=-1)]
