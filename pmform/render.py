@@ -104,13 +104,15 @@ class FrameStyle:
 def camera(result, margin: float = 0.05) -> tuple[float, float, float, float]:
     """A box ``(xmin, xmax, ymin, ymax)`` that holds the whole run: every agent at every
     sample (with its radius), every obstacle with its detection radius, and the target with
-    its tolerance, plus ``margin`` of the larger side all round."""
+    its tolerance, plus ``margin`` of the larger side all round. Non-finite positions (of a
+    diverged run) are left out."""
     sc = result.scenario
-    pos, radius = result.positions, float(np.max(sc.radius))
+    pos, radius = result.positions.reshape(-1, 2), float(np.max(sc.radius))
+    pos = pos[np.isfinite(pos).all(axis=1)]
     detection = sc.data["control"]["detection_radius"]
     tolerance = sc.data["goal"]["tolerance"]
-    low = [pos.reshape(-1, 2).min(axis=0) - radius, sc.goal - tolerance]
-    high = [pos.reshape(-1, 2).max(axis=0) + radius, sc.goal + tolerance]
+    low = [sc.goal - tolerance, *(pos.min(axis=0, keepdims=True) - radius)]
+    high = [sc.goal + tolerance, *(pos.max(axis=0, keepdims=True) + radius)]
     if len(sc.obstacle_radii):
         reach = (sc.obstacle_radii + detection)[:, None]
         low.append((sc.obstacle_centers - reach).min(axis=0))
@@ -590,7 +592,7 @@ def write_video(frames: list[Path], path: str | Path, *, fps: float = 20.0) -> P
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    options = ({"duration": 1.0 / fps, "loop": 0} if path.suffix.lower() == ".gif"
+    options = ({"duration": 1000.0 / fps, "loop": 0} if path.suffix.lower() == ".gif"  # ms
                else {"fps": fps, "codec": "libx264", "pixelformat": "yuv420p",
                      "macro_block_size": 16})
     with imageio.get_writer(path, **options) as writer:

@@ -112,6 +112,16 @@ def test_contact_is_marked_while_it_happens_and_a_short_one_is_not_skipped():
     assert not ring_drawn()
 
 
+def test_a_diverged_run_still_renders_at_a_finite_camera(tmp_path):
+    result = team_result(samples=5)
+    result.positions[-1, 1] = np.nan
+    result.positions[-2, 0] = np.inf
+    assert np.isfinite(render.camera(result)).all()
+    renderer = render.FrameRenderer(result, render.FrameStyle(size=(320, 320)))
+    renderer.save(4, tmp_path / "last.png", since=3)
+    assert renderer.image().shape == (320, 320, 3)
+
+
 def test_graph_edges_point_the_way_information_flows():
     adjacency = np.array([[0, 1, 0], [0, 0, 0], [1, 1, 0]], dtype=float)  # 0 <- 1, 2 <- 0, 1
     receivers, senders, total = render.graph_edges(adjacency, max_edges=10)
@@ -197,4 +207,7 @@ def test_gif_and_mp4_when_the_extra_is_installed(tmp_path):
     import imageio.v3 as iio
 
     assert iio.imread(tmp_path / "v.gif", index=None).shape[:3] == (6, 800, 800)
+    with Image.open(tmp_path / "v.gif") as gif:
+        gif.seek(1)
+        assert gif.info["duration"] == 50                           # ms: 20 frames/s
     assert (tmp_path / "v.mp4").stat().st_size > 1000
