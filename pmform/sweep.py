@@ -66,8 +66,8 @@ from .simulate import simulate
 
 SEED = "simulation.seed"
 OK_STATUSES = ("goal_reached", "finished")
-SUMMARY_METRICS = (("success", "success rate", (0.0, 1.0)),
-                   ("contacts", "mean agent-obstacle contacts", (0.0, None)),
+SUMMARY_METRICS = (("success", "success rate", (0.0, 1.0)),  # (lower end, least upper end)
+                   ("contacts", "mean agent-obstacle contacts", (0.0, 1.0)),
                    ("time_to_goal", "mean time to goal (s)", (None, None)))
 _FILE_KEYS = ("scenario", "out", "seeds", "grid", "zip", "random", "set")
 _RESERVED_RANDOM = ("samples", "seed")
@@ -663,7 +663,8 @@ def _show(value) -> str:
 def plot_summary(rows: list[dict], params: list[str], path: Path, *, dpi: int = 110) -> None:
     """Save ``summary.png``: per metric of :data:`SUMMARY_METRICS`, a heat map over the
     first two ``params`` (a scatter when their values do not form a full grid) or lines over
-    one, averaged over the rest. Nothing is written without rows or parameters."""
+    one, each point the mean over the runs that share its values. Nothing is written without
+    rows or parameters."""
     if not rows or not params:
         return
     from matplotlib.figure import Figure  # the Agg canvas, no pyplot state
@@ -672,24 +673,27 @@ def plot_summary(rows: list[dict], params: list[str], path: Path, *, dpi: int = 
     table = aggregate(rows, keys)
     fig = Figure(figsize=(5.2 * len(SUMMARY_METRICS), 4.4), dpi=dpi, layout="constrained")
     axes = fig.subplots(1, len(SUMMARY_METRICS))
-    for ax, (metric, title, (low, high)) in zip(axes, SUMMARY_METRICS, strict=True):
+    for ax, (metric, title, (low, least_high)) in zip(axes, SUMMARY_METRICS, strict=True):
         values = np.array([g[metric] for g in table], dtype=float)
+        finite = values[np.isfinite(values)]
+        high = None if least_high is None else max([least_high, *finite])
         x = _Axis([g[keys[0]] for g in table])
         ax.set(title=title, xlabel=keys[0])
         if len(keys) == 1:
             order = np.argsort(x.coords, kind="stable")
             ax.plot(x.coords[order], values[order], "o-")
-            ax.set_ylim(low, high)
+            if high is not None:
+                ax.set_ylim(low - 0.05 * (high - low), high + 0.05 * (high - low))
             ax.grid(alpha=0.3)
             x.label(ax.set_xticks)
         else:
-            y = _Axis([g[keys[1]] for g in table])
             ax.set_ylabel(keys[1])
-            shown = _heat_map(ax, x, y, values)
-            shown.set_clim(low, high)
-            fig.colorbar(shown, ax=ax)
-    rest = params[2:]
-    fig.suptitle(f"{len(rows)} runs" + (f", averaged over {', '.join(rest)}" if rest else ""))
+            fig.colorbar(_heat_map(ax, x, _Axis([g[keys[1]] for g in table]), values,
+                                   (low, high)), ax=ax)
+    varied = [p for p in [*params[2:], SEED] if p not in keys
+              and len(aggregate(rows, [*keys, p])) > len(table)]
+    fig.suptitle(f"{len(rows)} runs" + (f", each point the mean over {', '.join(varied)}"
+                                        if varied else ""))
     tmp = path.with_name(f".{path.name}.tmp.png")
     fig.savefig(tmp)
     os.replace(tmp, path)
@@ -717,21 +721,25 @@ class _Axis:
             set_ticks(range(len(self.labels)), self.labels)
 
 
-def _heat_map(ax, x: _Axis, y: _Axis, values: np.ndarray):
+def _heat_map(ax, x: _Axis, y: _Axis, values: np.ndarray, limits: tuple):
     if len(x.levels) * len(y.levels) != len(values):  # not a full grid: random or zipped
         x.label(ax.set_xticks)
         y.label(ax.set_yticks)
         return ax.scatter(x.coords, y.coords, c=values, cmap="viridis", s=36,
-                          edgecolors="0.3")
+                          edgecolors="0.3", vmin=limits[0], vmax=limits[1])
     grid = np.full((len(y.levels), len(x.levels)), np.nan)
     grid[np.searchsorted(y.levels, y.coords), np.searchsorted(x.levels, x.coords)] = values
+    shown = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis", vmin=limits[0],
+                      vmax=limits[1])
     if grid.size <= 100:
+        shade = shown.norm(grid)
         for (row, col), value in np.ndenumerate(grid):
             ax.text(col, row, _show(float(value)), ha="center", va="center", fontsize=8,
-                    color="0.5" if math.isnan(value) else "w")
+                    color="0.5" if math.isnan(value) else "k" if shade[row, col] > 0.6
+                    else "w")
     x.label(ax.set_xticks, cells=True)
     y.label(ax.set_yticks, cells=True)
-    return ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+    return shown
 
 
 # ----------------------------------------------------------------------------- command line
