@@ -42,9 +42,12 @@ from matplotlib.collections import (
 )
 from matplotlib.colors import ListedColormap, to_rgba_array
 from matplotlib.figure import Figure
+from matplotlib.font_manager import FontProperties
 from matplotlib.lines import Line2D
-from matplotlib.patches import Circle
+from matplotlib.patches import Circle, PathPatch
 from matplotlib.path import Path as MplPath
+from matplotlib.textpath import TextPath
+from matplotlib.transforms import IdentityTransform
 from PIL import Image
 from tqdm import tqdm
 
@@ -72,8 +75,10 @@ class FrameStyle:
     ----------
     size : (int, int)
         Width and height of a frame in pixels (multiples of 16 suit MP4 encoders).
-    dpi : int
-        Dots per inch: sets the size of text and line widths relative to the frame.
+    dpi : float, optional
+        Dots per inch: the size of text and line widths relative to the frame. Default: the
+        shorter side / 8, so that a frame of any size is laid out like an 800 x 800 one at
+        100 dpi.
     heatmap : bool
         Draw a faint heat map of the total potential (eq. 20 + 21) underneath.
     graph : bool
@@ -90,7 +95,7 @@ class FrameStyle:
     """
 
     size: tuple[int, int] = (800, 800)
-    dpi: int = 100
+    dpi: float | None = None
     heatmap: bool = True
     graph: bool = True
     max_edges: int = 4000
@@ -258,6 +263,27 @@ def arrow_paths(tail, vector, head_length: float, head_width: float):
 
 # ----------------------------------------------------------------------------- frames
 
+class _HeaderLine:
+    """A line of monospace text at the left of a frame, its top at ``top`` (a fraction of
+    the height), drawn as a filled path.
+
+    A path costs about half of what a ``Text`` artist costs to draw again every frame (no
+    glyph bitmaps are laid out and rasterised); at these sizes the two look alike.
+    """
+
+    def __init__(self, fig: Figure, *, top: float, fontsize: float, weight: str = "normal"):
+        width, height = fig.canvas.get_width_height()
+        self.size = fontsize * fig.dpi / 72                  # pixels
+        self.origin = (0.01 * width, top * height - 0.8 * self.size)     # baseline, left
+        self.font = FontProperties(family="monospace", weight=weight)
+        self.patch = PathPatch(MplPath(np.zeros((1, 2))), transform=IdentityTransform(),
+                               facecolor="k", edgecolor="none")
+        fig.add_artist(self.patch)
+
+    def show(self, text: str) -> None:
+        self.patch.set_path(TextPath(self.origin, text, size=self.size, prop=self.font))
+
+
 class FrameRenderer:
     """Draws frames of one run into one reused figure.
 
@@ -277,8 +303,9 @@ class FrameRenderer:
         self.style = style = style or FrameStyle()
         sc = result.scenario
         width, height = style.size
-        self.figure = fig = Figure(figsize=(width / style.dpi, height / style.dpi),
-                                   dpi=style.dpi, facecolor=BACKGROUND)
+        dpi = style.dpi or min(width, height) / 8
+        self.figure = fig = Figure(figsize=(width / dpi, height / dpi), dpi=dpi,
+                                   facecolor=BACKGROUND)
         self.canvas = FigureCanvasAgg(fig)
         self.axes = ax = fig.add_axes(AXES_RECT)
         box = _fit_aspect(camera(result), AXES_RECT[2] * width, AXES_RECT[3] * height)
@@ -297,7 +324,7 @@ class FrameRenderer:
         self._palette = to_rgba_array([MODE_COLORS[m] for m in (FORMATION, AVOIDING, LEADER)])
         self._radius = np.asarray(sc.radius, dtype=float)
         metre = AXES_RECT[2] * width / (box[1] - box[0])                 # pixels per metre
-        agent_points = 2 * float(np.median(self._radius)) * metre * 72 / style.dpi
+        agent_points = 2 * float(np.median(self._radius)) * metre * 72 / dpi
         self._pixel = 1.0 / metre
 
         self._trails = PolyCollection([], closed=False, facecolors="none", linewidths=1.6,
@@ -321,12 +348,10 @@ class FrameRenderer:
                                         edgecolor=CONTACT_COLOR, linewidths=2.0, zorder=7)
         for collection in (self._trails, self._graph, self._agents):
             ax.add_collection(collection)
-        self._clock = fig.text(0.01, 0.985, "", va="top", ha="left", family="monospace",
-                               fontsize=11, fontweight="bold")
-        self._status = fig.text(0.01, 0.95, "", va="top", ha="left", family="monospace",
-                                fontsize=9)
+        self._clock = _HeaderLine(fig, top=0.985, fontsize=11, weight="bold")
+        self._status = _HeaderLine(fig, top=0.95, fontsize=9)
         self._dynamic = [self._trails, self._graph, self._agents, self._contacts_past,
-                         self._contacts_now, self._clock, self._status]
+                         self._contacts_now, self._clock.patch, self._status.patch]
         for artist in self._dynamic:
             artist.set_animated(True)
 
@@ -417,8 +442,8 @@ class FrameRenderer:
         words = [f"t = {t:.2f} s"] + ([title] if title else [])
         if len(self._receivers) < self._edge_total:
             words.append(f"(graph: {len(self._receivers)} of {self._edge_total} edges drawn)")
-        self._clock.set_text("   ".join(words))
-        self._status.set_text(self._status_line(k, int(np.count_nonzero(begun))))
+        self._clock.show("   ".join(words))
+        self._status.show(self._status_line(k, int(np.count_nonzero(begun))))
 
         self.canvas.restore_region(self._background)
         for artist in self._dynamic:
@@ -463,7 +488,7 @@ def encode_png(rgb: np.ndarray, level: int = 3) -> bytes:
     height, width, _ = rgb.shape
     rows = np.empty((height, 1 + 3 * width), dtype=np.uint8)
     rows[:, 0] = 0                                          # filter type "none"
-    rows[:, 1:] = rgb.reshape(height, 3 * width)
+    rows[:, 1:].reshape(height, width, 3)[...] = rgb         # one strided copy, no temporary
     header = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
     return (b"\x89PNG\r\n\x1a\n" + _png_chunk(b"IHDR", header)
             + _png_chunk(b"IDAT", zlib.compress(rows.tobytes(), level))

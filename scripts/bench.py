@@ -219,8 +219,7 @@ def time_plain_frames(result: pmform.Result, samples, folder: Path) -> float:
     xmin, xmax, ymin, ymax = camera(result)
     started = time.perf_counter()
     for number, k in enumerate(samples):
-        fig, ax = plt.subplots(figsize=(style.size[0] / style.dpi, style.size[1] / style.dpi),
-                               dpi=style.dpi)
+        fig, ax = plt.subplots(figsize=(style.size[0] / 100, style.size[1] / 100), dpi=100)
         for c, r in zip(sc.obstacle_centers, sc.obstacle_radii, strict=True):
             ax.add_patch(Circle(c, r, color=OBSTACLE_COLOR))
         for i in range(sc.n_agents):
