@@ -163,7 +163,7 @@ def clearance_horizon(scenario) -> float:
     return float(scenario.data["simulation"].get("clearance_horizon", math.inf))
 
 
-def _potential_image(result, box, pixels: int = 200) -> np.ndarray:
+def _potential_image(result, box, pixels: int = 128) -> np.ndarray:
     """``log(1 + U)`` of the total potential on a ``pixels`` x ``pixels`` grid over ``box``
     (rows from ``ymin`` up), for an agent of the median radius."""
     sc = result.scenario

@@ -26,7 +26,7 @@ Usage::
     python scripts/bench.py                 # all sections
     python scripts/bench.py --sizes 4 100   # fewer sizes
     python scripts/bench.py --repeats 7
-    python scripts/bench.py --sections render --render-sizes 4 1000 --frames 48
+    python scripts/bench.py --sections render --render-sizes 4 1000 --frames 96
 """
 
 from __future__ import annotations
@@ -190,7 +190,7 @@ def bench_loop(sizes, repeats: int) -> None:
 
 # ----------------------------------------------------------------------------- rendering
 
-RENDER_FRAMES = 48
+RENDER_FRAMES = 96
 _PEAK_RSS = """
 import resource, sys
 import pmform
