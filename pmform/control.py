@@ -22,6 +22,12 @@ Reference: *Formation Control and Obstacle Avoidance in Second-Order Multi-agent
   velocity tracking along the negative gradient of the total potential (eq. 20 + 21); no
   switching.
 
+Obstacles are circles (standing or moving) and walls (segments, whose potential is measured
+from their nearest point); both count for detection, the planner and the blended force. The
+controller reads them from a shared :class:`pmform.proximity.Obstacles`, kept current by the
+simulation loop, and :meth:`FormationController.update` takes the changes an event makes
+(formation, target, gains).
+
 Accelerations are limited in magnitude per agent (``accel_limit``). Nothing here knows about
 pymunk: the world turns ``u`` into ``force = mass * u``.
 """
@@ -34,7 +40,7 @@ import numpy as np
 import scipy.sparse
 
 from . import formation, graph, potentials
-from .proximity import ObstacleNeighbours
+from .proximity import ObstacleNeighbours, Obstacles
 
 FORMATION = 0
 """Mode of a follower running the consensus law."""
@@ -42,7 +48,9 @@ AVOIDING = 1
 """Mode of an agent (follower or leader) inside the detection radius, running the planner."""
 LEADER = 2
 """Mode of the leader cruising toward the target."""
-MODE_NAMES = ("formation", "avoiding", "leader")
+CUSTOM = 3
+"""Mode of an agent driven by a custom controller (see :mod:`pmform.script`)."""
+MODE_NAMES = ("formation", "avoiding", "leader", "custom")
 
 
 def consensus(laplacian, x: np.ndarray, v: np.ndarray, h: np.ndarray, alpha: float,
@@ -115,41 +123,54 @@ class FormationController:
     goal : (2,) array
     radius : (N,) array
         Agent radii.
-    obstacle_centers, obstacle_radii : (M, 2) and (M,) arrays
+    obstacles : pmform.proximity.Obstacles
+        The obstacles and walls, shared with the simulation loop, which keeps them current.
     params : ControlParams
     potential : potentials.PotentialParams
     """
 
-    def __init__(self, adjacency, offsets, leader, goal, radius, obstacle_centers,
-                 obstacle_radii, params: ControlParams, potential: potentials.PotentialParams):
+    def __init__(self, adjacency, offsets, leader, goal, radius, obstacles: Obstacles,
+                 params: ControlParams, potential: potentials.PotentialParams):
         n = len(offsets)
         lap = graph.laplacian(adjacency)
         if not scipy.sparse.issparse(lap) and n > 64:
             lap = scipy.sparse.csr_array(lap)
         self.laplacian = lap
-        self.offsets = np.asarray(offsets, dtype=float)
         self.leader = leader
-        self.goal = np.asarray(goal, dtype=float)
         self.radius = np.asarray(radius, dtype=float)
-        self.centers = np.asarray(obstacle_centers, dtype=float).reshape(-1, 2)
-        self.radii = np.asarray(obstacle_radii, dtype=float)
-        self.params = params
-        self.potential = potential
-        self._detected = ObstacleNeighbours(self.centers, self.radii, self.radius,
-                                            horizon=params.detection_radius)
-        reach = potentials.influence_distance(potential, self.radius.max(),
-                                              self.radii.max(initial=0.0)) + potential.step
-        self._influencing = ObstacleNeighbours(self.centers, self.radii, self.radius, reach)
+        self.obstacles = obstacles
         self.is_follower = np.ones(n, dtype=bool)
         if leader is not None:
             self.is_follower[leader] = False
+        self.update(offsets=offsets, goal=goal, params=params, potential=potential)
 
     @classmethod
-    def from_scenario(cls, scenario) -> FormationController:
-        """The controller a :class:`pmform.Scenario` describes."""
+    def from_scenario(cls, scenario, obstacles: Obstacles | None = None) -> FormationController:
+        """The controller a :class:`pmform.Scenario` describes; ``obstacles`` defaults to
+        the scenario's at t = 0 (see :func:`scenario_obstacles`)."""
         return cls(scenario.adjacency, scenario.offsets, scenario.leader, scenario.goal,
-                   scenario.radius, scenario.obstacle_centers, scenario.obstacle_radii,
+                   scenario.radius, obstacles or scenario_obstacles(scenario),
                    ControlParams(**scenario.data["control"]), scenario.potential)
+
+    def update(self, *, offsets=None, goal=None, params: ControlParams | None = None,
+               potential: potentials.PotentialParams | None = None) -> None:
+        """Take a new formation (offsets h), target, control gains or potential (what an
+        event changes; §III.A, eq. 6, 20, 21). Arguments left None stay as they are; the
+        neighbour lists are made again, so call it also after the obstacles changed."""
+        if offsets is not None:
+            self.offsets = np.asarray(offsets, dtype=float)
+        if goal is not None:
+            self.goal = np.asarray(goal, dtype=float)
+        if params is not None:
+            self.params = params
+        if potential is not None:
+            self.potential = potential
+        # the reach of the potential depends on its parameters and on the largest obstacle
+        self._detected = ObstacleNeighbours(self.obstacles, self.radius,
+                                            horizon=self.params.detection_radius)
+        reach = self.potential.step + potentials.influence_distance(
+            self.potential, self.radius.max(), self.obstacles.largest_radius)
+        self._influencing = ObstacleNeighbours(self.obstacles, self.radius, reach)
 
     def __call__(self, x: np.ndarray, v: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Accelerations (N, 2) and modes (N,) (``FORMATION``, ``AVOIDING``, ``LEADER``)."""
@@ -161,7 +182,8 @@ class FormationController:
         return limit_acceleration(u, self.params.accel_limit), modes
 
     def _near_obstacle(self, x: np.ndarray) -> np.ndarray:
-        if len(self.radii) == 0 or self.params.detection_radius <= 0:
+        obs = self.obstacles
+        if (len(obs.radii) == 0 and obs.walls is None) or self.params.detection_radius <= 0:
             return np.zeros(len(x), dtype=bool)
         return self._detected.near(x, self.params.detection_radius)
 
@@ -197,9 +219,10 @@ class FormationController:
             targets = self._targets(x)[idx]
             # obstacles farther than the potential's reach change no decision
             nearby = self._influencing.obstacles_of(x, idx)
-            headings = potentials.plan_headings(x[idx], targets, self.centers[nearby],
-                                                self.radii[nearby], self.radius[idx],
-                                                self.potential)
+            obs = self.obstacles
+            headings = potentials.plan_headings(x[idx], targets, obs.centers[nearby],
+                                                obs.radii[nearby], self.radius[idx],
+                                                self.potential, walls=obs.walls)
             speed = np.minimum(p.max_speed, p.track_gain * np.linalg.norm(targets - x[idx], axis=1))
             if self.leader is not None:
                 speed[idx == self.leader] = self._leader_speed(x[self.leader])
@@ -208,8 +231,11 @@ class FormationController:
 
     def _blended(self, x, v, near):
         p = self.params
-        grad = potentials.obstacle_gradient(x, self.centers, self.radii, self.radius,
+        obs = self.obstacles
+        grad = potentials.obstacle_gradient(x, obs.centers, obs.radii, self.radius,
                                             self.potential)
+        if obs.walls is not None:
+            grad += potentials.wall_gradient(x, *obs.walls, self.radius, self.potential)
         u = consensus(self.laplacian, x, v, self.offsets, p.alpha, p.beta)
         u[self.is_follower] -= p.obstacle_gain * grad[self.is_follower]
         if self.leader is not None:
@@ -219,3 +245,9 @@ class FormationController:
             v_des = self._leader_speed(xl) * unit(descent)[0]
             u[self.leader] = velocity_tracking(v[self.leader], v_des, p.track_gain)
         return u, self._modes(near)
+
+
+def scenario_obstacles(scenario) -> Obstacles:
+    """The obstacles and walls of a scenario as they are at t = 0."""
+    return Obstacles(scenario.obstacle_centers, scenario.obstacle_radii,
+                     moving=scenario.obstacle_moving, walls=scenario.walls)

@@ -1,4 +1,4 @@
-"""Which agents are close to which obstacles and to each other, cheaply, every step.
+"""Which agents are close to which obstacles, walls and each other, cheaply, every step.
 
 Surface distances are needed every physics step (minimum clearance) and every control tick
 (who is inside the detection radius). Computing all N x M agent-obstacle and N^2 / 2
@@ -7,6 +7,12 @@ are kept as Verlet neighbour lists: the pairs whose surfaces are within ``horizo
 found with a k-d tree, and the list is rebuilt only when some agent has moved more than
 ``skin / 2`` since the last build. Between rebuilds, every pair whose surface distance is
 below ``horizon`` is in the list, so the distances reported below ``horizon`` are exact.
+
+Verlet lists assume the obstacles stand still. :class:`Obstacles` holds the obstacles as they
+are now: the standing ones go into the lists (which are rebuilt when an event adds, moves or
+removes one), while the moving ones (usually few) and the walls (few segments) are measured
+densely, against every agent, each time they are asked about. With no moving obstacles and no
+walls, nothing but the lists runs.
 """
 
 from __future__ import annotations
@@ -15,6 +21,56 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .planar import column_mean, norm, norm2, rows
+from .potentials import wall_distance
+
+
+class Obstacles:
+    """The circular obstacles and walls present now, as the controller and the clearance
+    measurement see them.
+
+    Parameters
+    ----------
+    centers, radii : (M, 2) and (M,) arrays
+        Obstacles present now.
+    moving : (M,) bool array, optional
+        Which of them move (their rows of ``centers`` are updated with :meth:`move`).
+    ids : (M,) int array, optional
+        Their numbers in the scenario (default ``0..M-1``): rows are positions in these
+        arrays, ids are what contacts and recordings call the obstacles.
+    walls : tuple of (starts, ends, radii), optional
+        Wall segments, as :func:`pmform.potentials.wall_potential` takes them.
+
+    Attributes
+    ----------
+    version : int
+        Goes up whenever the set of obstacles is replaced; neighbour lists rebuild on it.
+    """
+
+    def __init__(self, centers, radii, moving=None, ids=None, walls=None):
+        self.version = -1
+        self.walls = walls
+        self.replace(centers, radii, moving, ids)
+
+    def replace(self, centers, radii, moving=None, ids=None) -> None:
+        """A new set of obstacles (after an event added, moved or removed one)."""
+        self.centers = np.array(centers, dtype=float).reshape(-1, 2)
+        self.radii = np.array(radii, dtype=float).reshape(-1)
+        m = len(self.radii)
+        self.moving = np.zeros(m, dtype=bool) if moving is None else np.asarray(moving, bool)
+        self.ids = np.arange(m) if ids is None else np.asarray(ids, dtype=np.intp)
+        self.moving_rows = np.flatnonzero(self.moving)
+        self.standing_rows = np.flatnonzero(~self.moving)
+        self.version += 1
+
+    def move(self, positions: np.ndarray) -> None:
+        """Current centres of the moving obstacles, in row order."""
+        self.centers[self.moving_rows] = positions
+
+    @property
+    def largest_radius(self) -> float:
+        """Largest radius of an obstacle or wall (0 when there is none)."""
+        walls = 0.0 if self.walls is None else float(self.walls[2].max())
+        return max(float(self.radii.max(initial=0.0)), walls)
 
 
 class _VerletList:
@@ -40,12 +96,15 @@ class _VerletList:
 
 
 class ObstacleNeighbours(_VerletList):
-    """Agent-obstacle pairs within ``horizon`` (surface to surface).
+    """Agent-obstacle and agent-wall surface distances within ``horizon``.
+
+    Standing obstacles: a Verlet list of agent-obstacle pairs. Moving obstacles and walls:
+    every agent against every one of them.
 
     Parameters
     ----------
-    centers, radii : (M, 2) and (M,) arrays
-        Static circular obstacles.
+    obstacles : Obstacles
+        Shared, live: moved and replaced by the simulation loop.
     agent_radius : (N,) array
     horizon : float
         Distances below it are exact; pairs farther apart may be missing.
@@ -53,58 +112,94 @@ class ObstacleNeighbours(_VerletList):
         Extra reach of the list; larger means fewer rebuilds and longer lists.
     """
 
-    def __init__(self, centers, radii, agent_radius, horizon: float, skin: float = 2.0):
+    def __init__(self, obstacles: Obstacles, agent_radius, horizon: float, skin: float = 2.0):
         super().__init__(horizon, skin)
-        self.centers = np.asarray(centers, dtype=float).reshape(-1, 2)
-        self.radii = np.asarray(radii, dtype=float)
+        self.obstacles = obstacles
         self.agent_radius = np.asarray(agent_radius, dtype=float)
-        self._tree = cKDTree(self.centers) if len(self.radii) else None
+        self._version = None
+        self.agent = self.obstacle = np.zeros(0, dtype=np.intp)
+
+    def _refresh(self) -> None:
+        """Index the standing obstacles again after the set was replaced."""
+        obs = self.obstacles
+        standing = obs.centers[obs.standing_rows]
+        self._tree = cKDTree(standing) if len(standing) else None
         self._reach = (self.horizon + self.skin + self.agent_radius.max(initial=0.0)
-                       + self.radii.max(initial=0.0))
+                       + obs.radii.max(initial=0.0))
+        self._version = obs.version
+        self._built_at = None
         self.agent = self.obstacle = np.zeros(0, dtype=np.intp)
 
     def _rebuild(self, x: np.ndarray) -> None:
-        lists = self._tree.query_ball_point(x, self._reach)
-        counts = np.fromiter((len(item) for item in lists), dtype=np.intp, count=len(x))
-        self.agent = np.repeat(np.arange(len(x)), counts)
-        self.obstacle = (np.concatenate([np.asarray(item, dtype=np.intp) for item in lists])
-                         if counts.sum() else np.zeros(0, dtype=np.intp))
+        pairs = self._tree.sparse_distance_matrix(cKDTree(x), self._reach, output_type="ndarray")
+        self.agent = pairs["j"].astype(np.intp)
+        self.obstacle = self.obstacles.standing_rows[pairs["i"]]
         self._mark_built(x)
 
-    def gaps(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(agent, obstacle, gap)`` for the listed pairs; every pair with gap < horizon is
-        among them."""
+    def _current(self, x: np.ndarray) -> bool:
+        """Bring the list up to date; False when there is no standing obstacle."""
+        if self._version != self.obstacles.version:
+            self._refresh()
         if self._tree is None:
-            return self.agent, self.obstacle, np.zeros(0)
+            return False
         if self._stale(x, relative=False):
             self._rebuild(x)
-        gap = (norm(rows(x, self.agent) - rows(self.centers, self.obstacle))
-               - self.agent_radius[self.agent] - self.radii[self.obstacle])
+        return True
+
+    def gaps(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(agent, row, gap)`` for the listed pairs with standing obstacles; every such
+        pair with gap < horizon is among them."""
+        if not self._current(x):
+            return self.agent, self.obstacle, np.zeros(0)
+        c, r = self.obstacles.centers, self.obstacles.radii
+        gap = (norm(rows(x, self.agent) - rows(c, self.obstacle))
+               - self.agent_radius[self.agent] - r[self.obstacle])
         return self.agent, self.obstacle, gap
 
+    def moving_gaps(self, x: np.ndarray) -> np.ndarray:
+        """(N, K) surface distances to the K moving obstacles."""
+        obs = self.obstacles
+        k = obs.moving_rows
+        d = np.sqrt(((x[:, None, :] - obs.centers[k]) ** 2).sum(axis=-1))
+        return d - self.agent_radius[:, None] - obs.radii[k]
+
+    def wall_gaps(self, x: np.ndarray) -> np.ndarray:
+        """(N, W) surface distances to the walls."""
+        return wall_distance(x, *self.obstacles.walls, self.agent_radius)
+
     def obstacles_of(self, x: np.ndarray, agents: np.ndarray) -> np.ndarray:
-        """Sorted indices of the obstacles listed for ``agents`` (a superset of those whose
-        surface is within ``horizon`` of any of them)."""
-        if self._tree is None:
-            return self.obstacle
-        if self._stale(x, relative=False):
-            self._rebuild(x)
-        chosen = np.zeros(len(x), dtype=bool)
-        chosen[agents] = True
-        return np.unique(self.obstacle[chosen[self.agent]])
+        """Sorted rows of the obstacles listed for ``agents`` (a superset of those whose
+        surface is within ``horizon`` of any of them), moving ones included."""
+        listed = self.obstacle
+        if self._current(x):
+            chosen = np.zeros(len(x), dtype=bool)
+            chosen[agents] = True
+            listed = self.obstacle[chosen[self.agent]]
+        return np.union1d(listed, self.obstacles.moving_rows)
 
     def near(self, x: np.ndarray, distance: float) -> np.ndarray:
         """(N,) bool: agents whose surface is closer than ``distance`` (<= horizon) to an
-        obstacle's surface."""
+        obstacle's or a wall's surface."""
         agent, _, gap = self.gaps(x)
         near = np.zeros(len(x), dtype=bool)
         near[agent[gap < distance]] = True
+        if len(self.obstacles.moving_rows):
+            near |= (self.moving_gaps(x) < distance).any(axis=1)
+        if self.obstacles.walls is not None:
+            near |= (self.wall_gaps(x) < distance).any(axis=1)
         return near
 
     def min_gap(self, x: np.ndarray) -> float:
         """Smallest agent-obstacle surface distance, or ``horizon`` if none is closer."""
         _, _, gap = self.gaps(x)
-        return float(min(gap.min(initial=np.inf), self.horizon))
+        smallest = gap.min(initial=np.inf)
+        if len(self.obstacles.moving_rows):
+            smallest = min(smallest, self.moving_gaps(x).min())
+        return float(min(smallest, self.horizon))
+
+    def min_wall_gap(self, x: np.ndarray) -> float:
+        """Smallest agent-wall surface distance, or ``horizon`` if none is closer."""
+        return float(min(self.wall_gaps(x).min(initial=np.inf), self.horizon))
 
 
 class AgentNeighbours(_VerletList):

@@ -2,7 +2,8 @@
 
 An output folder holds::
 
-    scenario.toml   the resolved scenario (the run can be repeated from it exactly)
+    scenario.toml   the resolved scenario (the run can be repeated from it exactly; for a
+                    scripted scenario, its data part, whose first line names the script file)
     result.npz      the recorded arrays (NumPy, no pickles)
     contacts.csv    one row per contact episode
     metrics.json    the summary metrics (see pmform.metrics); non-finite numbers as null
@@ -33,6 +34,9 @@ from .world import CONTACT_KINDS, ContactEpisode
 
 ARRAYS = ("t", "positions", "velocities", "modes", "formation_error", "clearance_obstacle",
           "clearance_agents")
+OPTIONAL_ARRAYS = ("obstacle_positions", "obstacle_radii", "clearance_walls")
+"""Arrays a run records only when its scenario has moving obstacles, obstacle events or
+walls; None (and absent from result.npz) otherwise."""
 CONTACT_FIELDS = tuple(f.name for f in dataclasses.fields(ContactEpisode))
 
 
@@ -54,6 +58,14 @@ class Result:
         Smallest surface distance over the physics steps since the previous sample (m).
     contacts : list of ContactEpisode
     metrics : dict
+    obstacle_positions : (T, M, 2) array or None
+        Where every obstacle was at each sample (nan while absent), when obstacles move or
+        script events add, move or remove them; None when they all stand where the
+        scenario puts them.
+    obstacle_radii : (M,) array or None
+        The radii of those M obstacles (the scenario's, then the ones events add).
+    clearance_walls : (T,) array or None
+        As ``clearance_obstacle``, for agent-wall distances; None without walls.
     """
 
     scenario: Scenario
@@ -66,9 +78,13 @@ class Result:
     clearance_agents: np.ndarray
     contacts: list[ContactEpisode] = field(default_factory=list)
     metrics: dict = field(default_factory=dict)
+    obstacle_positions: np.ndarray | None = None
+    obstacle_radii: np.ndarray | None = None
+    clearance_walls: np.ndarray | None = None
 
     def contact_count(self, kind: str | None = None) -> int:
-        """Number of contact episodes of ``kind`` ("agent-obstacle", "agent-agent") or all."""
+        """Number of contact episodes of ``kind`` ("agent-obstacle", "agent-agent",
+        "agent-wall") or all."""
         if kind is not None and kind not in CONTACT_KINDS:
             raise ValueError(f"contact kind {kind!r}: expected one of {CONTACT_KINDS} or None")
         return sum(1 for c in self.contacts if kind is None or c.kind == kind)
@@ -89,7 +105,9 @@ class Result:
         try:
             (tmp / "scenario.toml").write_text(self.scenario.to_toml(), encoding="utf-8")
             if arrays:
-                np.savez_compressed(tmp / "result.npz", **{k: getattr(self, k) for k in ARRAYS})
+                np.savez_compressed(tmp / "result.npz", **{
+                    k: getattr(self, k) for k in ARRAYS + OPTIONAL_ARRAYS
+                    if getattr(self, k) is not None})
             with open(tmp / "contacts.csv", "w", newline="", encoding="utf-8") as fh:
                 writer = csv.writer(fh)
                 writer.writerow(CONTACT_FIELDS)
@@ -124,7 +142,7 @@ class Result:
                                     f"(missing {', '.join(missing)})")
         scenario = load_scenario(folder / "scenario.toml")
         with np.load(folder / "result.npz", allow_pickle=False) as npz:
-            arrays = {k: npz[k] for k in ARRAYS}
+            arrays = {k: npz[k] for k in ARRAYS + OPTIONAL_ARRAYS if k in npz}
         with open(folder / "contacts.csv", newline="", encoding="utf-8") as fh:
             rows = list(csv.DictReader(fh))
         contacts = [ContactEpisode(kind=r["kind"], a=int(r["a"]), b=int(r["b"]),

@@ -1,15 +1,21 @@
 """Scenarios: the data that describes one run, validated once, with clear errors.
 
 A scenario is a nested table with the sections of :data:`SCHEMA` (``simulation``, ``agents``,
-``graph``, ``formation``, ``control``, ``potential``, ``goal``) plus a list ``obstacles``.
-:data:`SCHEMA` is the single place where every key, its type, its default and its meaning are
-written down; ``pmform keys`` prints it and ``docs/scenarios.md`` describes the file format.
+``graph``, ``formation``, ``control``, ``potential``, ``goal``) plus two lists, ``obstacles``
+(circles, standing still or moving, :data:`OBSTACLE_KEYS`) and ``walls`` (line segments,
+:data:`WALL_KEYS`). :data:`SCHEMA` and those two are the single place where every key, its
+type, its default and its meaning are written down; ``pmform keys`` prints them and
+``docs/scenarios.md`` describes the file format.
 
 Scenarios come from TOML files (read with the standard library's ``tomllib``, data only), from
 Python files defining ``scenario()``, or from a dict. All three go through
 :meth:`Scenario.from_dict`, and overrides (``Scenario.with_overrides`` and the CLI's
 ``--set key=value``) change the raw table and validate it again, so every path gives the same
-errors. Agents are numbered from 0.
+errors. Agents, obstacles and walls are numbered from 0.
+
+A scenario may carry a :class:`pmform.script.Script` (events, hooks, custom controllers:
+code, not data), attached with :meth:`Scenario.with_script`. The data part is all that
+``to_toml`` writes; its first line then names the file the script came from.
 
 Examples
 --------
@@ -25,6 +31,7 @@ Examples
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import importlib.util
 import math
@@ -38,7 +45,8 @@ import numpy as np
 import tomli_w
 
 from . import formation, graph
-from .potentials import PotentialParams
+from .motion import Paths
+from .potentials import PotentialParams, wall_distance
 
 
 class ScenarioError(ValueError):
@@ -125,6 +133,16 @@ def _edges(v) -> bool:
 
 def _leader(v) -> bool:
     return v == "none" or _int_at_least(0)(v)
+
+
+def _point(v) -> bool:
+    return isinstance(v, list) and len(v) == 2 and all(map(_finite, v))
+
+
+def _waypoints(v) -> bool:
+    return (isinstance(v, list) and len(v) > 0
+            and all(isinstance(w, list) and len(w) == 3 and all(map(_finite, w)) for w in v)
+            and v[0][0] > 0 and all(a[0] < b[0] for a, b in zip(v, v[1:], strict=False)))
 
 
 SCHEMA: dict[str, dict[str, Key]] = {
@@ -235,10 +253,24 @@ SCHEMA: dict[str, dict[str, Key]] = {
 }
 
 OBSTACLE_KEYS: dict[str, Key] = {
-    "x": Key(_MISSING, "a finite number", _finite, "centre x (m)"),
-    "y": Key(_MISSING, "a finite number", _finite, "centre y (m)"),
+    "x": Key(_MISSING, "a finite number", _finite, "centre x (m) (at t = 0 if it moves)"),
+    "y": Key(_MISSING, "a finite number", _finite, "centre y (m) (at t = 0 if it moves)"),
     "radius": Key(_MISSING, "a positive number", _positive, "radius r (m), eq. 21"),
+    "velocity": Key(None, "[vx, vy], two finite numbers", _point,
+                    "moves on at this velocity from (x, y) (m/s); a kinematic body"),
+    "path": Key(None, "a list of [t, x, y] with times > 0 strictly increasing", _waypoints,
+                "moves in straight lines through these timed waypoints, then rests"),
 }
+
+WALL_KEYS: dict[str, Key] = {
+    "a": Key(_MISSING, "[x, y], two finite numbers", _point, "one end of the wall (m)"),
+    "b": Key(_MISSING, "[x, y], two finite numbers", _point, "the other end (m)"),
+    "radius": Key(0.25, "a positive number", _positive,
+                  "half-thickness (m): the wall is every point this close to the segment"),
+}
+
+LISTS = {"obstacles": OBSTACLE_KEYS, "walls": WALL_KEYS}
+"""The list sections: ``[[obstacles]]`` and ``[[walls]]`` tables."""
 
 
 def describe_keys() -> str:
@@ -249,9 +281,12 @@ def describe_keys() -> str:
         for name, key in keys.items():
             default = "(none)" if key.default is None else _short(key.default)
             lines.append(f"  {name:<20} {default:<22} {key.doc}")
-    lines.append("[[obstacles]]   (a list; each needs all three keys)")
-    for name, key in OBSTACLE_KEYS.items():
-        lines.append(f"  {name:<20} {'(required)':<22} {key.doc}")
+    for section, keys in LISTS.items():
+        lines.append(f"[[{section}]]   (a list of tables)")
+        for name, key in keys.items():
+            default = "(required)" if key.default is _MISSING else (
+                "(none)" if key.default is None else _short(key.default))
+            lines.append(f"  {name:<20} {default:<22} {key.doc}")
     return "\n".join(lines)
 
 
@@ -263,7 +298,10 @@ class Scenario:
     :meth:`with_overrides`; ``data`` is the resolved table (every default filled in).
 
     The derived arrays (``positions``, ``adjacency``, ``offsets``, ...) are computed once
-    during validation and are what the simulation uses.
+    during validation and are what the simulation uses. ``obstacle_moving`` marks the
+    obstacles with a ``velocity`` or a ``path``, whose motion is ``obstacle_paths`` (in index
+    order; None when nothing moves). ``script`` is the attached
+    :class:`pmform.script.Script`, or None.
     """
 
     data: dict
@@ -280,36 +318,65 @@ class Scenario:
     goal: np.ndarray = field(repr=False, default=None)
     potential: PotentialParams = field(repr=False, default=None)
     substeps: int = 1
+    obstacle_moving: np.ndarray = field(repr=False, default=None)
+    obstacle_paths: Paths | None = field(repr=False, default=None)
+    wall_starts: np.ndarray = field(repr=False, default=None)
+    wall_ends: np.ndarray = field(repr=False, default=None)
+    wall_radii: np.ndarray = field(repr=False, default=None)
+    script: Any = field(repr=False, default=None)
 
     @property
     def n_agents(self) -> int:
         return len(self.positions)
 
+    @property
+    def walls(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """``(starts, ends, radii)`` of the walls, as the wall potentials take them, or None
+        when there are none."""
+        if len(self.wall_radii) == 0:
+            return None
+        return self.wall_starts, self.wall_ends, self.wall_radii
+
     @classmethod
-    def from_dict(cls, raw: dict, source: str = "<scenario>") -> Scenario:
-        """Validate a raw scenario table and fill in every default.
+    def from_dict(cls, raw: dict, source: str = "<scenario>", *, script=None) -> Scenario:
+        """Validate a raw scenario table and fill in every default; attach ``script`` (a
+        :class:`pmform.script.Script`) if given.
 
         Raises
         ------
         ScenarioError
-            On an unknown key, a wrong type, or an impossible value.
+            On an unknown key, a wrong type, or an impossible value (in the script too).
         """
         if not isinstance(raw, dict):
             raise ScenarioError(source, "(top level)", raw, "a table of sections")
         data = _resolve(raw, source)
-        return cls(data=data, source=source, **_derive(data, source))
+        made = cls(data=data, source=source, **_derive(data, source))
+        return made if script is None else made.with_script(script)
 
     def with_overrides(self, overrides: dict[str, Any]) -> Scenario:
         """A copy with values replaced by dotted path, e.g. ``{"control.beta": 2.0}`` or
-        ``{"obstacles.0.radius": 3}``; validated like a file."""
+        ``{"obstacles.0.radius": 3}``; validated like a file. The script stays attached."""
         raw = copy.deepcopy(self.data)
         for path, value in overrides.items():
             _set_dotted(raw, path, value, self.source)
-        return Scenario.from_dict(raw, self.source)
+        return Scenario.from_dict(raw, self.source, script=self.script)
+
+    def with_script(self, script) -> Scenario:
+        """A copy carrying ``script`` (a :class:`pmform.script.Script`, or None to drop it),
+        checked against this scenario: event actions, obstacle indices and controlled agents
+        are validated now, with errors naming ``script.<field>``."""
+        return dataclasses.replace(self, script=None if script is None else script.checked(self))
 
     def to_toml(self) -> str:
-        """The resolved scenario as TOML (written as ``scenario.toml`` into every run)."""
-        return tomli_w.dumps(_without_none(self.data))
+        """The resolved scenario as TOML (written as ``scenario.toml`` into every run).
+
+        For a scenario with a script, a first comment line names the script's file: the TOML
+        holds the data only, and running it alone runs without the script."""
+        text = tomli_w.dumps(_without_none(self.data))
+        if self.script is None:
+            return text
+        return (f"# Data part of the scripted scenario {self.source} ({self.script.summary()});"
+                f"\n# this file alone runs without the script.\n{text}")
 
     def digest(self) -> str:
         """A short hash of the resolved scenario, identical for identical runs."""
@@ -335,18 +402,27 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def _load_python(path: Path) -> Scenario:
+    """Run the file's ``scenario()``; errors raised inside it without a file name (a
+    ``Scenario.from_dict`` call in the file) are reported as the file's."""
+    source = str(path)
     spec = importlib.util.spec_from_file_location(f"pmform_scenario_{path.stem}", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     build = getattr(module, "scenario", None)
     if not callable(build):
-        raise ScenarioError(str(path), "scenario", build, "a function scenario() in the file")
-    made = build()
+        raise ScenarioError(source, "scenario", build, "a function scenario() in the file")
+    try:
+        made = build()
+    except ScenarioError as exc:
+        if exc.source != Scenario.source:
+            raise
+        raise ScenarioError(source, exc.path, exc.value, exc.expected) from None
     if isinstance(made, Scenario):
-        return made
+        return made if made.source != Scenario.source else dataclasses.replace(made,
+                                                                               source=source)
     if isinstance(made, dict):
-        return Scenario.from_dict(made, str(path))
-    raise ScenarioError(str(path), "scenario()", type(made).__name__, "a Scenario or a dict")
+        return Scenario.from_dict(made, source)
+    raise ScenarioError(source, "scenario()", type(made).__name__, "a Scenario or a dict")
 
 
 def parse_override(text: str, source: str = "--set") -> tuple[str, Any]:
@@ -376,22 +452,24 @@ def _without_none(value):
 def _resolve(raw: dict, source: str) -> dict:
     data: dict[str, Any] = {}
     for section in raw:
-        if section not in SCHEMA and section != "obstacles":
+        if section not in SCHEMA and section not in LISTS:
             raise ScenarioError(source, section, raw[section],
-                                "one of the sections " + ", ".join([*SCHEMA, "obstacles"]))
+                                "one of the sections " + ", ".join([*SCHEMA, *LISTS]))
     for section, keys in SCHEMA.items():
         given = raw.get(section, {})
         if not isinstance(given, dict):
             raise ScenarioError(source, section, given, "a table")
-        data[section] = _check_table(given, keys, section, source)
-    obstacles = raw.get("obstacles", [])
-    if not isinstance(obstacles, list):
-        raise ScenarioError(source, "obstacles", obstacles, "a list of [[obstacles]] tables")
-    data["obstacles"] = []
-    for j, item in enumerate(obstacles):
-        if not isinstance(item, dict):
-            raise ScenarioError(source, f"obstacles.{j}", item, "a table with x, y, radius")
-        data["obstacles"].append(_check_table(item, OBSTACLE_KEYS, f"obstacles.{j}", source))
+        data[section] = check_table(given, keys, section, source)
+    for section, keys in LISTS.items():
+        items = raw.get(section, [])
+        if not isinstance(items, list):
+            raise ScenarioError(source, section, items, f"a list of [[{section}]] tables")
+        data[section] = []
+        for j, item in enumerate(items):
+            if not isinstance(item, dict):
+                raise ScenarioError(source, f"{section}.{j}", item,
+                                    "a table with " + ", ".join(keys))
+            data[section].append(check_table(item, keys, f"{section}.{j}", source))
     if data["graph"]["kind"] in ("adjacency", "edges") or "kind" not in raw.get("graph", {}):
         for kind in ("adjacency", "edges"):
             if data["graph"][kind] is not None:
@@ -399,7 +477,9 @@ def _resolve(raw: dict, source: str) -> dict:
     return data
 
 
-def _check_table(given: dict, keys: dict[str, Key], prefix: str, source: str) -> dict:
+def check_table(given: dict, keys: dict[str, Key], prefix: str, source: str) -> dict:
+    """``given`` checked against ``keys`` (unknown keys, types, values) with every default
+    filled in; errors name ``prefix.<key>``."""
     for name in given:
         if name not in keys:
             raise ScenarioError(source, f"{prefix}.{name}", given[name],
@@ -438,7 +518,7 @@ def _set_dotted(raw: dict, path: str, value: Any, source: str) -> None:
 
 def _known(parts: list[str]) -> bool:
     if len(parts) == 1:
-        return parts[0] in SCHEMA or parts[0] == "obstacles"
+        return parts[0] in SCHEMA or parts[0] in LISTS
     return len(parts) == 2 and parts[1] in SCHEMA.get(parts[0], {})
 
 
@@ -463,6 +543,8 @@ def _derive(data: dict, source: str) -> dict:
 
     centers = np.array([[o["x"], o["y"]] for o in data["obstacles"]], dtype=float).reshape(-1, 2)
     radii = np.array([o["radius"] for o in data["obstacles"]], dtype=float)
+    moving, paths = _motion(data["obstacles"], source)
+    walls = _walls(data["walls"], source)
 
     if agents["positions"] is not None:
         positions = np.asarray(agents["positions"], dtype=float)
@@ -470,9 +552,9 @@ def _derive(data: dict, source: str) -> dict:
             raise ScenarioError(source, "agents.positions", agents["positions"],
                                 f"{n} [x, y] pairs (agents.count)")
     else:
-        positions = _random_positions(n, radius, agents["box"], centers, radii, sim["seed"],
-                                      source)
-    _check_start(positions, radius, centers, radii, source)
+        positions = _random_positions(n, radius, agents["box"], centers, radii, walls,
+                                      sim["seed"], source)
+    _check_start(positions, radius, centers, radii, walls, source)
 
     velocities = np.zeros((n, 2))
     if agents["velocities"] is not None:
@@ -486,18 +568,53 @@ def _derive(data: dict, source: str) -> dict:
     if substeps < 1 or abs(ratio - substeps) > 1e-9 * ratio:
         raise ScenarioError(source, "simulation.control_period", sim["control_period"],
                             f"a positive whole multiple of simulation.dt = {sim['dt']}")
-    if ctl["max_speed"] < ctl["cruise_speed"]:
-        raise ScenarioError(source, "control.max_speed", ctl["max_speed"],
-                            f"at least control.cruise_speed = {ctl['cruise_speed']}")
+    check_control(ctl, source)
 
     return dict(
         positions=positions, velocities=velocities, radius=radius, mass=mass, leader=leader,
         adjacency=_adjacency(data["graph"], n, positions, leader, source),
-        offsets=_offsets(data["formation"], n, leader, source),
+        offsets=formation_offsets(data["formation"], n, leader, source),
         obstacle_centers=centers, obstacle_radii=radii,
         goal=np.array([data["goal"]["x"], data["goal"]["y"]]),
-        potential=_potential(data["potential"], source), substeps=substeps,
+        potential=potential_params(data["potential"], source), substeps=substeps,
+        obstacle_moving=moving, obstacle_paths=paths, wall_starts=walls[0], wall_ends=walls[1],
+        wall_radii=walls[2],
     )
+
+
+def check_control(ctl: dict, source: str, prefix: str = "control") -> None:
+    """The cross-field constraint of a resolved ``[control]`` table."""
+    if ctl["max_speed"] < ctl["cruise_speed"]:
+        raise ScenarioError(source, f"{prefix}.max_speed", ctl["max_speed"],
+                            f"at least control.cruise_speed = {ctl['cruise_speed']}")
+
+
+def _motion(obstacles: list[dict], source: str) -> tuple[np.ndarray, Paths | None]:
+    """Which obstacles move, and their :class:`~pmform.motion.Paths` (None if none moves)."""
+    for j, o in enumerate(obstacles):
+        if o["velocity"] is not None and o["path"] is not None:
+            raise ScenarioError(source, f"obstacles.{j}.path", o["path"],
+                                f"no path when obstacles.{j}.velocity is given (one or the "
+                                "other)")
+    moving = np.array([o["velocity"] is not None or o["path"] is not None for o in obstacles],
+                      dtype=bool)
+    if not moving.any():
+        return moving, None
+    chosen = [o for o, m in zip(obstacles, moving, strict=True) if m]
+    return moving, Paths([[o["x"], o["y"]] for o in chosen],
+                         [o["path"] or [] for o in chosen],
+                         [o["velocity"] or [0.0, 0.0] for o in chosen])
+
+
+def _walls(walls: list[dict], source: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Wall end points (W, 2) twice and half-thicknesses (W,)."""
+    for j, w in enumerate(walls):
+        if w["a"] == w["b"]:
+            raise ScenarioError(source, f"walls.{j}.b", w["b"], f"a point other than "
+                                f"walls.{j}.a = {w['a']} (a wall needs a length)")
+    starts = np.array([w["a"] for w in walls], dtype=float).reshape(-1, 2)
+    ends = np.array([w["b"] for w in walls], dtype=float).reshape(-1, 2)
+    return starts, ends, np.array([w["radius"] for w in walls], dtype=float)
 
 
 def _adjacency(spec: dict, n: int, positions: np.ndarray, leader, source: str):
@@ -522,12 +639,14 @@ def _adjacency(spec: dict, n: int, positions: np.ndarray, leader, source: str):
         raise ScenarioError(source, f"graph.{field_name}", spec[field_name], str(exc)) from None
 
 
-def _offsets(spec: dict, n: int, leader, source: str) -> np.ndarray:
+def formation_offsets(spec: dict, n: int, leader, source: str,
+                      prefix: str = "formation") -> np.ndarray:
+    """Offsets h of a resolved ``[formation]`` table; errors name ``prefix.<key>``."""
     if spec["shape"] == "offsets" and spec["offsets"] is None:
-        raise ScenarioError(source, "formation.offsets", None,
-                            f'{n} [x, y] pairs when formation.shape = "offsets"')
+        raise ScenarioError(source, f"{prefix}.offsets", None,
+                            f'{n} [x, y] pairs when {prefix}.shape = "offsets"')
     if spec["offsets"] is not None and len(spec["offsets"]) != n:
-        raise ScenarioError(source, "formation.offsets", spec["offsets"],
+        raise ScenarioError(source, f"{prefix}.offsets", spec["offsets"],
                             f"{n} [x, y] pairs (agents.count)")
     size = spec["size"]
     try:
@@ -536,23 +655,31 @@ def _offsets(spec: dict, n: int, leader, source: str) -> np.ndarray:
             spacing=spec["spacing"], rotation=math.radians(spec["rotation"]), leader=leader,
             points=spec["offsets"])
     except ValueError as exc:
-        raise ScenarioError(source, "formation.shape", spec["shape"], str(exc)) from None
+        raise ScenarioError(source, f"{prefix}.shape", spec["shape"], str(exc)) from None
 
 
-def _potential(spec: dict, source: str) -> PotentialParams:
+def potential_params(spec: dict, source: str, prefix: str = "potential") -> PotentialParams:
+    """The :class:`~pmform.potentials.PotentialParams` of a resolved ``[potential]`` table."""
     try:
         return PotentialParams(**spec)
     except ValueError as exc:
-        raise ScenarioError(source, "potential", spec, str(exc)) from None
+        raise ScenarioError(source, prefix, spec, str(exc)) from None
 
 
-def _check_start(positions, radius, centers, radii, source: str) -> None:
+def _check_start(positions, radius, centers, radii, walls, source: str) -> None:
     gap = np.linalg.norm(positions[:, None] - centers[None], axis=-1) - radius[:, None] - radii
     if gap.size and gap.min() < 0:
         i, j = np.unravel_index(np.argmin(gap), gap.shape)
         raise ScenarioError(source, f"agents.positions.{i}", positions[i].tolist(),
                             f"a start outside obstacle {j} (centre {centers[j].tolist()}, "
                             f"radius {radii[j]}) for an agent of radius {radius[i]}")
+    gap = wall_distance(positions, *walls, radius)
+    if gap.size and gap.min() < 0:
+        i, j = np.unravel_index(np.argmin(gap), gap.shape)
+        raise ScenarioError(source, f"agents.positions.{i}", positions[i].tolist(),
+                            f"a start clear of wall {j} (from {walls[0][j].tolist()} to "
+                            f"{walls[1][j].tolist()}, radius {walls[2][j]}) for an agent of "
+                            f"radius {radius[i]}")
     pair = np.linalg.norm(positions[:, None] - positions[None], axis=-1)
     pair -= radius[:, None] + radius[None]
     np.fill_diagonal(pair, np.inf)
@@ -563,8 +690,9 @@ def _check_start(positions, radius, centers, radii, source: str) -> None:
                             f"{positions[k].tolist()}")
 
 
-def _random_positions(n, radius, box, centers, radii, seed, source) -> np.ndarray:
-    """Seeded uniform positions inside ``box`` that overlap no obstacle and no other agent."""
+def _random_positions(n, radius, box, centers, radii, walls, seed, source) -> np.ndarray:
+    """Seeded uniform positions inside ``box`` that overlap no obstacle, no wall and no other
+    agent."""
     rng = np.random.default_rng(seed)
     low, high = np.array(box[:2]), np.array(box[2:])
     placed = np.empty((n, 2))
@@ -573,10 +701,12 @@ def _random_positions(n, radius, box, centers, radii, seed, source) -> np.ndarra
             p = rng.uniform(low, high)
             clear_obstacles = np.all(np.linalg.norm(centers - p, axis=1) > radii + radius[i])
             clear_agents = np.all(np.linalg.norm(placed[:i] - p, axis=1) > radius[:i] + radius[i])
-            if clear_obstacles and clear_agents:
+            clear_walls = np.all(wall_distance(p, *walls, radius[i]) > 0)
+            if clear_obstacles and clear_agents and clear_walls:
                 placed[i] = p
                 break
         else:
             raise ScenarioError(source, "agents.box", box,
-                                f"room for {n} non-overlapping agents clear of the obstacles")
+                                f"room for {n} non-overlapping agents clear of the obstacles "
+                                "and walls")
     return placed

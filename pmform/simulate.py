@@ -2,14 +2,22 @@
 
 Per physics step ``dt``::
 
-    every control period T:  u = controller(x, v, t); world holds force = mass * u (ZOH)
+    every control period T:  script events that are due fire (they may change obstacles,
+                             formation, target, gains); u = controller(x, v, t), then the
+                             script's custom controllers; world holds force = mass * u (ZOH)
+    moving obstacles:        their kinematic bodies get the velocity that keeps them on path
     world.step(dt)           pymunk integrates and reports contacts
-    x, v = world.state()     then: clearance, divergence and goal checks, recording
+    x, v = world.state()     then: clearance, divergence and goal checks, script hooks,
+                             recording
 
 The run stops when the goal is reached (the formation reference within ``goal.tolerance`` of
 the target and the formation error below ``goal.formation_tolerance``), when the state stops
 being finite or runs away (status ``diverged``), when the leader has come no closer to the
-target for ``simulation.stall_time`` (status ``stalled``), or at ``simulation.duration``.
+target for ``simulation.stall_time`` (status ``stalled``), when a hook calls
+``view.stop(reason)`` (status ``stopped``), or at ``simulation.duration``.
+
+Everything a scenario does not use costs nothing per step: without a script, moving
+obstacles or walls the loop runs exactly the checks above.
 """
 
 from __future__ import annotations
@@ -21,17 +29,20 @@ import numpy as np
 from tqdm import tqdm
 
 from . import formation, metrics
-from .control import FormationController
-from .proximity import AgentNeighbours, ObstacleNeighbours
+from .control import FormationController, scenario_obstacles
+from .events import OBSTACLE_ACTIONS, Plan, action_path
+from .proximity import AgentNeighbours, ObstacleNeighbours, Obstacles
 from .result import Result
 from .scenario import Scenario
+from .script import ScriptedControl, View
 from .world import World
 
 
 class _Recorder:
-    """Preallocated arrays for the recorded samples."""
+    """Preallocated arrays for the recorded samples; the obstacle positions and the wall
+    clearance only when the scenario has something to put there."""
 
-    def __init__(self, capacity: int, n: int):
+    def __init__(self, capacity: int, n: int, obstacles: int | None, walls: bool):
         self.t = np.empty(capacity)
         self.positions = np.empty((capacity, n, 2))
         self.velocities = np.empty((capacity, n, 2))
@@ -39,6 +50,9 @@ class _Recorder:
         self.formation_error = np.empty(capacity)
         self.clearance_obstacle = np.empty(capacity)
         self.clearance_agents = np.empty(capacity)
+        self.obstacle_positions = None if obstacles is None else np.empty((capacity, obstacles,
+                                                                           2))
+        self.clearance_walls = np.empty(capacity) if walls else None
         self.size = 0
 
     def append(self, t, x, v, modes, error, gap_obstacle, gap_agents) -> None:
@@ -54,10 +68,13 @@ class _Recorder:
 
     def arrays(self) -> dict:
         k = self.size
+        optional = {name: getattr(self, name)[:k] for name in ("obstacle_positions",
+                                                               "clearance_walls")
+                    if getattr(self, name) is not None}
         return dict(t=self.t[:k], positions=self.positions[:k], velocities=self.velocities[:k],
                     modes=self.modes[:k], formation_error=self.formation_error[:k],
                     clearance_obstacle=self.clearance_obstacle[:k],
-                    clearance_agents=self.clearance_agents[:k])
+                    clearance_agents=self.clearance_agents[:k], **optional)
 
 
 class _StallWatch:
@@ -65,8 +82,12 @@ class _StallWatch:
     local minimum of the potential must give up, not run silently to the time limit)."""
 
     def __init__(self, goal: np.ndarray, patience: float, tolerance: float):
-        self.goal, self.patience, self.tolerance = goal, patience, tolerance
-        self.best, self.since = math.inf, 0.0
+        self.patience, self.tolerance = patience, tolerance
+        self.retarget(goal, 0.0)
+
+    def retarget(self, goal: np.ndarray, t: float) -> None:
+        """A new goal: progress is counted afresh from time ``t``."""
+        self.goal, self.best, self.since = goal, math.inf, t
 
     def stuck(self, position: np.ndarray, t: float) -> bool:
         distance = math.dist(position, self.goal)
@@ -75,13 +96,102 @@ class _StallWatch:
         return self.patience > 0 and t - self.since > self.patience
 
 
+class _Scene:
+    """The obstacles during a run: keeps the pymunk world, the shared geometry the controller
+    and clearance read (:class:`~pmform.proximity.Obstacles`) and the recorded positions in
+    step as obstacles move along their paths and events add, move or remove them.
+
+    ``positions`` holds every obstacle the run can have (the scenario's, then those the
+    script adds), nan while absent; it is recorded only when obstacles move or events change
+    them (``records``).
+    """
+
+    def __init__(self, scenario: Scenario, world: World, obstacles: Obstacles):
+        self.world, self.obstacles = world, obstacles
+        self.paths = scenario.obstacle_paths
+        self.moving_ids = np.flatnonzero(scenario.obstacle_moving)
+        self.present = np.ones(len(self.moving_ids), dtype=bool)
+        self.held = np.zeros((len(self.moving_ids), 2))
+        added = scenario.script.added_radii if scenario.script is not None else {}
+        self.radii = np.concatenate([scenario.obstacle_radii,
+                                     [added[j] for j in sorted(added)]])
+        self.positions = np.full((len(self.radii), 2), np.nan)
+        self.positions[:len(scenario.obstacle_radii)] = scenario.obstacle_centers
+        self.records = self.paths is not None or (scenario.script is not None and any(
+            isinstance(a, OBSTACLE_ACTIONS) for e in scenario.script.events for a in e.actions))
+
+    def before_step(self, step: int, dt: float) -> None:
+        """Give each moving body the velocity that takes it to its path point at the end of
+        this step (written to pymunk only when it changes)."""
+        velocity = self.paths.mean_velocity(step * dt, dt)
+        changed = (velocity != self.held).any(axis=1) & self.present
+        if changed.any():
+            self.world.set_obstacle_velocities(self.moving_ids[changed], velocity[changed])
+            self.held[changed] = velocity[changed]
+
+    def after_step(self, t: float) -> None:
+        """The moving obstacles are where their paths say at time ``t``."""
+        where = self.paths.position(t)
+        self.obstacles.move(where[self.present])
+        self.positions[self.moving_ids[self.present]] = where[self.present]
+
+    def apply(self, plan: Plan, t: float) -> None:
+        """Carry out the obstacle changes of fired events in the world and the geometry."""
+        for change, j in plan.obstacle_changes:
+            if change == "remove":
+                self.world.remove_obstacle(j)
+                self.present &= self.moving_ids != j
+                self.positions[j] = np.nan
+            elif change == "add":
+                self.world.add_obstacle(j, plan.obstacles[j].center, plan.obstacles[j].radius)
+            else:
+                self.world.move_obstacle(j, plan.obstacles[j].center)
+            if change != "remove":
+                self.positions[j] = plan.obstacles[j].center
+        plan.obstacle_changes.clear()
+        if self.paths is not None:
+            self.positions[self.moving_ids[self.present]] = self.paths.position(t)[self.present]
+        ids = np.array(sorted(plan.obstacles), dtype=np.intp)
+        self.obstacles.replace(self.positions[ids], self.radii[ids],
+                               [plan.obstacles[j].moving for j in ids], ids)
+
+
+class _Events:
+    """The script's events waiting to fire, and the :class:`~pmform.events.Plan` they
+    change."""
+
+    def __init__(self, scenario: Scenario):
+        events = scenario.script.events
+        self.plan = Plan(scenario)
+        self.timed = sorted((e.at, k) for k, e in enumerate(events) if e.at is not None)
+        self.waiting = [k for k, e in enumerate(events) if e.when is not None]
+        self.events = events
+
+    def fire(self, t: float, view: View) -> bool:
+        """Perform the events due at control tick ``t`` (in list order); True if any was."""
+        due = []
+        while self.timed and self.timed[0][0] <= t + 1e-9:
+            due.append(self.timed.pop(0)[1])
+        for k in list(self.waiting):
+            if self.events[k].when(view):
+                due.append(k)
+                self.waiting.remove(k)
+        for k in sorted(due):
+            actions = self.events[k].actions
+            for i, action in enumerate(actions):
+                action.apply(self.plan, action_path(k, i, len(actions)))
+        return bool(due)
+
+
 def build_world(scenario: Scenario) -> World:
-    """The pymunk world a scenario describes (agents at their start, static obstacles)."""
+    """The pymunk world a scenario describes (agents at their start, obstacles and walls as
+    they are at t = 0)."""
     sim = scenario.data["simulation"]
     return World(scenario.positions, scenario.velocities, radius=scenario.radius,
                  mass=scenario.mass, obstacle_centers=scenario.obstacle_centers,
-                 obstacle_radii=scenario.obstacle_radii, elasticity=sim["elasticity"],
-                 friction=sim["friction"], batch=sim["batch"])
+                 obstacle_radii=scenario.obstacle_radii,
+                 obstacle_moving=scenario.obstacle_moving, walls=scenario.walls,
+                 elasticity=sim["elasticity"], friction=sim["friction"], batch=sim["batch"])
 
 
 def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
@@ -90,6 +200,7 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
     Parameters
     ----------
     scenario : Scenario
+        With or without a :class:`pmform.script.Script` attached.
     progress : bool
         Show a progress bar (simulated seconds) on stderr.
 
@@ -99,24 +210,64 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
         ``metrics["status"]`` says how the run ended; a diverged run is never reported as
         finished or successful.
     """
-    sim, goal = scenario.data["simulation"], scenario.data["goal"]
+    sim, goal_table = scenario.data["simulation"], scenario.data["goal"]
     dt, substeps, every = sim["dt"], scenario.substeps, sim["record_every"]
     n_steps = math.ceil(sim["duration"] / dt - 1e-9)
     world = build_world(scenario)
-    controller = FormationController.from_scenario(scenario)
-    h, leader = scenario.offsets, scenario.leader
+    obstacles = scenario_obstacles(scenario)
+    builtin = FormationController.from_scenario(scenario, obstacles)
+    scene = _Scene(scenario, world, obstacles)
+    moving, walls = scene.paths is not None, scenario.walls is not None
+    script = scenario.script
+    view = events = hooks = None
+    controller = builtin
+    if script is not None:
+        view = View(scenario, obstacles, world.contacts.episodes)
+        events = _Events(scenario) if script.events else None
+        hooks = script.hooks or None
+        if script.controllers:
+            controller = ScriptedControl(builtin, script.controllers, view)
+    h, goal, leader = scenario.offsets, scenario.goal, scenario.leader
+    tolerance, formation_tolerance = goal_table["tolerance"], goal_table["formation_tolerance"]
     horizon = sim["clearance_horizon"]
-    obstacle_gaps = ObstacleNeighbours(scenario.obstacle_centers, scenario.obstacle_radii,
-                                       scenario.radius, horizon)
+    obstacle_gaps = ObstacleNeighbours(obstacles, scenario.radius, horizon)
     agent_gaps = AgentNeighbours(scenario.radius, horizon)
-    rec = _Recorder(n_steps // every + 2, scenario.n_agents)
+    rec = _Recorder(n_steps // every + 2, scenario.n_agents,
+                    len(scene.radii) if scene.records else None, walls)
+    stall = _StallWatch(goal, sim["stall_time"], tolerance)
+
+    def tick(step: int, x, v, modes, u):
+        """Events due at this control tick, then the controller: the new (u, modes)."""
+        nonlocal h, goal, tolerance, formation_tolerance
+        t = step * dt
+        if events is not None:
+            view._update(t, step, x, v, modes, u, goal, h)
+            if events.fire(t, view):
+                plan = events.plan
+                if "obstacles" in plan.changed:
+                    scene.apply(plan, t)
+                builtin.update(offsets=plan.offsets, goal=plan.goal, params=plan.control,
+                               potential=plan.potential)
+                if "goal" in plan.changed:
+                    stall.retarget(plan.goal, t)
+                plan.changed.clear()
+                h, goal = plan.offsets, plan.goal
+                tolerance = plan.tables["goal"]["tolerance"]
+                formation_tolerance = plan.tables["goal"]["formation_tolerance"]
+        return controller(x, v, t)
+
+    def record(t, x, v, modes, error, gap_obstacle, gap_agents, gap_walls):
+        rec.append(t, x, v, modes, error, gap_obstacle, gap_agents)
+        if scene.records:
+            rec.obstacle_positions[rec.size - 1] = scene.positions
+        if walls:
+            rec.clearance_walls[rec.size - 1] = gap_walls
 
     x, v = world.state()
-    u, modes = controller(x, v, 0.0)
-    rec.append(0.0, x, v, modes, formation.formation_error(x, h, leader),
-               obstacle_gaps.min_gap(x), agent_gaps.min_gap(x))
-    gap_obstacle, gap_agents = np.inf, np.inf
-    stall = _StallWatch(scenario.goal, sim["stall_time"], goal["tolerance"])
+    u, modes = tick(0, x, v, np.zeros(scenario.n_agents, dtype=np.int8), np.zeros_like(x))
+    record(0.0, x, v, modes, formation.formation_error(x, h, leader), obstacle_gaps.min_gap(x),
+           agent_gaps.min_gap(x), obstacle_gaps.min_wall_gap(x) if walls else None)
+    gap_obstacle = gap_agents = gap_walls = np.inf
     status, reason, time_to_goal = "finished", "reached simulation.duration", None
     bar = tqdm(total=round(n_steps * dt, 6), unit="s", disable=not progress, leave=False,
                bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s simulated [{elapsed}<{remaining}]")
@@ -125,24 +276,30 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
     while step < n_steps:
         if step % substeps == 0:
             if step > 0:
-                u, modes = controller(x, v, step * dt)
+                u, modes = tick(step, x, v, modes, u)
             world.apply_accelerations(u)
+        if moving:
+            scene.before_step(step, dt)
         world.step(dt)
         step += 1
         t = step * dt
         x, v = world.state()
+        if moving:
+            scene.after_step(t)
         gap_obstacle = min(gap_obstacle, obstacle_gaps.min_gap(x))
         gap_agents = min(gap_agents, agent_gaps.min_gap(x))
+        if walls:
+            gap_walls = min(gap_walls, obstacle_gaps.min_wall_gap(x))
         error = formation.formation_error(x, h, leader)
 
-        spread = float(np.abs(x - scenario.goal).max())    # nan or inf when not finite
+        spread = float(np.abs(x - goal).max())    # nan or inf when not finite
         if not spread <= sim["runaway_distance"]:
             status = "diverged"
             reason = (f"an agent ran more than simulation.runaway_distance = "
                       f"{sim['runaway_distance']} m from the goal at t = {t:.3f} s"
                       if math.isfinite(spread) else f"non-finite state at t = {t:.3f} s")
-        elif error < goal["formation_tolerance"] and np.linalg.norm(
-                formation.reference(x, h, leader) - scenario.goal) < goal["tolerance"]:
+        elif error < formation_tolerance and np.linalg.norm(
+                formation.reference(x, h, leader) - goal) < tolerance:
             status, time_to_goal = "goal_reached", t
             reason = f"goal reached in formation at t = {t:.3f} s"
         elif leader is not None and step % substeps == 0 and stall.stuck(x[leader], t):
@@ -150,10 +307,17 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
             reason = (f"the leader came no closer to the goal for simulation.stall_time = "
                       f"{sim['stall_time']} s (a local minimum of the potential?) at "
                       f"t = {t:.3f} s")
+        if hooks is not None:
+            view._update(t, step, x, v, modes, u, goal, h)
+            for hook in hooks:
+                hook(view)
+        if view is not None and view.stop_reason is not None and status == "finished":
+            status = "stopped"
+            reason = f"stopped by the script at t = {t:.3f} s: {view.stop_reason}"
         stopping = status != "finished" or step == n_steps
         if step % every == 0 or stopping:
-            rec.append(t, x, v, modes, error, gap_obstacle, gap_agents)
-            gap_obstacle, gap_agents = np.inf, np.inf
+            record(t, x, v, modes, error, gap_obstacle, gap_agents, gap_walls)
+            gap_obstacle = gap_agents = gap_walls = np.inf
         if progress and step % 100 == 0:
             bar.update(round(100 * dt, 6))
         if status != "finished":
@@ -161,8 +325,11 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
     wall_time = time.perf_counter() - started
     bar.close()
 
-    result = Result(scenario=scenario, contacts=world.contacts.episodes, **rec.arrays())
+    arrays = rec.arrays()
+    if scene.records:
+        arrays["obstacle_radii"] = scene.radii
+    result = Result(scenario=scenario, contacts=world.contacts.episodes, **arrays)
     result.metrics = metrics.summarize(result, status=status, reason=reason,
                                        time_to_goal=time_to_goal, steps=step,
-                                       wall_time=wall_time)
+                                       wall_time=wall_time, goal=goal)
     return result

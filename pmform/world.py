@@ -2,8 +2,10 @@
 
 This is the only module that imports pymunk. Agents are dynamic bodies with infinite moment
 of inertia (point-mass double integrators, ``x'' = F / m``) carrying a circle shape; obstacles
-are static circles. pymunk integrates the bodies and detects contacts; its collision callbacks
-are the ground truth for "did avoidance avoid contact", recorded here as contact *episodes*.
+are static circles, or circles on kinematic bodies when they move (a kinematic body follows
+the velocity it is given and pushes agents with infinite mass); walls are static segments.
+pymunk integrates the bodies and detects contacts; its collision callbacks are the ground
+truth for "did avoidance avoid contact", recorded here as contact *episodes*.
 
 State is read and forces are written for all agents at once through ``pymunk.batch`` (marked
 experimental upstream), kept in :class:`BatchIO`; :class:`PerBodyIO` does the same one body at
@@ -31,11 +33,15 @@ import pymunk.batch
 AGENT = 1
 """Collision type of agent shapes."""
 OBSTACLE = 2
-"""Collision type of obstacle shapes."""
+"""Collision type of obstacle shapes (standing or moving)."""
+WALL = 3
+"""Collision type of wall segments."""
 
 AGENT_OBSTACLE = "agent-obstacle"
 AGENT_AGENT = "agent-agent"
-CONTACT_KINDS = (AGENT_OBSTACLE, AGENT_AGENT)
+AGENT_WALL = "agent-wall"
+CONTACT_KINDS = (AGENT_OBSTACLE, AGENT_AGENT, AGENT_WALL)
+_KIND_OF = {OBSTACLE: AGENT_OBSTACLE, WALL: AGENT_WALL}
 
 
 @dataclass
@@ -45,10 +51,10 @@ class ContactEpisode:
     Attributes
     ----------
     kind : str
-        ``"agent-obstacle"`` or ``"agent-agent"``.
+        ``"agent-obstacle"``, ``"agent-agent"`` or ``"agent-wall"``.
     a, b : int
-        Agent index; obstacle index (agent-obstacle) or the other agent's index, with
-        ``a < b`` (agent-agent).
+        Agent index; obstacle index (agent-obstacle), wall index (agent-wall) or the other
+        agent's index, with ``a < b`` (agent-agent).
     begin, end : float
         Simulation time of the step in which the shapes started and stopped touching; ``end``
         is ``nan`` when the run stopped during the contact.
@@ -76,15 +82,17 @@ class ContactRecorder:
 
     ``begin`` and ``separate`` come in balanced pairs per touching shape pair, so one
     episode opens at ``begin`` and closes at ``separate``; impulse and depth are read in
-    ``post_solve`` (the contact point set cannot be read in ``separate``).
+    ``post_solve`` (the contact point set cannot be read in ``separate``). Removing a shape
+    from the space calls ``separate`` for its contacts, so an obstacle removed while touching
+    closes its episodes at that moment.
     """
 
     def __init__(self, space: pymunk.Space, labels: dict[pymunk.Shape, tuple[int, int]]):
         self.episodes: list[ContactEpisode] = []
         self._open: dict[tuple[str, int, int], ContactEpisode] = {}
-        self._labels = labels
+        self.labels = labels
         self.time = 0.0
-        for type_b in (OBSTACLE, AGENT):
+        for type_b in (OBSTACLE, AGENT, WALL):
             space.on_collision(
                 AGENT, type_b, begin=self._begin, post_solve=self._post_solve,
                 separate=self._separate,
@@ -92,13 +100,12 @@ class ContactRecorder:
 
     def _key(self, arbiter: pymunk.Arbiter) -> tuple[str, int, int]:
         shape_a, shape_b = arbiter.shapes
-        type_a, a = self._labels[shape_a]
-        type_b, b = self._labels[shape_b]
-        if type_b == OBSTACLE:
-            return AGENT_OBSTACLE, a, b
-        if type_a == OBSTACLE:
-            return AGENT_OBSTACLE, b, a
-        return AGENT_AGENT, min(a, b), max(a, b)
+        (type_a, a), (type_b, b) = self.labels[shape_a], self.labels[shape_b]
+        if type_a != AGENT:
+            (type_a, a), (type_b, b) = (type_b, b), (type_a, a)
+        if type_b == AGENT:
+            return AGENT_AGENT, min(a, b), max(a, b)
+        return _KIND_OF[type_b], a, b
 
     def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
         key = self._key(arbiter)
@@ -177,7 +184,7 @@ class BatchIO:
 
 
 class World:
-    """A pymunk space with N agents and M static circular obstacles.
+    """A pymunk space with N agents, M circular obstacles and W walls.
 
     Parameters
     ----------
@@ -189,6 +196,12 @@ class World:
         Agent radii (m) and masses (kg).
     obstacle_centers : (M, 2) array, optional
     obstacle_radii : (M,) array, optional
+    obstacle_moving : (M,) bool array, optional
+        Obstacles on kinematic bodies, moved by :meth:`set_obstacle_velocities`; the others
+        are static circles.
+    walls : tuple of (starts, ends, radii), optional
+        Static segments from ``starts[w]`` to ``ends[w]`` (each (W, 2)) of radius
+        ``radii[w]`` (half-thickness).
     elasticity, friction : float
         Contact material of every shape (pymunk multiplies the two shapes' values).
     batch : bool
@@ -196,8 +209,8 @@ class World:
     """
 
     def __init__(self, positions, velocities=None, *, radius=1.0, mass=1.0,
-                 obstacle_centers=None, obstacle_radii=None, elasticity=0.5, friction=0.0,
-                 batch=True):
+                 obstacle_centers=None, obstacle_radii=None, obstacle_moving=None, walls=None,
+                 elasticity=0.5, friction=0.0, batch=True):
         positions = np.asarray(positions, dtype=float).reshape(-1, 2)
         n = len(positions)
         velocities = np.zeros((n, 2)) if velocities is None else np.asarray(velocities, float)
@@ -206,7 +219,10 @@ class World:
         self.space = pymunk.Space()
         self.space.gravity = 0.0, 0.0
         self.time = 0.0
+        self._material = elasticity, friction
+        self._batch = batch
         labels: dict[pymunk.Shape, tuple[int, int]] = {}
+        self.contacts = ContactRecorder(self.space, labels)
 
         self.bodies: list[pymunk.Body] = []
         for i in range(n):
@@ -214,25 +230,71 @@ class World:
             body.position = tuple(positions[i])
             body.velocity = tuple(velocities[i])
             shape = pymunk.Circle(body, self.radius[i])
-            shape.collision_type = AGENT
-            shape.elasticity, shape.friction = elasticity, friction
-            self.space.add(body, shape)
+            self._add(shape, AGENT, i, body)
             self.bodies.append(body)
-            labels[shape] = (AGENT, i)
 
         centers = np.zeros((0, 2)) if obstacle_centers is None else np.asarray(
             obstacle_centers, dtype=float).reshape(-1, 2)
         radii = np.zeros(0) if obstacle_radii is None else np.asarray(obstacle_radii, float)
-        for j, (center, r) in enumerate(zip(centers, radii, strict=True)):
-            shape = pymunk.Circle(self.space.static_body, float(r), offset=tuple(center))
-            shape.collision_type = OBSTACLE
-            shape.elasticity, shape.friction = elasticity, friction
-            self.space.add(shape)
-            labels[shape] = (OBSTACLE, j)
+        moving = np.zeros(len(radii), dtype=bool) if obstacle_moving is None else obstacle_moving
+        self._obstacles: dict[int, pymunk.Shape] = {}
+        self._moving: dict[int, pymunk.Body] = {}
+        for j, (center, r, moves) in enumerate(zip(centers, radii, moving, strict=True)):
+            self._add_obstacle(j, center, r, moves)
+        starts, ends, thickness = walls if walls is not None else ((), (), ())
+        for w, (a, b, r) in enumerate(zip(starts, ends, thickness, strict=True)):
+            self._add(pymunk.Segment(self.space.static_body, tuple(map(float, a)),
+                                     tuple(map(float, b)), float(r)), WALL, w)
 
-        self.contacts = ContactRecorder(self.space, labels)
         self._io = (BatchIO if batch else PerBodyIO)(self.space, self.bodies)
         self._forces = np.zeros((n, 2))
+
+    def _add(self, shape: pymunk.Shape, kind: int, index: int, body=None) -> None:
+        shape.collision_type = kind
+        shape.elasticity, shape.friction = self._material
+        self.space.add(*([body] if body is not None else []), shape)
+        self.contacts.labels[shape] = (kind, index)
+
+    def _add_obstacle(self, index: int, center, radius: float, moving: bool) -> None:
+        if moving:
+            body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            body.position = tuple(center)
+            shape = pymunk.Circle(body, float(radius))
+            self._moving[index] = body
+        else:
+            body = None
+            shape = pymunk.Circle(self.space.static_body, float(radius), offset=tuple(center))
+        self._add(shape, OBSTACLE, index, body)
+        self._obstacles[index] = shape
+
+    def _changed(self) -> None:
+        """Bodies or static shapes came or went: batch rows must be mapped again."""
+        self._io = (BatchIO if self._batch else PerBodyIO)(self.space, self.bodies)
+
+    def add_obstacle(self, index: int, center, radius: float) -> None:
+        """Add a static circular obstacle that contacts will report as ``index``."""
+        self._add_obstacle(index, center, radius, moving=False)
+        self._changed()
+
+    def remove_obstacle(self, index: int) -> None:
+        """Take obstacle ``index`` (standing or moving) out of the space; its open contact
+        episodes end now."""
+        shape = self._obstacles.pop(index)
+        body = self._moving.pop(index, None)
+        self.space.remove(*([body] if body is not None else []), shape)
+        self._changed()
+
+    def move_obstacle(self, index: int, center) -> None:
+        """Put static obstacle ``index`` at ``center`` at once (a jump, not a motion)."""
+        radius = self._obstacles[index].radius
+        self.remove_obstacle(index)
+        self.add_obstacle(index, center, radius)
+
+    def set_obstacle_velocities(self, indices, velocities: np.ndarray) -> None:
+        """Velocities of moving obstacles ``indices`` from now on (kinematic bodies keep the
+        velocity they are given). Called only when a velocity changes."""
+        for j, (vx, vy) in zip(indices, np.asarray(velocities).tolist(), strict=True):
+            self._moving[j].velocity = vx, vy
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities of the agents, two (N, 2) arrays."""
