@@ -42,6 +42,7 @@ import itertools
 import json
 import math
 import os
+import pickle
 import shutil
 import sys
 import tempfile
@@ -282,7 +283,7 @@ def load_sweep(path: str | Path) -> tuple[SweepSpec, Path, Path | None]:
     A sweep file names the base scenario and holds the spec; paths in it are relative to
     the file::
 
-        scenario = "paper-box.toml"     # the base scenario (.toml or .py)
+        scenario = "paper_box.py"        # the base scenario (.toml or .py)
         out = "../runs/gains"            # optional output folder
         seeds = 10                       # or a list of seeds
 
@@ -323,13 +324,16 @@ def load_sweep(path: str | Path) -> tuple[SweepSpec, Path, Path | None]:
     if not isinstance(doc.get("scenario"), str):
         raise ScenarioError(source, "scenario", doc.get("scenario", "(missing)"),
                             "the path of the base scenario, relative to the sweep file")
+    if not isinstance(doc.get("out", ""), str):
+        raise ScenarioError(source, "out", doc["out"],
+                            "the path of the output folder, relative to the sweep file")
     random = dict(doc.get("random", {}))
     reserved = {k: random.pop(k) for k in _RESERVED_RANDOM if k in random}
     spec = SweepSpec(grid=_flatten(doc.get("grid", {})), zipped=_flatten(doc.get("zip", {})),
                      ranges=_flatten(random), samples=reserved.get("samples", 0),
                      sample_seed=reserved.get("seed", 0), seeds=doc.get("seeds"),
                      overrides=_flatten(doc.get("set", {})), source=source)
-    out = path.parent / doc["out"] if isinstance(doc.get("out"), str) else None
+    out = path.parent / doc["out"] if "out" in doc else None
     return spec, path.parent / doc["scenario"], out
 
 
@@ -357,13 +361,13 @@ def parse_values(text: str, source: str) -> tuple[str, list]:
 
 # ----------------------------------------------------------------------------- one run
 
-def run_one(scenario_toml: str, full: bool = False) -> dict[str, bytes]:
+def run_one(scenario: Scenario, full: bool = False) -> dict[str, bytes]:
     """Simulate one run and return the files of its folder by name (executed by workers).
 
     Parameters
     ----------
-    scenario_toml : str
-        The resolved scenario (``Scenario.to_toml()``); its digest is the run id.
+    scenario : Scenario
+        The run's resolved scenario; the digest of its ``to_toml()`` is the run id.
     full : bool
         Also write ``result.npz`` and the plots (else scenario, contacts and metrics only).
 
@@ -375,14 +379,13 @@ def run_one(scenario_toml: str, full: bool = False) -> dict[str, bytes]:
         with the traceback.
     """
     try:
-        scenario = Scenario.from_dict(tomllib.loads(scenario_toml), "scenario.toml")
         result = simulate(scenario)
         with tempfile.TemporaryDirectory(prefix="pmform-run-") as tmp:
             folder = result.save(Path(tmp) / "run", plots=full, arrays=full)
             return {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
     except Exception as exc:
         metrics = {"status": "error", "error": f"{type(exc).__name__}: {exc}"}
-        return {"scenario.toml": scenario_toml.encode(),
+        return {"scenario.toml": scenario.to_toml().encode(),
                 "metrics.json": (json.dumps(metrics, indent=2) + "\n").encode(),
                 "error.txt": traceback.format_exc().encode()}
 
@@ -410,13 +413,25 @@ def _write_file(path: Path, data: bytes) -> None:
 
 @dataclass
 class Tally:
-    """What one execution of a sweep did."""
+    """What one execution of a sweep did.
+
+    Attributes
+    ----------
+    total, skipped, done : int
+        Planned runs, runs already complete, runs completed now.
+    failed : int
+        Runs completed now that diverged, stalled or raised.
+    lost : list of (Run, str)
+        Runs the executor lost, with its error text; they have no folder.
+    seconds : float
+        Wall time of the execution.
+    """
 
     total: int = 0
     skipped: int = 0
     done: int = 0
     failed: int = 0
-    lost: list = field(default_factory=list)
+    lost: list[tuple[Run, str]] = field(default_factory=list)
     seconds: float = 0.0
 
 
@@ -493,6 +508,8 @@ def execute(runs: list[Run], spec: SweepSpec, base: Scenario, out: Path, *,
     if executor is not None or not pending:
         pool = nullcontext(executor)
     else:  # opened before anything is written: a bad --dask leaves no folder behind
+        if dask is None:
+            _check_picklable(base)
         pool = open_executor(min(workers or default_workers(), len(pending)), dask)
     with pool as chosen:
         folder.mkdir(parents=True, exist_ok=True)
@@ -515,7 +532,7 @@ def execute(runs: list[Run], spec: SweepSpec, base: Scenario, out: Path, *,
 
 def _submit_all(executor: Executor, runs: list[Run], folder: Path, tally: Tally, *,
                 full: bool, progress: bool) -> None:
-    futures = {executor.submit(run_one, run.scenario.to_toml(), full): run for run in runs}
+    futures = {executor.submit(run_one, run.scenario, full): run for run in runs}
     bar = tqdm(total=len(runs), unit="run", desc="sweep", disable=not progress,
                dynamic_ncols=True)
     try:
@@ -536,6 +553,18 @@ def _submit_all(executor: Executor, runs: list[Run], folder: Path, tally: Tally,
         for future in futures:
             future.cancel()
         bar.close()
+
+
+def _check_picklable(scenario: Scenario) -> None:
+    """Worker processes receive scenarios through pickle: a scenario whose attached code
+    (a script's lambdas, say) cannot be pickled is bad input, not a lost run."""
+    try:
+        pickle.dumps(scenario)
+    except (pickle.PicklingError, AttributeError, TypeError) as exc:
+        raise ScenarioError(scenario.source, "(attached code)", type(exc).__name__,
+                            "code that worker processes can receive through pickle "
+                            f"(module-level functions, no lambdas), or --dask ({exc})"
+                            ) from None
 
 
 def _incomplete(runs: list[Run], folder: Path) -> list[Run]:

@@ -2,6 +2,7 @@
 isolation, the Dask executor, bad specs, and the example sweep files."""
 
 import csv
+import doctest
 import importlib
 import itertools
 import json
@@ -72,6 +73,10 @@ def test_plan_of_a_2x2_grid_with_2_seeds():
     assert [run.params for run in runs] == expected
     assert [run.run_id for run in runs] == [base.with_overrides(p).digest() for p in expected]
     assert len({run.run_id for run in runs}) == 8
+
+
+def test_docstring_examples():
+    assert doctest.testmod(sweep_module, optionflags=doctest.NORMALIZE_WHITESPACE).failed == 0
 
 
 def test_zip_and_seeded_random_points():
