@@ -21,12 +21,19 @@ frames per second of
 the ratios r2/p and r1/p, and the peak memory of a one-worker render of few and of many
 frames (equal when memory does not grow with the number of frames).
 
+Sweeps of the paper scenario (32 runs): runs per second with 1 and 2 local worker processes
+(alternating, in one run) and their ratio; the sweep machinery's cost per run over an
+in-process run (the slope between sweeps of 32 and of 8 runs, one worker) and its fixed cost
+per sweep; a rerun of the complete sweep (the resume check); and a local Dask cluster of two
+workers, whose rows must equal those of local processes.
+
 Usage::
 
     python scripts/bench.py                 # all sections
     python scripts/bench.py --sizes 4 100   # fewer sizes
     python scripts/bench.py --repeats 7
     python scripts/bench.py --sections render --render-sizes 4 1000 --frames 96
+    python scripts/bench.py --sections sweep --sweep-runs 32 --sweep-repeats 3
 """
 
 from __future__ import annotations
@@ -273,20 +280,104 @@ def bench_render(sizes, repeats: int, n_frames: int) -> None:
               f"   {memory[0]:.0f} MB / {memory[1]:.0f} MB", flush=True)
 
 
+# ----------------------------------------------------------------------------- sweeps
+
+SWEEP_RUNS = 32
+
+
+def time_sweep(base: pmform.Scenario, runs: int, *, workers: int | None = None,
+               dask: str | None = None) -> tuple[float, float, list[dict]]:
+    """Seconds of a sweep of ``runs`` paper runs into a fresh folder, seconds of running it
+    again (every run complete: plan, resume check, table and plot), and its rows. The paper
+    scenario has fixed starts, so its seeds give the same work under different run ids."""
+    spec = pmform.SweepSpec(seeds=runs)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "sweep"
+        started = time.perf_counter()
+        rows = pmform.sweep(base, spec, out=out, workers=workers, dask=dask)
+        elapsed = time.perf_counter() - started
+        started = time.perf_counter()
+        pmform.sweep(base, spec, out=out, workers=workers, dask=dask)
+        return elapsed, time.perf_counter() - started, rows
+
+
+def time_simulate(base: pmform.Scenario) -> float:
+    """Seconds of one paper run in this process: build, loop and metrics."""
+    started = time.perf_counter()
+    pmform.simulate(base)
+    return time.perf_counter() - started
+
+
+def bench_sweep(runs: int, repeats: int) -> None:
+    """Sweeps of the paper scenario: runs per second with 1 and 2 local workers (alternating,
+    in one run), the cost per run of the sweep machinery over an in-process run (from the
+    slope between a sweep of ``runs`` and of ``runs // 4`` runs, one worker) and the fixed
+    cost per sweep, and a local Dask cluster of 2 workers, whose rows must equal those of
+    local processes."""
+    base = pmform.load_scenario(pmform.PAPER_SCENARIO)
+    few = max(1, runs // 4)
+    print(f"\nSweeps of the paper scenario, {runs} runs, median of {repeats} "
+          f"(load average before: {_load_average()})", flush=True)
+    time_simulate(base)  # warm-up: first-call costs of the libraries
+    alone, one, one_few, two, resume = [], [], [], [], []
+    for _ in range(repeats):
+        alone += [time_simulate(base) for _ in range(3)]
+        t1, again, rows = time_sweep(base, runs, workers=1)
+        one.append(t1)
+        resume.append(again)
+        one_few.append(time_sweep(base, few, workers=1)[0])
+        two.append(time_sweep(base, runs, workers=2)[0])
+    run = statistics.median(alone)
+    per_run = statistics.median([(a - b) / (runs - few) for a, b in zip(one, one_few,
+                                                                        strict=True)])
+    fixed = statistics.median(one) - runs * per_run
+    ratios = [a / b for a, b in zip(one, two, strict=True)]
+    print(f"  in-process run         {run:7.3f} s", flush=True)
+    print(f"  local, 1 worker        {runs / statistics.median(one):7.3f} runs/s   "
+          f"{per_run:.3f} s per run ({100 * (per_run - run) / run:+.1f} % over an "
+          f"in-process run) + {fixed:.2f} s per sweep", flush=True)
+    print(f"  local, 2 workers       {runs / statistics.median(two):7.3f} runs/s   "
+          f"2 workers / 1 worker: {statistics.median(ratios):.2f}x "
+          f"(each pair: {', '.join(f'{r:.2f}' for r in ratios)})", flush=True)
+    print(f"  rerun, all complete    {statistics.median(resume):7.3f} s", flush=True)
+    try:
+        t_dask, _, dask_rows = time_sweep(base, runs, workers=2, dask="local")
+    except pmform.ScenarioError as exc:
+        print(f"  dask: skipped ({exc})")
+    else:
+        same = [_without_wall_time(r) for r in dask_rows] == [
+            _without_wall_time(r) for r in rows]
+        print(f"  dask local, 2 workers  {runs / t_dask:7.3f} runs/s   (cluster start "
+              f"included), rows equal to local processes: {same}", flush=True)
+    print(f"  load average after: {_load_average()}")
+
+
+def _load_average() -> str:
+    return " ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
+def _without_wall_time(row: dict) -> dict:
+    return {k: v for k, v in row.items() if k != "wall_time"}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[4, 100, 1000])
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--sections", nargs="+", choices=["loop", "render"],
-                        default=["loop", "render"])
+    parser.add_argument("--sections", nargs="+", choices=["loop", "render", "sweep"],
+                        default=["loop", "render", "sweep"])
     parser.add_argument("--render-sizes", type=int, nargs="+", default=[4, 1000])
     parser.add_argument("--render-repeats", type=int, default=3)
     parser.add_argument("--frames", type=int, default=RENDER_FRAMES)
+    parser.add_argument("--sweep-runs", type=int, default=SWEEP_RUNS)
+    parser.add_argument("--sweep-repeats", type=int, default=3)
     args = parser.parse_args()
     if "loop" in args.sections:
         bench_loop(args.sizes, args.repeats)
     if "render" in args.sections:
         bench_render(args.render_sizes, args.render_repeats, args.frames)
+    if "sweep" in args.sections:
+        bench_sweep(args.sweep_runs, args.sweep_repeats)
 
 
 if __name__ == "__main__":
