@@ -66,7 +66,7 @@ from .scenario import SCHEMA, Scenario, ScenarioError, load_scenario, parse_over
 from .simulate import simulate
 
 SEED = "simulation.seed"
-OK_STATUSES = ("goal_reached", "finished")
+FAILED_STATUSES = ("diverged", "stalled", "error")  # as pmform run: exit code 1
 SUMMARY_METRICS = (("success", "success rate", (0.0, 1.0)),  # (lower end, least upper end)
                    ("contacts", "mean agent-obstacle contacts", (0.0, 1.0)),
                    ("time_to_goal", "mean time to goal (s)", (None, None)))
@@ -516,7 +516,8 @@ def execute(runs: list[Run], spec: SweepSpec, base: Scenario, out: Path, *,
         with _exclusive(out):
             _remove_stale(folder)
             (out / "base.toml").write_text(base.to_toml(), encoding="utf-8")
-            (out / "sweep.toml").write_text(spec.to_toml("base.toml", "."), encoding="utf-8")
+            (out / "sweep.toml").write_text(spec.to_toml(_base_reference(base), "."),
+                                            encoding="utf-8")
             pending = _incomplete(pending, folder)  # again, now that no one else writes
             tally.skipped = len(runs) - len(pending)
             try:
@@ -546,13 +547,21 @@ def _submit_all(executor: Executor, runs: list[Run], folder: Path, tally: Tally,
             _write_folder(folder / run.run_id, files)
             status = json.loads(files["metrics.json"])["status"]
             tally.done += 1
-            tally.failed += status not in OK_STATUSES
+            tally.failed += status in FAILED_STATUSES
             bar.set_postfix_str(f"failed {tally.failed + len(tally.lost)}", refresh=False)
             bar.update()
     finally:
         for future in futures:
             future.cancel()
         bar.close()
+
+
+def _base_reference(base: Scenario) -> str:
+    """The base scenario as ``OUT/sweep.toml`` names it: ``base.toml`` (its resolved data,
+    written beside), or for a scripted scenario its source file, since the script is code
+    that ``base.toml`` cannot hold (the ``.py`` file that attaches it, when it came from
+    one)."""
+    return "base.toml" if base.script is None else str(Path(base.source).resolve())
 
 
 def _check_picklable(scenario: Scenario) -> None:
@@ -640,7 +649,7 @@ def _cell(value):
 
 def aggregate(rows: list[dict], keys: list[str]) -> list[dict]:
     """Group ``rows`` by the values of ``keys`` (first appearance order) with, per group:
-    ``runs``, ``failed`` (diverged or error), ``success`` (share that reached the goal),
+    ``runs``, ``failed`` (diverged, stalled or raised), ``success`` (share that reached the goal),
     ``contacts`` (mean agent-obstacle contacts of runs without error) and ``time_to_goal``
     (mean over the runs that reached it; NaN for none)."""
     groups: dict[str, list[dict]] = {}
@@ -652,7 +661,7 @@ def aggregate(rows: list[dict], keys: list[str]) -> list[dict]:
         times = [r["time_to_goal"] for r in ran if r.get("reached_goal")]
         table.append({**{k: members[0].get(k) for k in keys},
                       "runs": len(members),
-                      "failed": sum(r["status"] not in OK_STATUSES for r in members),
+                      "failed": sum(r["status"] in FAILED_STATUSES for r in members),
                       "success": sum(bool(r.get("reached_goal")) for r in members)
                       / len(members),
                       "contacts": float(np.mean([r["contacts_agent_obstacle"] for r in ran]))
@@ -811,7 +820,7 @@ def add_arguments(parser, default_scenario: Path) -> None:
 
 def main(args) -> bool:
     """``pmform sweep``: plan, run and summarize. Returns whether every run succeeded (none
-    diverged, raised or was lost); raises ScenarioError on bad input."""
+    diverged, stalled, raised or was lost); raises ScenarioError on bad input."""
     if args.workers is not None and args.workers < 1:
         raise ScenarioError("command line", "--workers", args.workers, "an integer >= 1")
     spec, base_path, out = _spec_from_args(args)
@@ -831,7 +840,7 @@ def main(args) -> bool:
     if not args.quiet:
         print(format_table(rows, _plot_params(spec)))
         print(_format_tally(rows, tally, out))
-    return not tally.lost and all(r["status"] in OK_STATUSES for r in rows)
+    return not tally.lost and not any(r["status"] in FAILED_STATUSES for r in rows)
 
 
 def _spec_from_args(args) -> tuple[SweepSpec, Path, Path | None]:

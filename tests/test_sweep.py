@@ -20,6 +20,7 @@ from matplotlib.image import imread
 
 import pmform
 from pmform.cli import main
+from pmform.script import Script
 from pmform.sweep import SweepSpec, load_sweep
 
 sweep_module = importlib.import_module("pmform.sweep")
@@ -204,6 +205,29 @@ def test_diverged_and_raising_runs_are_recorded_while_the_others_complete(tmp_pa
     failed = tmp_path / "raising" / "runs" / rows[1]["run"]
     assert "planner exploded" in (failed / "error.txt").read_text()
     assert read_rows(tmp_path / "raising")[1]["error"] == "RuntimeError: planner exploded"
+
+
+def stop_after_one_second(view):
+    """A script hook (module level, so that it pickles)."""
+    if view.t >= 1.0:
+        view.stop("one second is enough")
+
+
+def test_a_scripted_base_runs_with_its_script(tmp_path):
+    base = pmform.load_scenario(short_base(tmp_path)).with_script(
+        Script(hooks=[stop_after_one_second]))
+    with ThreadPoolExecutor(2) as pool:
+        rows = pmform.sweep(base, grid={"control.beta": [1.0, 2.0]}, out=tmp_path / "s",
+                            executor=pool)
+    assert [(r["status"], r["sim_time"]) for r in rows] == [("stopped", 1.0)] * 2
+    record = (tmp_path / "s" / "sweep.toml").read_text()
+    assert str(tmp_path / "base.toml") in record    # the source, not the data-only copy
+
+    unpicklable = base.with_script(Script(hooks=[lambda view: None]))
+    with pytest.raises(pmform.ScenarioError, match="pickle"):
+        pmform.sweep(unpicklable, grid={"control.beta": [1.0, 2.0]}, out=tmp_path / "no",
+                     workers=2)
+    assert not (tmp_path / "no").exists()
 
 
 def test_dask_local_cluster_gives_the_rows_of_local_processes(tmp_path):
