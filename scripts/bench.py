@@ -22,10 +22,10 @@ the ratios r2/p and r1/p, and the peak memory of a one-worker render of few and 
 frames (equal when memory does not grow with the number of frames).
 
 Sweeps of the paper scenario (32 runs): runs per second with 1 and 2 local worker processes
-(alternating, in one run) and their ratio; the sweep machinery's cost per run over an
-in-process run (the slope between sweeps of 32 and of 8 runs, one worker) and its fixed cost
-per sweep; a rerun of the complete sweep (the resume check); and a local Dask cluster of two
-workers, whose rows must equal those of local processes.
+(alternating, in one run) and their ratio; the sweep's time beyond the runs' own time (the
+machinery's overhead: scheduling, writing, resume checks, table and plot); a rerun of the
+complete sweep (the resume check); and a local Dask cluster of two workers, whose rows must
+equal those of local processes.
 
 Usage::
 
@@ -301,45 +301,34 @@ def time_sweep(base: pmform.Scenario, runs: int, *, workers: int | None = None,
         return elapsed, time.perf_counter() - started, rows
 
 
-def time_simulate(base: pmform.Scenario) -> float:
-    """Seconds of one paper run in this process: build, loop and metrics."""
-    started = time.perf_counter()
-    pmform.simulate(base)
-    return time.perf_counter() - started
-
-
 def bench_sweep(runs: int, repeats: int) -> None:
     """Sweeps of the paper scenario: runs per second with 1 and 2 local workers (alternating,
-    in one run), the cost per run of the sweep machinery over an in-process run (from the
-    slope between a sweep of ``runs`` and of ``runs // 4`` runs, one worker) and the fixed
-    cost per sweep, and a local Dask cluster of 2 workers, whose rows must equal those of
-    local processes."""
+    in one run); the sweep's time beyond its runs' own time (their loops' ``wall_time``,
+    measured in the same sweep, so the machine's load weighs on both), all included and
+    without the per-sweep costs (worker start, table, plot); a rerun of the complete sweep;
+    and a local Dask cluster of 2 workers, whose rows must equal those of local processes."""
     base = pmform.load_scenario(pmform.PAPER_SCENARIO)
-    few = max(1, runs // 4)
     print(f"\nSweeps of the paper scenario, {runs} runs, median of {repeats} "
           f"(load average before: {_load_average()})", flush=True)
-    time_simulate(base)  # warm-up: first-call costs of the libraries
-    alone, one, one_few, two, resume = [], [], [], [], []
+    one, two, overhead, resume = [], [], [], []
     for _ in range(repeats):
-        alone += [time_simulate(base) for _ in range(3)]
         t1, again, rows = time_sweep(base, runs, workers=1)
+        own = sum(row["wall_time"] for row in rows)
         one.append(t1)
         resume.append(again)
-        one_few.append(time_sweep(base, few, workers=1)[0])
+        overhead.append((t1 - own) / own)
         two.append(time_sweep(base, runs, workers=2)[0])
-    run = statistics.median(alone)
-    per_run = statistics.median([(a - b) / (runs - few) for a, b in zip(one, one_few,
-                                                                        strict=True)])
-    fixed = statistics.median(one) - runs * per_run
     ratios = [a / b for a, b in zip(one, two, strict=True)]
-    print(f"  in-process run         {run:7.3f} s", flush=True)
-    print(f"  local, 1 worker        {runs / statistics.median(one):7.3f} runs/s   "
-          f"{per_run:.3f} s per run ({100 * (per_run - run) / run:+.1f} % over an "
-          f"in-process run) + {fixed:.2f} s per sweep", flush=True)
-    print(f"  local, 2 workers       {runs / statistics.median(two):7.3f} runs/s   "
+    per_sweep = statistics.median(resume) / statistics.median(one)
+    print(f"  local, 1 worker         {runs / statistics.median(one):7.3f} runs/s   time "
+          f"beyond the runs' own: {100 * statistics.median(overhead):+.1f} % all included, "
+          f"{100 * (statistics.median(overhead) - per_sweep):+.1f} % without the "
+          f"per-sweep costs", flush=True)
+    print(f"  local, 2 workers        {runs / statistics.median(two):7.3f} runs/s   "
           f"2 workers / 1 worker: {statistics.median(ratios):.2f}x "
           f"(each pair: {', '.join(f'{r:.2f}' for r in ratios)})", flush=True)
-    print(f"  rerun, all complete    {statistics.median(resume):7.3f} s", flush=True)
+    print(f"  rerun, all complete     {statistics.median(resume):7.3f} s (plan, resume check, "
+          f"table, plot)", flush=True)
     try:
         t_dask, _, dask_rows = time_sweep(base, runs, workers=2, dask="local")
     except pmform.ScenarioError as exc:
@@ -347,7 +336,7 @@ def bench_sweep(runs: int, repeats: int) -> None:
     else:
         same = [_without_wall_time(r) for r in dask_rows] == [
             _without_wall_time(r) for r in rows]
-        print(f"  dask local, 2 workers  {runs / t_dask:7.3f} runs/s   (cluster start "
+        print(f"  dask local, 2 workers   {runs / t_dask:7.3f} runs/s   (cluster start "
               f"included), rows equal to local processes: {same}", flush=True)
     print(f"  load average after: {_load_average()}")
 
