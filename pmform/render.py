@@ -51,11 +51,12 @@ from matplotlib.transforms import IdentityTransform
 from PIL import Image
 from tqdm import tqdm
 
-from .control import AVOIDING, FORMATION, LEADER, MODE_NAMES
+from .control import AVOIDING, CUSTOM, FORMATION, LEADER, MODE_NAMES
 from .potentials import total_potential
 
-MODE_COLORS = {FORMATION: "#1f77b4", AVOIDING: "#ff7f0e", LEADER: "#d62728"}
-"""Face colour of an agent in each mode (formation blue, avoiding orange, leader red)."""
+MODE_COLORS = {FORMATION: "#1f77b4", AVOIDING: "#ff7f0e", LEADER: "#d62728", CUSTOM: "#2ca02c"}
+"""Face colour of an agent in each mode (formation blue, avoiding orange, leader red, custom
+controller green)."""
 OBSTACLE_COLOR = "#737373"
 CONTACT_COLOR = "#e7298a"
 TRAIL_COLOR = "#404040"
@@ -108,9 +109,9 @@ class FrameStyle:
 
 def camera(result, margin: float = 0.05) -> tuple[float, float, float, float]:
     """A box ``(xmin, xmax, ymin, ymax)`` that holds the whole run: every agent at every
-    sample (with its radius), every obstacle with its detection radius, and the target with
-    its tolerance, plus ``margin`` of the larger side all round. Non-finite positions (of a
-    diverged run) are left out."""
+    sample (with its radius), every obstacle (where it starts) with its detection radius,
+    every wall, and the target with its tolerance, plus ``margin`` of the larger side all
+    round. Non-finite positions (of a diverged run) are left out."""
     sc = result.scenario
     pos, radius = result.positions.reshape(-1, 2), float(np.max(sc.radius))
     pos = pos[np.isfinite(pos).all(axis=1)]
@@ -122,6 +123,10 @@ def camera(result, margin: float = 0.05) -> tuple[float, float, float, float]:
         reach = (sc.obstacle_radii + detection)[:, None]
         low.append((sc.obstacle_centers - reach).min(axis=0))
         high.append((sc.obstacle_centers + reach).max(axis=0))
+    if sc.walls is not None:
+        ends = np.concatenate(sc.walls[:2])
+        low.append(ends.min(axis=0) - sc.walls[2].max())
+        high.append(ends.max(axis=0) + sc.walls[2].max())
     low, high = np.min(low, axis=0), np.max(high, axis=0)
     pad = margin * float(np.max(high - low))
     return low[0] - pad, high[0] + pad, low[1] - pad, high[1] + pad
@@ -139,11 +144,26 @@ def _fit_aspect(box, width: float, height: float) -> tuple[float, float, float, 
     return xmin, xmax, ymin - grow, ymax + grow
 
 
-def _draw_obstacles_and_target(ax, scenario) -> None:
-    """The static scene: obstacles filled at their true radius, the detection radius dashed
-    around them, the target as a star inside its tolerance circle."""
+def _modes_shown(result) -> list[int]:
+    """The modes a legend lists: the built-in three, and custom when some agent had it."""
+    return [m for m in MODE_COLORS if m != CUSTOM or bool((result.modes == CUSTOM).any())]
+
+
+def _draw_obstacles_and_target(ax, scenario, circles: bool = True) -> None:
+    """The static scene: walls and obstacles filled at their true size, the detection radius
+    dashed around the obstacles, the target as a star inside its tolerance circle.
+    ``circles=False`` leaves the obstacles out (a run whose obstacles move draws them
+    frame by frame)."""
+    if scenario.walls is not None:
+        a, b, r = scenario.walls
+        side = np.stack([a[:, 1] - b[:, 1], b[:, 0] - a[:, 0]], axis=1)
+        side *= (r / np.linalg.norm(side, axis=1))[:, None]
+        ax.add_collection(PolyCollection(np.stack([a + side, b + side, b - side, a - side], 1),
+                                         facecolor=OBSTACLE_COLOR, edgecolor="#333333",
+                                         linewidth=0.8, zorder=2))
     detection = scenario.data["control"]["detection_radius"]
     obstacles = list(zip(scenario.obstacle_centers, scenario.obstacle_radii, strict=True))
+    obstacles = obstacles if circles else []
     ax.add_collection(PatchCollection([Circle(c, r) for c, r in obstacles],
                                       facecolor=OBSTACLE_COLOR, edgecolor="#333333",
                                       linewidth=0.8, zorder=2))
@@ -170,8 +190,10 @@ def _potential_image(result, box, pixels: int = 128) -> np.ndarray:
     xmin, xmax, ymin, ymax = box
     grid = np.stack(np.meshgrid(np.linspace(xmin, xmax, pixels),
                                 np.linspace(ymin, ymax, pixels)), axis=-1)
-    u = total_potential(grid, sc.goal, sc.obstacle_centers, sc.obstacle_radii,
-                        float(np.median(sc.radius)), sc.potential)
+    standing = ~sc.obstacle_moving      # moving obstacles are nowhere in particular
+    u = total_potential(grid, sc.goal, sc.obstacle_centers[standing],
+                        sc.obstacle_radii[standing], float(np.median(sc.radius)),
+                        sc.potential, walls=sc.walls)
     return np.log1p(np.maximum(u, 0.0))
 
 
@@ -318,10 +340,11 @@ class FrameRenderer:
         if style.heatmap:
             ax.imshow(_potential_image(result, box), extent=box, origin="lower",
                       cmap="viridis", alpha=0.22, interpolation="bilinear", zorder=0)
-        _draw_obstacles_and_target(ax, sc)
+        moving = result.obstacle_positions is not None
+        _draw_obstacles_and_target(ax, sc, circles=not moving)
         self._legend()
 
-        self._palette = to_rgba_array([MODE_COLORS[m] for m in (FORMATION, AVOIDING, LEADER)])
+        self._palette = to_rgba_array([MODE_COLORS[m] for m in sorted(MODE_COLORS)])
         self._radius = np.asarray(sc.radius, dtype=float)
         metre = AXES_RECT[2] * width / (box[1] - box[0])                 # pixels per metre
         agent_points = 2 * float(np.median(self._radius)) * metre * 72 / dpi
@@ -346,12 +369,23 @@ class FrameRenderer:
                                          alpha=0.35, linewidths=1.0, zorder=7)
         self._contacts_now = ax.scatter([], [], marker="o", s=ring, facecolor="none",
                                         edgecolor=CONTACT_COLOR, linewidths=2.0, zorder=7)
-        for collection in (self._trails, self._graph, self._agents):
-            ax.add_collection(collection)
+        self._obstacles = None
+        if moving:                          # obstacles that move or come and go, per frame
+            size = 2 * result.obstacle_radii
+            self._obstacles = EllipseCollection(size, size, 0.0, units="xy",
+                                                offsets=np.zeros((len(size), 2)),
+                                                offset_transform=ax.transData,
+                                                facecolors=OBSTACLE_COLOR,
+                                                edgecolors="#333333", linewidths=0.8, zorder=2)
+        for collection in (self._trails, self._graph, self._agents, self._obstacles):
+            if collection is not None:
+                ax.add_collection(collection)
         self._clock = _HeaderLine(fig, top=0.985, fontsize=11, weight="bold")
         self._status = _HeaderLine(fig, top=0.95, fontsize=9)
         self._dynamic = [self._trails, self._graph, self._agents, self._contacts_past,
                          self._contacts_now, self._clock.patch, self._status.patch]
+        if self._obstacles is not None:
+            self._dynamic.insert(0, self._obstacles)
         for artist in self._dynamic:
             artist.set_animated(True)
 
@@ -367,7 +401,7 @@ class FrameRenderer:
     def _legend(self) -> None:
         handles = [Line2D([], [], marker="o", linestyle="", markersize=8,
                           markerfacecolor=MODE_COLORS[m], markeredgecolor="k",
-                          label=MODE_NAMES[m]) for m in (FORMATION, AVOIDING, LEADER)]
+                          label=MODE_NAMES[m]) for m in _modes_shown(self.result)]
         handles += [
             Line2D([], [], marker="o", linestyle="", markersize=8, markerfacecolor="none",
                    markeredgecolor=CONTACT_COLOR, markeredgewidth=2, label="contact"),
@@ -434,6 +468,8 @@ class FrameRenderer:
             shafts, heads = self._graph_paths(k)
             self._graph.set_verts_and_codes([shafts[0], heads[0]], [shafts[1], heads[1]])
         self._agents.set_offsets(r.positions[k])
+        if self._obstacles is not None:     # absent ones (nan) are put far out of view
+            self._obstacles.set_offsets(np.nan_to_num(r.obstacle_positions[k], nan=1e12))
         self._agents.set_facecolor(self._palette[r.modes[k]])
         begun = self._contact_begin <= t
         now = begun & (self._contact_end >= t_since)
@@ -652,6 +688,9 @@ def plot_trajectory(result, path: str | Path, *, dpi: int = 120) -> Path:
     fig = Figure(figsize=(6, 6), dpi=dpi)
     ax = fig.add_subplot()
     _draw_obstacles_and_target(ax, sc)
+    if result.obstacle_positions is not None:          # where moving obstacles went
+        for track in result.obstacle_positions.transpose(1, 0, 2):
+            ax.plot(*track.T, ls=":", lw=1.0, color=OBSTACLE_COLOR)
     many = sc.n_agents > 20
     if many:
         ax.add_collection(LineCollection(result.positions.transpose(1, 0, 2), linewidths=0.5,
@@ -702,6 +741,8 @@ def plot_metrics(result, path: str | Path, *, dpi: int = 120) -> Path:
     gap_ax.plot(t, result.clearance_obstacle, lw=1.0, label="agent-obstacle")
     if sc.n_agents > 1:
         gap_ax.plot(t, result.clearance_agents, lw=1.0, label="agent-agent")
+    if result.clearance_walls is not None:
+        gap_ax.plot(t, result.clearance_walls, lw=1.0, label="agent-wall")
     gap_ax.axhline(0.0, color="k", lw=0.8)
     horizon = clearance_horizon(sc)
     if math.isfinite(horizon):
@@ -729,15 +770,15 @@ def plot_metrics(result, path: str | Path, *, dpi: int = 120) -> Path:
     speed_ax.set_ylabel("speed (m/s)")
     speed_ax.legend(loc="upper right", fontsize=7, ncol=2)
 
-    modes = ListedColormap([MODE_COLORS[m] for m in (FORMATION, AVOIDING, LEADER)])
+    modes = ListedColormap([MODE_COLORS[m] for m in sorted(MODE_COLORS)])
     mode_ax.imshow(result.modes.T, aspect="auto", interpolation="nearest", cmap=modes,
-                   vmin=-0.5, vmax=2.5, origin="lower",
+                   vmin=-0.5, vmax=len(MODE_COLORS) - 0.5, origin="lower",
                    extent=(t[0], t[-1] if len(t) > 1 else t[0] + 1, -0.5, sc.n_agents - 0.5))
     mode_ax.set_ylabel("agent")
     mode_ax.set_xlabel("t (s)")
     mode_ax.legend(handles=[Line2D([], [], color=MODE_COLORS[m], lw=6, label=MODE_NAMES[m])
-                            for m in (FORMATION, AVOIDING, LEADER)],
-                   loc="upper right", fontsize=7, ncol=3)
+                            for m in _modes_shown(result)],
+                   loc="upper right", fontsize=7, ncol=4)
     error_ax.set_title(f"{Path(sc.source).name}: {result.metrics.get('status', '')}")
     fig.align_ylabels()
     fig.tight_layout()
