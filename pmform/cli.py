@@ -11,7 +11,8 @@ exit code 1 when some run diverged, stalled or raised).
 period satisfy the stability conditions of the linear theory (see pmform.check; exit code 0
 when all hold, 1 when one fails). ``pmform run`` refuses, with exit code 1 and one line on
 stderr, a scenario that fails them unless ``--allow-unstable`` is given.
-``pmform keys`` lists every scenario key with its default.
+``pmform keys`` lists every scenario key with its default; ``pmform scenarios [FOLDER]`` lists
+the scenario library (``scenarios/``) with a one-line description of each file.
 
 Exit codes: 0 the run finished (goal reached or duration limit), 1 the run diverged or
 stalled, or was refused as unstable, 2 bad input (one line on stderr, nothing written).
@@ -24,7 +25,7 @@ import sys
 from pathlib import Path
 
 from .result import Result
-from .scenario import ScenarioError, describe_keys, load_scenario, parse_override
+from .scenario import LIBRARY, ScenarioError, describe_keys, library, load_scenario, parse_override
 from .simulate import simulate
 from .stability import check
 from .sweep import add_arguments as add_sweep_arguments
@@ -83,6 +84,10 @@ def _parser() -> argparse.ArgumentParser:
     add_sweep_arguments(sweep, PAPER_SCENARIO)
 
     sub.add_parser("keys", help="list every scenario key with its default and meaning")
+    scenarios = sub.add_parser("scenarios", help="list the scenario library with one-line "
+                               "descriptions")
+    scenarios.add_argument("folder", nargs="?", default=str(LIBRARY),
+                           help="a folder of .toml / .py scenarios (default: the library)")
     return parser
 
 
@@ -180,6 +185,16 @@ def _sweep(args) -> int:
         return EXIT_INTERRUPTED
 
 
+def _scenarios(args) -> int:
+    folder = Path(args.folder)
+    if not folder.is_dir():
+        print(f"pmform: error: {folder}: no such folder of scenarios", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    for path, description in library(folder):
+        print(f"{path.name:<24} {description}")
+    return EXIT_OK
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pmform`` console script."""
     args = _parser().parse_args(argv)
@@ -192,6 +207,8 @@ def main(argv: list[str] | None = None) -> int:
             return _render(args)
         if args.command == "sweep":
             return _sweep(args)
+        if args.command == "scenarios":
+            return _scenarios(args)
         print(describe_keys())
         return EXIT_OK
     except ScenarioError as exc:

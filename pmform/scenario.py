@@ -30,6 +30,7 @@ Examples
 
 from __future__ import annotations
 
+import ast
 import copy
 import dataclasses
 import hashlib
@@ -423,6 +424,41 @@ def _load_python(path: Path) -> Scenario:
     if isinstance(made, dict):
         return Scenario.from_dict(made, source)
     raise ScenarioError(source, "scenario()", type(made).__name__, "a Scenario or a dict")
+
+
+LIBRARY = Path(__file__).resolve().parents[1] / "scenarios"
+"""The scenario library: the ``scenarios/`` folder next to the package in a source checkout."""
+
+
+def describe_file(path: str | Path, width: int = 100) -> str:
+    """The one-line description of a scenario file, read without running it: the first
+    sentence of a Python file's docstring or of a TOML file's leading comment block,
+    shortened to ``width`` characters."""
+    path = Path(path)
+    text = path.read_text(encoding="utf-8")
+    if path.suffix == ".py":
+        try:
+            words = (ast.get_docstring(ast.parse(text)) or "").split("\n\n")[0]
+        except SyntaxError:
+            words = ""
+    else:
+        block = []
+        for line in text.splitlines():
+            if not line.startswith("#"):
+                break
+            block.append(line.lstrip("#").strip())
+        words = " ".join(block)
+    words = " ".join(words.split())
+    end = words.find(". ")
+    sentence = words if end < 0 else words[:end + 1]
+    return sentence if len(sentence) <= width else sentence[:width - 3].rstrip() + "..."
+
+
+def library(folder: str | Path = LIBRARY) -> list[tuple[Path, str]]:
+    """The ``.toml`` and ``.py`` scenario files of ``folder`` with their descriptions, by name."""
+    files = sorted(p for p in Path(folder).glob("*") if p.suffix in (".toml", ".py")
+                   and not p.name.startswith(("_", ".")))
+    return [(p, describe_file(p)) for p in files]
 
 
 def parse_override(text: str, source: str = "--set") -> tuple[str, Any]:
