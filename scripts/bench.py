@@ -46,6 +46,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -306,11 +307,13 @@ def bench_sweep(runs: int, repeats: int) -> None:
     in one run); the sweep's time beyond its runs' own time (their loops' ``wall_time``,
     measured in the same sweep, so the machine's load weighs on both), all included and
     without the per-sweep costs (worker start, table, plot); a rerun of the complete sweep;
-    and a local Dask cluster of 2 workers, whose rows must equal those of local processes."""
+    and a local Dask cluster of 2 workers, whose rows must equal those of local processes.
+    Beside the 2-worker ratio, the same ratio for a plain CPU-bound task (measured between
+    the sweeps) says what the shared machine allowed at the time."""
     base = pmform.load_scenario(pmform.PAPER_SCENARIO)
     print(f"\nSweeps of the paper scenario, {runs} runs, median of {repeats} "
           f"(load average before: {_load_average()})", flush=True)
-    one, two, overhead, resume = [], [], [], []
+    one, two, overhead, resume, machine = [], [], [], [], []
     for _ in range(repeats):
         t1, again, rows = time_sweep(base, runs, workers=1)
         own = sum(row["wall_time"] for row in rows)
@@ -318,6 +321,7 @@ def bench_sweep(runs: int, repeats: int) -> None:
         resume.append(again)
         overhead.append((t1 - own) / own)
         two.append(time_sweep(base, runs, workers=2)[0])
+        machine.append(machine_scaling())
     ratios = [a / b for a, b in zip(one, two, strict=True)]
     per_sweep = statistics.median(resume) / statistics.median(one)
     print(f"  local, 1 worker         {runs / statistics.median(one):7.3f} runs/s   time "
@@ -326,7 +330,8 @@ def bench_sweep(runs: int, repeats: int) -> None:
           f"per-sweep costs", flush=True)
     print(f"  local, 2 workers        {runs / statistics.median(two):7.3f} runs/s   "
           f"2 workers / 1 worker: {statistics.median(ratios):.2f}x "
-          f"(each pair: {', '.join(f'{r:.2f}' for r in ratios)})", flush=True)
+          f"(each pair: {', '.join(f'{r:.2f}' for r in ratios)}); a plain CPU-bound "
+          f"task: {statistics.median(machine):.2f}x", flush=True)
     print(f"  rerun, all complete     {statistics.median(resume):7.3f} s (plan, resume check, "
           f"table, plot)", flush=True)
     try:
@@ -339,6 +344,26 @@ def bench_sweep(runs: int, repeats: int) -> None:
         print(f"  dask local, 2 workers   {runs / t_dask:7.3f} runs/s   (cluster start "
               f"included), rows equal to local processes: {same}", flush=True)
     print(f"  load average after: {_load_average()}")
+
+
+def _busy(n: int) -> int:
+    total = 0
+    for i in range(n):
+        total += i * i % 7
+    return total
+
+
+def machine_scaling(tasks: int = 8, size: int = 3_000_000) -> float:
+    """Runs per second of a plain CPU-bound Python task on 2 processes over 1, measured now:
+    what this machine, with its current load, allows a 2-worker sweep at best."""
+    seconds = []
+    for workers in (1, 2):
+        with ProcessPoolExecutor(workers) as pool:
+            list(pool.map(_busy, [1000] * workers))  # start the workers
+            started = time.perf_counter()
+            list(pool.map(_busy, [size] * tasks))
+            seconds.append(time.perf_counter() - started)
+    return seconds[0] / seconds[1]
 
 
 def _load_average() -> str:
