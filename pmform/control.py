@@ -219,10 +219,13 @@ class FormationController:
             targets = self._targets(x)[idx]
             # obstacles farther than the potential's reach change no decision
             nearby = self._influencing.obstacles_of(x, idx)
-            obs = self.obstacles
+            obs, walls = self.obstacles, None
+            if obs.walls is not None:                  # likewise the walls
+                rows = self._influencing.walls_of(x, idx)
+                walls = tuple(w[rows] for w in obs.walls) if len(rows) else None
             headings = potentials.plan_headings(x[idx], targets, obs.centers[nearby],
                                                 obs.radii[nearby], self.radius[idx],
-                                                self.potential, walls=obs.walls)
+                                                self.potential, walls=walls)
             speed = np.minimum(p.max_speed, p.track_gain * np.linalg.norm(targets - x[idx], axis=1))
             if self.leader is not None:
                 speed[idx == self.leader] = self._leader_speed(x[self.leader])

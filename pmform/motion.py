@@ -67,6 +67,16 @@ class Paths:
         after = np.where(np.isinf(t1), t - t0, 0.0)
         return p0 + along[:, None] * (p1 - p0) + after[:, None] * self.velocities
 
-    def mean_velocity(self, t: float, dt: float) -> np.ndarray:
-        """Velocities ``(K, 2)`` that carry each obstacle from ``p(t)`` to ``p(t + dt)``."""
-        return (self.position(t + dt) - self.position(t)) / dt
+    def step(self, t: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Velocities ``(K, 2)`` that carry each obstacle from ``p(t)`` to ``p(t + dt)``, and
+        the positions ``p(t + dt)``. Within one straight piece the velocity is that piece's,
+        exactly (not a difference of positions), so it changes only at waypoints."""
+        k0 = np.count_nonzero(self.times <= t, axis=1) - 1
+        end = self.position(t + dt)
+        k1 = np.count_nonzero(self.times <= t + dt, axis=1) - 1
+        t0, t1 = self.times[self._rows, k0], self.times[self._rows, k0 + 1]
+        piece = np.where(np.isinf(t1)[:, None], self.velocities,
+                         (self.points[self._rows, k0 + 1] - self.points[self._rows, k0])
+                         / np.where(np.isinf(t1), 1.0, t1 - t0)[:, None])
+        crossing = (end - self.position(t)) / dt
+        return np.where((k0 == k1)[:, None], piece, crossing), end

@@ -71,6 +71,7 @@ __all__ = [
     "obstacle_gradient",
     "obstacle_potential",
     "plan_headings",
+    "segment_offsets",
     "surface_distance",
     "total_potential",
     "wall_distance",
@@ -580,21 +581,41 @@ def _walls(starts, ends, radii):
     return a, b, r
 
 
+def segment_offsets(ax, ay, ex, ey):
+    """Offset ``(dx, dy) = P - q`` of a point from the nearest point ``q`` of a segment.
+
+    The segment runs from ``A`` to ``A + E``; ``(ax, ay) = P - A`` and ``(ex, ey) = E`` are
+    given as components, broadcast against each other (points x walls, or pairs), and
+    ``q = A + t·E`` with ``t = clip((P - A)·E / |E|², 0, 1)``.
+
+    Returns
+    -------
+    dx, dy : ndarray
+        Components, of the broadcast shape.
+
+    Examples
+    --------
+    >>> dx, dy = segment_offsets(np.array([2.0, -1.0]), np.array([3.0, 1.0]), 4.0, 0.0)
+    >>> dx.tolist(), dy.tolist()      # beside the segment, and beyond its start
+    ([0.0, -1.0], [3.0, 1.0])
+    """
+    length2 = ex * ex + ey * ey
+    t = np.divide(ax * ex + ay * ey, length2, out=np.zeros(np.broadcast(ax, ex).shape),
+                  where=length2 > 0)
+    np.clip(t, 0.0, 1.0, out=t)
+    return ax - t * ex, ay - t * ey
+
+
 def _segment_geometry(p, starts, ends, radii, agent_radius):
     """``(dx, dy, R, r)`` as :func:`_geometry`, with ``(dx, dy) = P - q_w`` the offset of
-    ``P`` from the nearest point ``q_w`` of each wall's centre line.
-
-    ``q_w = a_w + t·(b_w - a_w)`` with ``t = clip((P - a_w)·(b_w - a_w) / |b_w - a_w|², 0, 1)``.
-    """
+    ``P`` from the nearest point ``q_w`` of each wall's centre line (see
+    :func:`segment_offsets`)."""
     p = _points(p)
     a, b, r = _walls(starts, ends, radii)
     R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]
     ax, ay = _offsets(p, a)                                   # P - a_w, each (..., W)
     ex, ey = (b - a).T
-    length2 = ex * ex + ey * ey
-    t = np.divide(ax * ex + ay * ey, length2, out=np.zeros_like(ax), where=length2 > 0)
-    np.clip(t, 0.0, 1.0, out=t)
-    return ax - t * ex, ay - t * ey, R, r
+    return *segment_offsets(ax, ay, ex, ey), R, r
 
 
 def nearest_wall_points(p, starts, ends):

@@ -9,10 +9,10 @@ found with a k-d tree, and the list is rebuilt only when some agent has moved mo
 below ``horizon`` is in the list, so the distances reported below ``horizon`` are exact.
 
 Verlet lists assume the obstacles stand still. :class:`Obstacles` holds the obstacles as they
-are now: the standing ones go into the lists (which are rebuilt when an event adds, moves or
-removes one), while the moving ones (usually few) and the walls (few segments) are measured
-densely, against every agent, each time they are asked about. With no moving obstacles and no
-walls, nothing but the lists runs.
+are now: the standing ones and the walls go into the lists (rebuilt when an event adds, moves
+or removes an obstacle), while the moving ones (usually few) are measured densely, against
+every agent, each time they are asked about. With no moving obstacles and no walls, nothing
+but the lists of before runs.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .planar import column_mean, norm, norm2, rows
-from .potentials import wall_distance
+from .potentials import segment_offsets, wall_distance
 
 
 class Obstacles:
@@ -98,8 +98,9 @@ class _VerletList:
 class ObstacleNeighbours(_VerletList):
     """Agent-obstacle and agent-wall surface distances within ``horizon``.
 
-    Standing obstacles: a Verlet list of agent-obstacle pairs. Moving obstacles and walls:
-    every agent against every one of them.
+    Standing obstacles and walls: Verlet lists of agent-obstacle and agent-wall pairs (the
+    wall pairs are found by measuring every agent against every wall at a rebuild). Moving
+    obstacles: every agent against every one of them.
 
     Parameters
     ----------
@@ -118,6 +119,7 @@ class ObstacleNeighbours(_VerletList):
         self.agent_radius = np.asarray(agent_radius, dtype=float)
         self._version = None
         self.agent = self.obstacle = np.zeros(0, dtype=np.intp)
+        self.wall_agent = self.wall = np.zeros(0, dtype=np.intp)
 
     def _refresh(self) -> None:
         """Index the standing obstacles again after the set was replaced."""
@@ -131,20 +133,24 @@ class ObstacleNeighbours(_VerletList):
         self.agent = self.obstacle = np.zeros(0, dtype=np.intp)
 
     def _rebuild(self, x: np.ndarray) -> None:
-        pairs = self._tree.sparse_distance_matrix(cKDTree(x), self._reach, output_type="ndarray")
-        self.agent = pairs["j"].astype(np.intp)
-        self.obstacle = self.obstacles.standing_rows[pairs["i"]]
+        if self._tree is not None:
+            pairs = self._tree.sparse_distance_matrix(cKDTree(x), self._reach,
+                                                      output_type="ndarray")
+            self.agent = pairs["j"].astype(np.intp)
+            self.obstacle = self.obstacles.standing_rows[pairs["i"]]
+        if self.obstacles.walls is not None:
+            gap = wall_distance(x, *self.obstacles.walls, self.agent_radius)
+            self.wall_agent, self.wall = np.nonzero(gap < self.horizon + self.skin)
         self._mark_built(x)
 
     def _current(self, x: np.ndarray) -> bool:
-        """Bring the list up to date; False when there is no standing obstacle."""
+        """Bring the lists up to date; False when there is no standing obstacle."""
         if self._version != self.obstacles.version:
             self._refresh()
-        if self._tree is None:
-            return False
-        if self._stale(x, relative=False):
+        if (self._tree is not None or self.obstacles.walls is not None) and self._stale(
+                x, relative=False):
             self._rebuild(x)
-        return True
+        return self._tree is not None
 
     def gaps(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(agent, row, gap)`` for the listed pairs with standing obstacles; every such
@@ -159,13 +165,24 @@ class ObstacleNeighbours(_VerletList):
     def moving_gaps(self, x: np.ndarray) -> np.ndarray:
         """(N, K) surface distances to the K moving obstacles."""
         obs = self.obstacles
-        k = obs.moving_rows
-        d = np.sqrt(((x[:, None, :] - obs.centers[k]) ** 2).sum(axis=-1))
-        return d - self.agent_radius[:, None] - obs.radii[k]
+        c = obs.centers[obs.moving_rows]
+        dx, dy = x[:, 0, None] - c[:, 0], x[:, 1, None] - c[:, 1]
+        return (np.sqrt(dx * dx + dy * dy) - self.agent_radius[:, None]
+                - obs.radii[obs.moving_rows])
 
-    def wall_gaps(self, x: np.ndarray) -> np.ndarray:
-        """(N, W) surface distances to the walls."""
-        return wall_distance(x, *self.obstacles.walls, self.agent_radius)
+    def wall_gaps(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(agent, gap)`` for the listed agent-wall pairs; every pair with gap < horizon
+        is among them."""
+        self._current(x)
+        a, b, r = self.obstacles.walls
+        agent, wall = self.wall_agent, self.wall
+        if not len(agent):
+            return agent, np.zeros(0)
+        p, start = rows(x, agent), rows(a, wall)
+        edge = rows(b, wall) - start
+        dx, dy = segment_offsets(p[:, 0] - start[:, 0], p[:, 1] - start[:, 1], edge[:, 0],
+                                 edge[:, 1])
+        return agent, np.sqrt(dx * dx + dy * dy) - self.agent_radius[agent] - r[wall]
 
     def obstacles_of(self, x: np.ndarray, agents: np.ndarray) -> np.ndarray:
         """Sorted rows of the obstacles listed for ``agents`` (a superset of those whose
@@ -177,6 +194,14 @@ class ObstacleNeighbours(_VerletList):
             listed = self.obstacle[chosen[self.agent]]
         return np.union1d(listed, self.obstacles.moving_rows)
 
+    def walls_of(self, x: np.ndarray, agents: np.ndarray) -> np.ndarray:
+        """Sorted indices of the walls listed for ``agents`` (a superset of those whose
+        surface is within ``horizon`` of any of them)."""
+        self._current(x)
+        chosen = np.zeros(len(x), dtype=bool)
+        chosen[agents] = True
+        return np.unique(self.wall[chosen[self.wall_agent]])
+
     def near(self, x: np.ndarray, distance: float) -> np.ndarray:
         """(N,) bool: agents whose surface is closer than ``distance`` (<= horizon) to an
         obstacle's or a wall's surface."""
@@ -186,7 +211,8 @@ class ObstacleNeighbours(_VerletList):
         if len(self.obstacles.moving_rows):
             near |= (self.moving_gaps(x) < distance).any(axis=1)
         if self.obstacles.walls is not None:
-            near |= (self.wall_gaps(x) < distance).any(axis=1)
+            agent, gap = self.wall_gaps(x)
+            near[agent[gap < distance]] = True
         return near
 
     def min_gap(self, x: np.ndarray) -> float:
@@ -199,7 +225,7 @@ class ObstacleNeighbours(_VerletList):
 
     def min_wall_gap(self, x: np.ndarray) -> float:
         """Smallest agent-wall surface distance, or ``horizon`` if none is closer."""
-        return float(min(self.wall_gaps(x).min(initial=np.inf), self.horizon))
+        return float(min(self.wall_gaps(x)[1].min(initial=np.inf), self.horizon))
 
 
 class AgentNeighbours(_VerletList):

@@ -123,15 +123,15 @@ class _Scene:
     def before_step(self, step: int, dt: float) -> None:
         """Give each moving body the velocity that takes it to its path point at the end of
         this step (written to pymunk only when it changes)."""
-        velocity = self.paths.mean_velocity(step * dt, dt)
+        velocity, self._next = self.paths.step(step * dt, dt)
         changed = (velocity != self.held).any(axis=1) & self.present
         if changed.any():
             self.world.set_obstacle_velocities(self.moving_ids[changed], velocity[changed])
             self.held[changed] = velocity[changed]
 
-    def after_step(self, t: float) -> None:
-        """The moving obstacles are where their paths say at time ``t``."""
-        where = self.paths.position(t)
+    def after_step(self) -> None:
+        """The moving obstacles are where their paths say at the end of the step."""
+        where = self._next
         self.obstacles.move(where[self.present])
         self.positions[self.moving_ids[self.present]] = where[self.present]
 
@@ -285,7 +285,7 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
         t = step * dt
         x, v = world.state()
         if moving:
-            scene.after_step(t)
+            scene.after_step()
         gap_obstacle = min(gap_obstacle, obstacle_gaps.min_gap(x))
         gap_agents = min(gap_agents, agent_gaps.min_gap(x))
         if walls:
