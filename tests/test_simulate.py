@@ -119,8 +119,8 @@ def test_result_save_load_round_trip(tmp_path):
     for name in ("t", "positions", "velocities", "modes", "formation_error"):
         assert np.array_equal(getattr(back, name), getattr(res, name))
     assert back.metrics == res.metrics
-    assert [vars(c) for c in back.contacts] == pytest.approx([vars(c) for c in res.contacts],
-                                                             nan_ok=True)
+    # every field exactly, an open episode's nan end included
+    np.testing.assert_equal([vars(c) for c in back.contacts], [vars(c) for c in res.contacts])
     assert back.scenario.data == res.scenario.data
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]   # no temp left
 
