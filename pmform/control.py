@@ -40,6 +40,7 @@ import numpy as np
 import scipy.sparse
 
 from . import formation, graph, potentials
+from .planar import norm, unit
 from .proximity import ObstacleNeighbours, Obstacles
 
 FORMATION = 0
@@ -83,31 +84,25 @@ def limit_acceleration(u: np.ndarray, limit: float) -> np.ndarray:
     """Scale every row of ``u`` whose norm exceeds ``limit`` down to ``limit``."""
     if not np.isfinite(limit):
         return u
-    norm = np.sqrt(np.einsum("ij,ij->i", u, u))
-    scale = np.minimum(1.0, limit / np.maximum(norm, 1e-300))
+    scale = np.minimum(1.0, limit / np.maximum(norm(u), 1e-300))
     return u * scale[:, None]
-
-
-def unit(vectors: np.ndarray) -> np.ndarray:
-    """Row-wise unit vectors (zero rows stay zero)."""
-    norm = np.sqrt(np.einsum("ij,ij->i", vectors, vectors))
-    return vectors / np.where(norm > 0, norm, 1.0)[:, None]
 
 
 @dataclass(frozen=True)
 class ControlParams:
-    """Gains of the control laws (the ``[control]`` section of a scenario)."""
+    """Gains of the control laws: the ``[control]`` section of a resolved scenario (its
+    defaults and meanings are in :data:`pmform.scenario.SCHEMA`)."""
 
-    mode: str = "paper"
-    alpha: float = 1.0
-    beta: float = 2.0
-    detection_radius: float = 10.0
-    cruise_speed: float = 2.0
-    max_speed: float = 4.0
-    track_gain: float = 2.0
-    slow_radius: float = 10.0
-    accel_limit: float = np.inf
-    obstacle_gain: float = 1.0
+    mode: str
+    alpha: float
+    beta: float
+    detection_radius: float
+    cruise_speed: float
+    max_speed: float
+    track_gain: float
+    slow_radius: float
+    accel_limit: float
+    obstacle_gain: float
 
 
 class FormationController:
