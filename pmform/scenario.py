@@ -380,8 +380,14 @@ class Scenario:
                 f"\n# this file alone runs without the script.\n{text}")
 
     def digest(self) -> str:
-        """A short hash of the resolved scenario, identical for identical runs."""
-        return hashlib.sha256(self.to_toml().encode()).hexdigest()[:16]
+        """A short hash of the resolved scenario, identical for identical runs. A script is
+        identified by its file's resolved path and summary, however the path was typed."""
+        text = tomli_w.dumps(_without_none(self.data))
+        if self.script is not None:
+            source = Path(self.source)
+            where = str(source.resolve()) if source.is_file() else self.source
+            text += f"\n# script {where} ({self.script.summary()})"
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -122,3 +122,15 @@ def test_docs_list_every_key_as_pmform_keys_does():
     text = (Path(__file__).parents[1] / "docs" / "scenarios.md").read_text()
     listed = text.split("## Every key", 1)[1].split("```")[1].strip("\n")
     assert listed == describe_keys()
+
+
+def test_digest_of_a_scripted_scenario_ignores_how_its_path_is_spelled(monkeypatch):
+    from pathlib import Path
+
+    root = Path(__file__).parents[1]
+    monkeypatch.chdir(root)
+    plain = pmform.load_scenario("scenarios/corridor.py")
+    roundabout = pmform.load_scenario("./scenarios/../scenarios/corridor.py")
+    assert plain.script is not None
+    assert plain.digest() == roundabout.digest()
+    assert plain.digest() != pmform.Scenario.from_dict(plain.data).digest()   # script counts
