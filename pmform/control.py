@@ -187,13 +187,13 @@ class FormationController:
         distance = float(np.linalg.norm(self.goal - x_leader))
         return self.params.cruise_speed * min(1.0, distance / self.params.slow_radius)
 
-    def _targets(self, x: np.ndarray) -> np.ndarray:
-        """Where each agent's planner steers: its formation slot, or the goal for the leader
-        and for everyone when there is no leader."""
+    def _targets(self, x: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """Where the planner of each agent in ``idx`` steers: its formation slot, or the goal
+        for the leader and for everyone when there is no leader."""
         if self.leader is None:
-            return np.broadcast_to(self.goal, x.shape)
-        targets = formation.slots(x, self.offsets, self.leader)
-        targets[self.leader] = self.goal
+            return np.broadcast_to(self.goal, (len(idx), 2))
+        targets = formation.reference(x, self.offsets, self.leader) + self.offsets[idx]
+        targets[idx == self.leader] = self.goal
         return targets
 
     def _modes(self, near: np.ndarray) -> np.ndarray:
@@ -211,17 +211,17 @@ class FormationController:
             u[self.leader] = velocity_tracking(v[self.leader], v_des, p.track_gain)
         if near.any():
             idx = np.flatnonzero(near)
-            targets = self._targets(x)[idx]
+            here, targets = x[idx], self._targets(x, idx)
             # obstacles farther than the potential's reach change no decision
             nearby = self._influencing.obstacles_of(x, idx)
             obs, walls = self.obstacles, None
             if obs.walls is not None:                  # likewise the walls
                 rows = self._influencing.walls_of(x, idx)
                 walls = tuple(w[rows] for w in obs.walls) if len(rows) else None
-            headings = potentials.plan_headings(x[idx], targets, obs.centers[nearby],
+            headings = potentials.plan_headings(here, targets, obs.centers[nearby],
                                                 obs.radii[nearby], self.radius[idx],
                                                 self.potential, walls=walls)
-            speed = np.minimum(p.max_speed, p.track_gain * np.linalg.norm(targets - x[idx], axis=1))
+            speed = np.minimum(p.max_speed, p.track_gain * norm(targets - here))
             if self.leader is not None:
                 speed[idx == self.leader] = self._leader_speed(x[self.leader])
             u[idx] = velocity_tracking(v[idx], speed[:, None] * headings, p.track_gain)

@@ -138,6 +138,8 @@ class ObstacleNeighbours(_VerletList):
                                                       output_type="ndarray")
             self.agent = pairs["j"].astype(np.intp)
             self.obstacle = self.obstacles.standing_rows[pairs["i"]]
+            self._radius_sum = (self.agent_radius[self.agent]
+                                + self.obstacles.radii[self.obstacle])
         if self.obstacles.walls is not None:
             gap = wall_distance(x, *self.obstacles.walls, self.agent_radius)
             self.wall_agent, self.wall = np.nonzero(gap < self.horizon + self.skin)
@@ -157,9 +159,8 @@ class ObstacleNeighbours(_VerletList):
         pair with gap < horizon is among them."""
         if not self._current(x):
             return self.agent, self.obstacle, np.zeros(0)
-        c, r = self.obstacles.centers, self.obstacles.radii
-        gap = (norm(rows(x, self.agent) - rows(c, self.obstacle))
-               - self.agent_radius[self.agent] - r[self.obstacle])
+        gap = norm(rows(x, self.agent) - rows(self.obstacles.centers, self.obstacle))
+        gap -= self._radius_sum
         return self.agent, self.obstacle, gap
 
     def moving_gaps(self, x: np.ndarray) -> np.ndarray:
@@ -240,6 +241,7 @@ class AgentNeighbours(_VerletList):
     def _rebuild(self, x: np.ndarray) -> None:
         pairs = cKDTree(x).query_pairs(self._reach, output_type="ndarray")
         self.first, self.second = pairs[:, 0].copy(), pairs[:, 1].copy()
+        self._radius_sum = self.agent_radius[self.first] + self.agent_radius[self.second]
         self._mark_built(x)
 
     def min_gap(self, x: np.ndarray) -> float:
@@ -248,6 +250,6 @@ class AgentNeighbours(_VerletList):
             return self.horizon
         if self._stale(x, relative=True):
             self._rebuild(x)
-        gap = (norm(rows(x, self.first) - rows(x, self.second))
-               - self.agent_radius[self.first] - self.agent_radius[self.second])
+        gap = norm(rows(x, self.first) - rows(x, self.second))
+        gap -= self._radius_sum
         return float(min(gap.min(initial=np.inf), self.horizon))
