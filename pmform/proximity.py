@@ -113,7 +113,7 @@ class ObstacleNeighbours(_VerletList):
         Extra reach of the list; larger means fewer rebuilds and longer lists.
     """
 
-    def __init__(self, obstacles: Obstacles, agent_radius, horizon: float, skin: float = 2.0):
+    def __init__(self, obstacles: Obstacles, agent_radius, horizon: float, skin: float = 8.0):
         super().__init__(horizon, skin)
         self.obstacles = obstacles
         self.agent_radius = np.asarray(agent_radius, dtype=float)
@@ -232,7 +232,7 @@ class ObstacleNeighbours(_VerletList):
 class AgentNeighbours(_VerletList):
     """Agent-agent pairs within ``horizon`` (surface to surface); see ObstacleNeighbours."""
 
-    def __init__(self, agent_radius, horizon: float, skin: float = 1.0):
+    def __init__(self, agent_radius, horizon: float, skin: float = 2.0):
         super().__init__(horizon, skin)
         self.agent_radius = np.asarray(agent_radius, dtype=float)
         self._reach = self.horizon + self.skin + 2.0 * self.agent_radius.max(initial=0.0)
