@@ -122,10 +122,15 @@ class FormationController:
         The obstacles and walls, shared with the simulation loop, which keeps them current.
     params : ControlParams
     potential : potentials.PotentialParams
+    detection : pmform.proximity.ObstacleNeighbours, optional
+        A neighbour list over ``obstacles`` to detect with, shared with the loop's clearance
+        measurement so the distances of a state are computed once; used while its horizon
+        covers the detection radius, else the controller keeps a list of its own.
     """
 
     def __init__(self, adjacency, offsets, leader, goal, radius, obstacles: Obstacles,
-                 params: ControlParams, potential: potentials.PotentialParams):
+                 params: ControlParams, potential: potentials.PotentialParams,
+                 detection: ObstacleNeighbours | None = None):
         n = len(offsets)
         lap = graph.laplacian(adjacency)
         if not scipy.sparse.issparse(lap) and n > 64:
@@ -134,18 +139,21 @@ class FormationController:
         self.leader = leader
         self.radius = np.asarray(radius, dtype=float)
         self.obstacles = obstacles
+        self._shared_detection = detection
         self.is_follower = np.ones(n, dtype=bool)
         if leader is not None:
             self.is_follower[leader] = False
         self.update(offsets=offsets, goal=goal, params=params, potential=potential)
 
     @classmethod
-    def from_scenario(cls, scenario, obstacles: Obstacles | None = None) -> FormationController:
+    def from_scenario(cls, scenario, obstacles: Obstacles | None = None,
+                      detection: ObstacleNeighbours | None = None) -> FormationController:
         """The controller a :class:`pmform.Scenario` describes; ``obstacles`` defaults to
-        the scenario's at t = 0 (see :func:`scenario_obstacles`)."""
+        the scenario's at t = 0 (see :func:`scenario_obstacles`); ``detection`` is a
+        neighbour list to share (see the class)."""
         return cls(scenario.adjacency, scenario.offsets, scenario.leader, scenario.goal,
                    scenario.radius, obstacles or scenario_obstacles(scenario),
-                   ControlParams(**scenario.data["control"]), scenario.potential)
+                   ControlParams(**scenario.data["control"]), scenario.potential, detection)
 
     def update(self, *, offsets=None, goal=None, params: ControlParams | None = None,
                potential: potentials.PotentialParams | None = None) -> None:
@@ -161,8 +169,12 @@ class FormationController:
         if potential is not None:
             self.potential = potential
         # the reach of the potential depends on its parameters and on the largest obstacle
-        self._detected = ObstacleNeighbours(self.obstacles, self.radius,
-                                            horizon=self.params.detection_radius)
+        shared = self._shared_detection
+        if shared is not None and shared.horizon >= self.params.detection_radius:
+            self._detected = shared
+        else:
+            self._detected = ObstacleNeighbours(self.obstacles, self.radius,
+                                                horizon=self.params.detection_radius)
         reach = self.potential.step + potentials.influence_distance(
             self.potential, self.radius.max(), self.obstacles.largest_radius)
         self._influencing = ObstacleNeighbours(self.obstacles, self.radius, reach)

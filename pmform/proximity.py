@@ -118,6 +118,7 @@ class ObstacleNeighbours(_VerletList):
         self.obstacles = obstacles
         self.agent_radius = np.asarray(agent_radius, dtype=float)
         self._version = None
+        self._measured_x = self._measured = None
         self.agent = self.obstacle = np.zeros(0, dtype=np.intp)
         self.wall_agent = self.wall = np.zeros(0, dtype=np.intp)
 
@@ -156,12 +157,19 @@ class ObstacleNeighbours(_VerletList):
 
     def gaps(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(agent, row, gap)`` for the listed pairs with standing obstacles; every such
-        pair with gap < horizon is among them."""
+        pair with gap < horizon is among them.
+
+        The answer for the last ``x`` is kept: the loop measures the clearance and the
+        controller detects obstacles on the same state array, so the distances are
+        computed once. (State arrays are fresh each step and never written to.)"""
+        if x is self._measured_x and self._version == self.obstacles.version:
+            return self._measured
         if not self._current(x):
             return self.agent, self.obstacle, np.zeros(0)
         gap = norm(rows(x, self.agent) - rows(self.obstacles.centers, self.obstacle))
         gap -= self._radius_sum
-        return self.agent, self.obstacle, gap
+        self._measured_x, self._measured = x, (self.agent, self.obstacle, gap)
+        return self._measured
 
     def moving_gaps(self, x: np.ndarray) -> np.ndarray:
         """(N, K) surface distances to the K moving obstacles."""

@@ -215,7 +215,11 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
     n_steps = math.ceil(sim["duration"] / dt - 1e-9)
     world = build_world(scenario)
     obstacles = scenario_obstacles(scenario)
-    builtin = FormationController.from_scenario(scenario, obstacles)
+    horizon = sim["clearance_horizon"]
+    # one list for the clearance and the controller's detection
+    obstacle_gaps = ObstacleNeighbours(
+        obstacles, scenario.radius, max(horizon, scenario.data["control"]["detection_radius"]))
+    builtin = FormationController.from_scenario(scenario, obstacles, obstacle_gaps)
     scene = _Scene(scenario, world, obstacles)
     moving, walls = scene.paths is not None, scenario.walls is not None
     script = scenario.script
@@ -229,8 +233,6 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
             controller = ScriptedControl(builtin, script.controllers, view)
     h, goal, leader = scenario.offsets, scenario.goal, scenario.leader
     tolerance, formation_tolerance = goal_table["tolerance"], goal_table["formation_tolerance"]
-    horizon = sim["clearance_horizon"]
-    obstacle_gaps = ObstacleNeighbours(obstacles, scenario.radius, horizon)
     agent_gaps = AgentNeighbours(scenario.radius, horizon)
     rec = _Recorder(n_steps // every + 2, scenario.n_agents,
                     len(scene.radii) if scene.records else None, walls)
@@ -257,11 +259,13 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
         return controller(x, v, t)
 
     def record(t, x, v, modes, error, gap_obstacle, gap_agents, gap_walls):
-        rec.append(t, x, v, modes, error, gap_obstacle, gap_agents)
+        """One sample; obstacle and wall clearances capped at the horizon, which the shared
+        list may exceed."""
+        rec.append(t, x, v, modes, error, min(gap_obstacle, horizon), gap_agents)
         if scene.records:
             rec.obstacle_positions[rec.size - 1] = scene.positions
         if walls:
-            rec.clearance_walls[rec.size - 1] = gap_walls
+            rec.clearance_walls[rec.size - 1] = min(gap_walls, horizon)
 
     x, v = world.state()
     u, modes = tick(0, x, v, np.zeros(scenario.n_agents, dtype=np.int8), np.zeros_like(x))
