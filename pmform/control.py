@@ -34,12 +34,13 @@ pymunk: the world turns ``u`` into ``force = mass * u``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse
 
-from . import formation, graph, potentials
+from . import graph, kernels, potentials
 from .planar import norm, unit
 from .proximity import ObstacleNeighbours, Obstacles
 
@@ -71,7 +72,16 @@ def consensus(laplacian, x: np.ndarray, v: np.ndarray, h: np.ndarray, alpha: flo
     -------
     (N, 2) array
         ``-alpha L (x - h) - beta L v``. A row of zeros in L (a leader) gives zero.
+
+    Notes
+    -----
+    A sparse L goes through the compiled :func:`pmform.kernels.laplacian_feedback`, which
+    makes the product in one pass over its rows.
     """
+    if scipy.sparse.issparse(laplacian):
+        lap = laplacian.tocsr()
+        return kernels.laplacian_feedback(lap.indptr, lap.indices, lap.data, x, v, h, alpha,
+                                          beta)
     return -(laplacian @ (alpha * (x - h) + beta * v))
 
 
@@ -82,7 +92,7 @@ def velocity_tracking(v: np.ndarray, v_desired: np.ndarray, gain: float) -> np.n
 
 def limit_acceleration(u: np.ndarray, limit: float) -> np.ndarray:
     """Scale every row of ``u`` whose norm exceeds ``limit`` down to ``limit``."""
-    if not np.isfinite(limit):
+    if not math.isfinite(limit):
         return u
     scale = np.minimum(1.0, limit / np.maximum(norm(u), 1e-300))
     return u * scale[:, None]
@@ -131,16 +141,12 @@ class FormationController:
     def __init__(self, adjacency, offsets, leader, goal, radius, obstacles: Obstacles,
                  params: ControlParams, potential: potentials.PotentialParams,
                  detection: ObstacleNeighbours | None = None):
-        n = len(offsets)
-        lap = graph.laplacian(adjacency)
-        if not scipy.sparse.issparse(lap) and n > 64:
-            lap = scipy.sparse.csr_array(lap)
-        self.laplacian = lap
+        self.laplacian = scipy.sparse.csr_array(graph.laplacian(adjacency))
         self.leader = leader
         self.radius = np.asarray(radius, dtype=float)
         self.obstacles = obstacles
         self._shared_detection = detection
-        self.is_follower = np.ones(n, dtype=bool)
+        self.is_follower = np.ones(len(offsets), dtype=bool)
         if leader is not None:
             self.is_follower[leader] = False
         self.update(offsets=offsets, goal=goal, params=params, potential=potential)
@@ -196,20 +202,54 @@ class FormationController:
 
     def _leader_speed(self, x_leader: np.ndarray) -> float:
         """Cruise speed, falling linearly to zero inside ``slow_radius`` of the goal."""
-        distance = float(np.linalg.norm(self.goal - x_leader))
+        dx, dy = (self.goal - x_leader).tolist()
+        distance = math.sqrt(dx * dx + dy * dy)
         return self.params.cruise_speed * min(1.0, distance / self.params.slow_radius)
 
+    def _cruise(self, x_leader: np.ndarray, v_leader: np.ndarray) -> np.ndarray:
+        """The clear leader's input: track the cruise speed straight at the goal."""
+        dx, dy = (self.goal - x_leader).tolist()
+        distance = math.sqrt(dx * dx + dy * dy)
+        speed = self.params.cruise_speed * min(1.0, distance / self.params.slow_radius)
+        heading = (dx / distance, dy / distance) if distance > 0 else (0.0, 0.0)
+        vx, vy = v_leader.tolist()
+        gain = self.params.track_gain
+        return np.array([gain * (speed * heading[0] - vx), gain * (speed * heading[1] - vy)])
+
     def _targets(self, x: np.ndarray, idx: np.ndarray) -> np.ndarray:
-        """Where the planner of each agent in ``idx`` steers: its formation slot, or the goal
-        for the leader and for everyone when there is no leader."""
+        """Where the planner of each agent in ``idx`` steers: its formation slot (the
+        reference point ``x_leader - h_leader`` plus its offset, as in
+        :func:`pmform.formation.slots`), or the goal for the leader and for everyone when
+        there is no leader."""
         if self.leader is None:
             return np.broadcast_to(self.goal, (len(idx), 2))
-        targets = formation.reference(x, self.offsets, self.leader) + self.offsets[idx]
+        targets = (x[self.leader] - self.offsets[self.leader]) + self.offsets[idx]
         targets[idx == self.leader] = self.goal
         return targets
 
+    def _plan(self, x: np.ndarray, idx: np.ndarray, here: np.ndarray,
+              targets: np.ndarray) -> np.ndarray:
+        """Headings of the planner (eq. 19) for the agents ``idx`` at ``here``, each seeing
+        the obstacles within the potential's reach (farther ones change no decision)."""
+        obs, pot = self.obstacles, self.potential
+        if obs.walls is None:
+            agent, obstacle = self._influencing.pairs(x)
+            slot = np.full(len(x), -1, dtype=np.intp)
+            slot[idx] = np.arange(len(idx))
+            return kernels.plan_listed_headings(
+                here, np.ascontiguousarray(targets), slot, agent, obstacle, obs.moving_rows,
+                obs.centers, obs.radii, self.radius[idx],
+                potentials.heading_directions(pot.headings), pot.step, pot.w_a,
+                kernels.GAUSSIAN if pot.kind == "gaussian" else kernels.CLASSICAL, pot.w2,
+                pot.sigma, pot.eta, pot.rho0, pot.rho_floor)
+        nearby = self._influencing.obstacles_of(x, idx)
+        rows = self._influencing.walls_of(x, idx)
+        walls = tuple(w[rows] for w in obs.walls) if len(rows) else None
+        return potentials.plan_headings(here, targets, obs.centers[nearby], obs.radii[nearby],
+                                        self.radius[idx], pot, walls=walls)
+
     def _modes(self, near: np.ndarray) -> np.ndarray:
-        modes = np.where(near, AVOIDING, FORMATION).astype(np.int8)
+        modes = np.where(near, np.int8(AVOIDING), np.int8(FORMATION))
         if self.leader is not None and not near[self.leader]:
             modes[self.leader] = LEADER
         return modes
@@ -218,21 +258,11 @@ class FormationController:
         p = self.params
         u = consensus(self.laplacian, x, v, self.offsets, p.alpha, p.beta)
         if self.leader is not None and not near[self.leader]:
-            heading = unit((self.goal - x[self.leader])[None])[0]
-            v_des = self._leader_speed(x[self.leader]) * heading
-            u[self.leader] = velocity_tracking(v[self.leader], v_des, p.track_gain)
+            u[self.leader] = self._cruise(x[self.leader], v[self.leader])
         if near.any():
             idx = np.flatnonzero(near)
             here, targets = x[idx], self._targets(x, idx)
-            # obstacles farther than the potential's reach change no decision
-            nearby = self._influencing.obstacles_of(x, idx)
-            obs, walls = self.obstacles, None
-            if obs.walls is not None:                  # likewise the walls
-                rows = self._influencing.walls_of(x, idx)
-                walls = tuple(w[rows] for w in obs.walls) if len(rows) else None
-            headings = potentials.plan_headings(here, targets, obs.centers[nearby],
-                                                obs.radii[nearby], self.radius[idx],
-                                                self.potential, walls=walls)
+            headings = self._plan(x, idx, here, targets)
             speed = np.minimum(p.max_speed, p.track_gain * norm(targets - here))
             if self.leader is not None:
                 speed[idx == self.leader] = self._leader_speed(x[self.leader])

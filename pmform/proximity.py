@@ -2,11 +2,15 @@
 
 Surface distances are needed every physics step (minimum clearance) and every control tick
 (who is inside the detection radius). Computing all N x M agent-obstacle and N^2 / 2
-agent-agent distances each step costs more than the physics itself for large teams, so both
-are kept as Verlet neighbour lists: the pairs whose surfaces are within ``horizon + skin`` are
-found with a k-d tree, and the list is rebuilt only when some agent has moved more than
-``skin / 2`` since the last build. Between rebuilds, every pair whose surface distance is
-below ``horizon`` is in the list, so the distances reported below ``horizon`` are exact.
+agent-agent distances each step costs more than the physics itself for large teams.
+
+Agent-obstacle pairs are kept as a Verlet neighbour list: the pairs whose surfaces are within
+``horizon + skin`` are found with a k-d tree, and the list is rebuilt only when some agent has
+moved more than ``skin / 2`` since the last build. Between rebuilds, every pair whose surface
+distance is below ``horizon`` is in the list, so the distances reported below ``horizon`` are
+exact. The closest pair of agents is found afresh at every step on a grid of cells
+(:func:`pmform.kernels.closest_pair`); the measurements themselves are compiled loops in
+:mod:`pmform.kernels`.
 
 Verlet lists assume the obstacles stand still. :class:`Obstacles` holds the obstacles as they
 are now: the standing ones and the walls go into the lists (rebuilt when an event adds, moves
@@ -20,7 +24,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .planar import column_mean, norm, norm2, rows
+from . import kernels
+from .planar import rows
 from .potentials import segment_offsets, wall_distance
 
 
@@ -73,29 +78,7 @@ class Obstacles:
         return max(float(self.radii.max(initial=0.0)), walls)
 
 
-class _VerletList:
-    """Rebuild bookkeeping shared by the two neighbour lists."""
-
-    def __init__(self, horizon: float, skin: float):
-        self.horizon, self.skin = float(horizon), float(skin)
-        self._built_at: np.ndarray | None = None
-
-    def _stale(self, x: np.ndarray, relative: bool) -> bool:
-        """True when some agent may have moved ``skin / 2`` closer to a partner since the
-        build. For agent pairs only motion relative to the team counts: a pair's distance
-        changes by at most |dx_i - c| + |dx_j - c| for any common shift c (here the mean)."""
-        if self._built_at is None or self._built_at.shape != x.shape:
-            return True
-        moved = x - self._built_at
-        if relative:
-            moved -= column_mean(moved)
-        return float(norm2(moved).max()) > (0.5 * self.skin) ** 2
-
-    def _mark_built(self, x: np.ndarray) -> None:
-        self._built_at = x.copy()
-
-
-class ObstacleNeighbours(_VerletList):
+class ObstacleNeighbours:
     """Agent-obstacle and agent-wall surface distances within ``horizon``.
 
     Standing obstacles and walls: Verlet lists of agent-obstacle and agent-wall pairs (the
@@ -114,11 +97,12 @@ class ObstacleNeighbours(_VerletList):
     """
 
     def __init__(self, obstacles: Obstacles, agent_radius, horizon: float, skin: float = 8.0):
-        super().__init__(horizon, skin)
+        self.horizon, self.skin = float(horizon), float(skin)
+        self._built_at: np.ndarray | None = None
         self.obstacles = obstacles
         self.agent_radius = np.asarray(agent_radius, dtype=float)
         self._version = None
-        self._measured_x = self._measured = None
+        self._measured_x = self._measured = self._checked_x = None
         self.agent = self.obstacle = np.zeros(0, dtype=np.intp)
         self.wall_agent = self.wall = np.zeros(0, dtype=np.intp)
 
@@ -144,20 +128,29 @@ class ObstacleNeighbours(_VerletList):
         if self.obstacles.walls is not None:
             gap = wall_distance(x, *self.obstacles.walls, self.agent_radius)
             self.wall_agent, self.wall = np.nonzero(gap < self.horizon + self.skin)
-        self._mark_built(x)
+        self._built_at = x.copy()
+
+    def _stale(self, x: np.ndarray) -> bool:
+        """True when some agent may have moved ``skin / 2`` closer to an obstacle since the
+        build."""
+        if self._built_at is None or self._built_at.shape != x.shape:
+            return True
+        return kernels.moved_beyond(x, self._built_at, 0.5 * self.skin)
 
     def _current(self, x: np.ndarray) -> bool:
-        """Bring the lists up to date; False when there is no standing obstacle."""
+        """Bring the lists up to date for ``x`` (checked once per state array); False when
+        there is no standing obstacle."""
         if self._version != self.obstacles.version:
             self._refresh()
-        if (self._tree is not None or self.obstacles.walls is not None) and self._stale(
-                x, relative=False):
+        elif x is self._checked_x:
+            return self._tree is not None
+        if (self._tree is not None or self.obstacles.walls is not None) and self._stale(x):
             self._rebuild(x)
+        self._checked_x = x
         return self._tree is not None
 
-    def gaps(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(agent, row, gap)`` for the listed pairs with standing obstacles; every such
-        pair with gap < horizon is among them.
+    def _measure(self, x: np.ndarray) -> tuple:
+        """``(agent, row, gap, smallest gap)`` of the listed standing-obstacle pairs.
 
         The answer for the last ``x`` is kept: the loop measures the clearance and the
         controller detects obstacles on the same state array, so the distances are
@@ -165,11 +158,16 @@ class ObstacleNeighbours(_VerletList):
         if x is self._measured_x and self._version == self.obstacles.version:
             return self._measured
         if not self._current(x):
-            return self.agent, self.obstacle, np.zeros(0)
-        gap = norm(rows(x, self.agent) - rows(self.obstacles.centers, self.obstacle))
-        gap -= self._radius_sum
-        self._measured_x, self._measured = x, (self.agent, self.obstacle, gap)
+            return self.agent, self.obstacle, np.zeros(0), np.inf
+        gap, smallest = kernels.listed_gaps(x, self.agent, self.obstacles.centers,
+                                            self.obstacle, self._radius_sum)
+        self._measured_x, self._measured = x, (self.agent, self.obstacle, gap, smallest)
         return self._measured
+
+    def gaps(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(agent, row, gap)`` for the listed pairs with standing obstacles; every such
+        pair with gap < horizon is among them."""
+        return self._measure(x)[:3]
 
     def moving_gaps(self, x: np.ndarray) -> np.ndarray:
         """(N, K) surface distances to the K moving obstacles."""
@@ -193,6 +191,12 @@ class ObstacleNeighbours(_VerletList):
                                  edge[:, 1])
         return agent, np.sqrt(dx * dx + dy * dy) - self.agent_radius[agent] - r[wall]
 
+    def pairs(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(agent, row)`` of the listed agent-obstacle pairs (standing obstacles); every
+        pair whose gap is below ``horizon`` is among them."""
+        self._current(x)
+        return self.agent, self.obstacle
+
     def obstacles_of(self, x: np.ndarray, agents: np.ndarray) -> np.ndarray:
         """Sorted rows of the obstacles listed for ``agents`` (a superset of those whose
         surface is within ``horizon`` of any of them), moving ones included."""
@@ -215,8 +219,7 @@ class ObstacleNeighbours(_VerletList):
         """(N,) bool: agents whose surface is closer than ``distance`` (<= horizon) to an
         obstacle's or a wall's surface."""
         agent, _, gap = self.gaps(x)
-        near = np.zeros(len(x), dtype=bool)
-        near[agent[gap < distance]] = True
+        near = kernels.flag_agents(len(x), agent, gap, distance, np.zeros(len(x), dtype=bool))
         if len(self.obstacles.moving_rows):
             near |= (self.moving_gaps(x) < distance).any(axis=1)
         if self.obstacles.walls is not None:
@@ -226,8 +229,7 @@ class ObstacleNeighbours(_VerletList):
 
     def min_gap(self, x: np.ndarray) -> float:
         """Smallest agent-obstacle surface distance, or ``horizon`` if none is closer."""
-        _, _, gap = self.gaps(x)
-        smallest = gap.min(initial=np.inf)
+        smallest = self._measure(x)[3]
         if len(self.obstacles.moving_rows):
             smallest = min(smallest, self.moving_gaps(x).min())
         return float(min(smallest, self.horizon))
@@ -237,27 +239,23 @@ class ObstacleNeighbours(_VerletList):
         return float(min(self.wall_gaps(x)[1].min(initial=np.inf), self.horizon))
 
 
-class AgentNeighbours(_VerletList):
-    """Agent-agent pairs within ``horizon`` (surface to surface); see ObstacleNeighbours."""
+class AgentClearance:
+    """The smallest agent-agent surface distance of each state, capped at ``horizon``.
 
-    def __init__(self, agent_radius, horizon: float, skin: float = 2.0):
-        super().__init__(horizon, skin)
-        self.agent_radius = np.asarray(agent_radius, dtype=float)
-        self._reach = self.horizon + self.skin + 2.0 * self.agent_radius.max(initial=0.0)
-        self.first = self.second = np.zeros(0, dtype=np.intp)
+    :func:`pmform.kernels.closest_pair` measures it exactly on a grid of cells as wide as
+    the gap of the previous state's closest pair plus two radii, so every call is O(N) and
+    nothing has to be kept between steps but that pair.
+    """
 
-    def _rebuild(self, x: np.ndarray) -> None:
-        pairs = cKDTree(x).query_pairs(self._reach, output_type="ndarray")
-        self.first, self.second = pairs[:, 0].copy(), pairs[:, 1].copy()
-        self._radius_sum = self.agent_radius[self.first] + self.agent_radius[self.second]
-        self._mark_built(x)
+    def __init__(self, agent_radius, horizon: float):
+        self.agent_radius = np.ascontiguousarray(agent_radius, dtype=float)
+        self.horizon = float(horizon)
+        self.pair = (-1, -1)
 
     def min_gap(self, x: np.ndarray) -> float:
-        """Smallest agent-agent surface distance, or ``horizon`` if none is closer."""
-        if len(x) < 2:
-            return self.horizon
-        if self._stale(x, relative=True):
-            self._rebuild(x)
-        gap = norm(rows(x, self.first) - rows(x, self.second))
-        gap -= self._radius_sum
-        return float(min(gap.min(initial=np.inf), self.horizon))
+        """Smallest agent-agent surface distance, or ``horizon`` if none is closer (nan for a
+        state that is not finite)."""
+        gap, i, j = kernels.closest_pair(x, self.agent_radius, self.horizon, *self.pair)
+        if i >= 0:
+            self.pair = (i, j)
+        return gap

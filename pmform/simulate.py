@@ -28,10 +28,10 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from . import formation, metrics
+from . import formation, kernels, metrics
 from .control import FormationController, scenario_obstacles
 from .events import OBSTACLE_ACTIONS, Plan, action_path
-from .proximity import AgentNeighbours, ObstacleNeighbours, Obstacles
+from .proximity import AgentClearance, ObstacleNeighbours, Obstacles
 from .result import Result
 from .scenario import Scenario
 from .script import ScriptedControl, View
@@ -232,8 +232,9 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
         if script.controllers:
             controller = ScriptedControl(builtin, script.controllers, view)
     h, goal, leader = scenario.offsets, scenario.goal, scenario.leader
+    leader_row = -1 if leader is None else leader
     tolerance, formation_tolerance = goal_table["tolerance"], goal_table["formation_tolerance"]
-    agent_gaps = AgentNeighbours(scenario.radius, horizon)
+    agent_gaps = AgentClearance(scenario.radius, horizon)
     rec = _Recorder(n_steps // every + 2, scenario.n_agents,
                     len(scene.radii) if scene.records else None, walls)
     stall = _StallWatch(goal, sim["stall_time"], tolerance)
@@ -294,16 +295,14 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
         gap_agents = min(gap_agents, agent_gaps.min_gap(x))
         if walls:
             gap_walls = min(gap_walls, obstacle_gaps.min_wall_gap(x))
-        error = formation.formation_error(x, h, leader)
-
-        spread = float(np.abs(x - goal).max())    # nan or inf when not finite
-        if not spread <= sim["runaway_distance"]:
+        error, ref_x, ref_y, spread = kernels.formation_summary(x, h, leader_row, goal)
+        if not spread <= sim["runaway_distance"]:         # spread is nan when not finite
             status = "diverged"
             reason = (f"an agent ran more than simulation.runaway_distance = "
                       f"{sim['runaway_distance']} m from the goal at t = {t:.3f} s"
                       if math.isfinite(spread) else f"non-finite state at t = {t:.3f} s")
-        elif error < formation_tolerance and np.linalg.norm(
-                formation.reference(x, h, leader) - goal) < tolerance:
+        elif error < formation_tolerance and math.hypot(ref_x - goal[0],
+                                                        ref_y - goal[1]) < tolerance:
             status, time_to_goal = "goal_reached", t
             reason = f"goal reached in formation at t = {t:.3f} s"
         elif leader is not None and step % substeps == 0 and stall.stuck(x[leader], t):

@@ -30,6 +30,8 @@ import numpy as np
 import pymunk
 import pymunk.batch
 
+from . import kernels
+
 AGENT = 1
 """Collision type of agent shapes."""
 OBSTACLE = 2
@@ -175,8 +177,7 @@ class BatchIO:
         self._state_buffer.clear()
         pymunk.batch.get_space_bodies(self._space, self._STATE, self._state_buffer)
         rows = np.frombuffer(self._state_buffer.float_buf(), dtype=float).reshape(-1, 4)
-        mine = np.take(rows, self._rows, axis=0)
-        return mine[:, 0:2], mine[:, 2:4]
+        return kernels.gather_state(rows, self._rows)
 
     def set_forces(self, forces: np.ndarray) -> None:
         self._force_rows[self._rows] = forces

@@ -1,0 +1,167 @@
+"""Tests of pmform.kernels, the compiled per-step loops.
+
+Each kernel is checked against an independent oracle: brute force over all pairs for the
+distances, the dense matrix product for the consensus law, the NumPy planner of
+``potentials.plan_headings`` for the compiled planner, and plain NumPy expressions for the
+rest. Random cases are seeded.
+"""
+
+import itertools
+
+import numpy as np
+import pytest
+import scipy.sparse
+
+from pmform import formation, kernels, potentials
+
+
+def brute_min_gap(x, radius):
+    """Smallest surface gap over all pairs, and the pair, by looping over all of them."""
+    best = (np.inf, -1, -1)
+    for i, j in itertools.combinations(range(len(x)), 2):
+        gap = np.hypot(*(x[i] - x[j])) - radius[i] - radius[j]
+        best = min(best, (gap, i, j))
+    return best
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("layout", ["uniform", "clustered", "far_apart", "overlapping"])
+def test_closest_pair_matches_brute_force(seed, layout):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 160))
+    if layout == "uniform":
+        x = rng.uniform(0, 60, (n, 2))
+    elif layout == "clustered":                 # a few dense clumps far apart
+        x = rng.normal(0, 1.5, (n, 2)) + 200 * rng.integers(0, 3, (n, 1))
+    elif layout == "far_apart":                 # one agent ran away: a huge bounding box
+        x = rng.uniform(0, 30, (n, 2))
+        x[0] = [9000.0, -7000.0]
+    else:
+        x = rng.uniform(0, 5, (n, 2))
+    radius = rng.uniform(0.1, 1.0, n)
+    truth, i, j = brute_min_gap(x, radius)
+    for cap in (np.inf, 5.0, 0.5):
+        for hint in ((-1, -1), (0, n - 1), (i, j), (j, i)):
+            gap, a, b = kernels.closest_pair(x, radius, cap, *hint)
+            assert gap == pytest.approx(min(truth, cap), abs=1e-12)
+            if truth < cap:
+                assert (a, b) == (i, j)
+            else:
+                assert gap == cap
+
+
+def test_closest_pair_small_and_degenerate_cases():
+    radius = np.full(3, 0.5)
+    assert kernels.closest_pair(np.zeros((1, 2)), radius[:1], 5.0, -1, -1) == (5.0, -1, -1)
+    # two agents on top of each other: gap = -(r_i + r_j)
+    assert kernels.closest_pair(np.zeros((2, 2)), radius[:2], 5.0, -1, -1) == (-1.0, 0, 1)
+    # zero radii and coincident points: still found
+    gap, i, j = kernels.closest_pair(np.array([[0.0, 0], [3, 0], [3, 0]]), np.zeros(3), 9.0,
+                                     -1, -1)
+    assert (gap, i, j) == (0.0, 1, 2)
+    bad = np.array([[0.0, 0.0], [np.nan, 1.0], [2.0, 0.0]])
+    assert np.isnan(kernels.closest_pair(bad, radius, 5.0, -1, -1)[0])
+
+
+def test_listed_gaps_and_flags():
+    rng = np.random.default_rng(3)
+    x, centers = rng.uniform(0, 20, (30, 2)), rng.uniform(0, 20, (7, 2))
+    agent, obstacle = rng.integers(0, 30, 50), rng.integers(0, 7, 50)
+    radius_sum = rng.uniform(0.5, 3.0, 50)
+    gap, smallest = kernels.listed_gaps(x, agent, centers, obstacle, radius_sum)
+    expected = np.linalg.norm(x[agent] - centers[obstacle], axis=1) - radius_sum
+    np.testing.assert_allclose(gap, expected, rtol=0, atol=1e-12)
+    assert smallest == expected.min()
+    assert kernels.listed_gaps(x, agent[:0], centers, obstacle[:0], radius_sum[:0])[1] == np.inf
+    flags = np.zeros(30, dtype=bool)
+    flags[0] = True                                        # flags are ORed in
+    out = kernels.flag_agents(30, agent, gap, 4.0, flags)
+    truth = np.zeros(30, dtype=bool)
+    truth[agent[expected < 4.0]] = True
+    truth[0] = True
+    np.testing.assert_array_equal(out, truth)
+
+
+def test_moved_beyond():
+    x0 = np.zeros((5, 2))
+    x = x0.copy()
+    x[3] = [0.6, 0.8]                                      # moved exactly 1.0
+    assert not kernels.moved_beyond(x, x0, 1.0)
+    assert kernels.moved_beyond(x, x0, 0.999)
+    x[1, 0] = np.nan
+    assert kernels.moved_beyond(x, x0, 10.0)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_laplacian_feedback_matches_dense_product(seed):
+    rng = np.random.default_rng(seed)
+    n = 40
+    adjacency = rng.uniform(0.1, 2.0, (n, n)) * (rng.random((n, n)) < 0.15)
+    np.fill_diagonal(adjacency, 0.0)
+    lap = np.diag(adjacency.sum(axis=1)) - adjacency
+    x, v, h = (rng.normal(size=(n, 2)) for _ in range(3))
+    alpha, beta = 1.3, 0.7
+    csr = scipy.sparse.csr_array(lap)
+    u = kernels.laplacian_feedback(csr.indptr, csr.indices, csr.data, x, v, h, alpha, beta)
+    np.testing.assert_allclose(u, -alpha * lap @ (x - h) - beta * lap @ v, atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["gaussian", "classical"])
+@pytest.mark.parametrize("seed", range(4))
+def test_compiled_planner_matches_numpy_planner(kind, seed):
+    rng = np.random.default_rng(seed)
+    params = potentials.PotentialParams(kind=kind, headings=int(rng.integers(3, 40)),
+                                        sigma=float(rng.uniform(1, 5)), rho0=6.0)
+    n, m = 12, 9
+    x = rng.uniform(0, 30, (n, 2))
+    centers, radii = rng.uniform(0, 30, (m, 2)), rng.uniform(0.5, 3.0, m)
+    radius = rng.uniform(0.2, 0.8, n)
+    goal = rng.uniform(0, 30, (n, 2))
+    idx = np.array(sorted(rng.choice(n, 5, replace=False)))
+    # obstacle 8 is "moving": seen by every planning agent; the others through pairs
+    pairs = [(a, o) for a in range(n) for o in range(8) if rng.random() < 0.6]
+    agent = np.array([a for a, _ in pairs], dtype=np.intp)
+    obstacle = np.array([o for _, o in pairs], dtype=np.intp)
+    slot = np.full(n, -1, dtype=np.intp)
+    slot[idx] = np.arange(len(idx))
+    got = kernels.plan_listed_headings(
+        x[idx], goal[idx], slot, agent, obstacle, np.array([8], dtype=np.intp), centers, radii,
+        radius[idx], potentials.heading_directions(params.headings), params.step, params.w_a,
+        kernels.GAUSSIAN if kind == "gaussian" else kernels.CLASSICAL, params.w2,
+        params.sigma, params.eta, params.rho0, params.rho_floor)
+    for row, a in enumerate(idx):
+        seen = sorted({o for b, o in pairs if b == a} | {8})
+        want = potentials.plan_headings(x[a][None], goal[a], centers[seen], radii[seen],
+                                        radius[a], params)[0]
+        np.testing.assert_array_equal(got[row], want)
+
+
+@pytest.mark.parametrize("leader", [None, 2])
+def test_formation_summary_matches_formation_module(leader):
+    rng = np.random.default_rng(5)
+    h = formation.offsets("grid", 9, spacing=2.0, leader=leader)
+    x = h + rng.normal(0, 0.4, h.shape) + [30.0, -4.0]
+    goal = np.array([35.0, 2.0])
+    error, cx, cy, spread = kernels.formation_summary(x, h, -1 if leader is None else leader,
+                                                      goal)
+    assert error == pytest.approx(formation.formation_error(x, h, leader), rel=1e-12)
+    np.testing.assert_allclose([cx, cy], formation.reference(x, h, leader), rtol=1e-12)
+    assert spread == np.abs(x - goal).max()
+    x[4, 1] = np.inf
+    assert np.isnan(kernels.formation_summary(x, h, 0, goal)[3])
+
+
+def test_gather_state():
+    rows = np.arange(24, dtype=float).reshape(6, 4)
+    index = np.array([4, 1, 2], dtype=np.intp)
+    x, v = kernels.gather_state(rows, index)
+    np.testing.assert_array_equal(x, rows[index, 0:2])
+    np.testing.assert_array_equal(v, rows[index, 2:4])
+    assert x.flags.c_contiguous and v.flags.c_contiguous
+
+
+def test_closest_pair_survives_extreme_spread():
+    x = np.array([[-1e308, 0.0], [1e308, 0.0], [0.0, 0.0]])
+    assert np.isnan(kernels.closest_pair(x, np.full(3, 0.5), 5.0, -1, -1)[0])
+    x = np.array([[-1e150, 0.0], [1e150, 0.0], [0.0, 1.5]])
+    assert kernels.closest_pair(x, np.full(3, 0.5), 5.0, -1, -1) == (5.0, -1, -1)
