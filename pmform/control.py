@@ -146,7 +146,11 @@ class FormationController:
         self.radius = np.asarray(radius, dtype=float)
         self.obstacles = obstacles
         self._shared_detection = detection
-        self.is_follower = np.ones(len(offsets), dtype=bool)
+        n = len(offsets)
+        self.is_follower = np.ones(n, dtype=bool)
+        nobody = np.zeros(n + 1, dtype=np.intp)
+        self._nothing_listed = nobody, nobody[:0], nobody, nobody[:0]
+        self._no_walls = np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)
         if leader is not None:
             self.is_follower[leader] = False
         self.update(offsets=offsets, goal=goal, params=params, potential=potential)
@@ -184,6 +188,11 @@ class FormationController:
         reach = self.potential.step + potentials.influence_distance(
             self.potential, self.radius.max(), self.obstacles.largest_radius)
         self._influencing = ObstacleNeighbours(self.obstacles, self.radius, reach)
+        pot, p = self.potential, self.params
+        self._potential_row = np.array([
+            kernels.GAUSSIAN if pot.kind == "gaussian" else kernels.CLASSICAL, pot.step,
+            pot.w_a, pot.w2, pot.sigma, pot.eta, pot.rho0, pot.rho_floor])
+        self._gains = np.array([p.track_gain, p.max_speed, p.cruise_speed, p.slow_radius])
 
     def __call__(self, x: np.ndarray, v: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Accelerations (N, 2) and modes (N,) (``FORMATION``, ``AVOIDING``, ``LEADER``)."""
@@ -206,48 +215,6 @@ class FormationController:
         distance = math.sqrt(dx * dx + dy * dy)
         return self.params.cruise_speed * min(1.0, distance / self.params.slow_radius)
 
-    def _cruise(self, x_leader: np.ndarray, v_leader: np.ndarray) -> np.ndarray:
-        """The clear leader's input: track the cruise speed straight at the goal."""
-        dx, dy = (self.goal - x_leader).tolist()
-        distance = math.sqrt(dx * dx + dy * dy)
-        speed = self.params.cruise_speed * min(1.0, distance / self.params.slow_radius)
-        heading = (dx / distance, dy / distance) if distance > 0 else (0.0, 0.0)
-        vx, vy = v_leader.tolist()
-        gain = self.params.track_gain
-        return np.array([gain * (speed * heading[0] - vx), gain * (speed * heading[1] - vy)])
-
-    def _targets(self, x: np.ndarray, idx: np.ndarray) -> np.ndarray:
-        """Where the planner of each agent in ``idx`` steers: its formation slot (the
-        reference point ``x_leader - h_leader`` plus its offset, as in
-        :func:`pmform.formation.slots`), or the goal for the leader and for everyone when
-        there is no leader."""
-        if self.leader is None:
-            return np.broadcast_to(self.goal, (len(idx), 2))
-        targets = (x[self.leader] - self.offsets[self.leader]) + self.offsets[idx]
-        targets[idx == self.leader] = self.goal
-        return targets
-
-    def _plan(self, x: np.ndarray, idx: np.ndarray, here: np.ndarray,
-              targets: np.ndarray) -> np.ndarray:
-        """Headings of the planner (eq. 19) for the agents ``idx`` at ``here``, each seeing
-        the obstacles within the potential's reach (farther ones change no decision)."""
-        obs, pot = self.obstacles, self.potential
-        if obs.walls is None:
-            agent, obstacle = self._influencing.pairs(x)
-            slot = np.full(len(x), -1, dtype=np.intp)
-            slot[idx] = np.arange(len(idx))
-            return kernels.plan_listed_headings(
-                here, np.ascontiguousarray(targets), slot, agent, obstacle, obs.moving_rows,
-                obs.centers, obs.radii, self.radius[idx],
-                potentials.heading_directions(pot.headings), pot.step, pot.w_a,
-                kernels.GAUSSIAN if pot.kind == "gaussian" else kernels.CLASSICAL, pot.w2,
-                pot.sigma, pot.eta, pot.rho0, pot.rho_floor)
-        nearby = self._influencing.obstacles_of(x, idx)
-        rows = self._influencing.walls_of(x, idx)
-        walls = tuple(w[rows] for w in obs.walls) if len(rows) else None
-        return potentials.plan_headings(here, targets, obs.centers[nearby], obs.radii[nearby],
-                                        self.radius[idx], pot, walls=walls)
-
     def _modes(self, near: np.ndarray) -> np.ndarray:
         modes = np.where(near, np.int8(AVOIDING), np.int8(FORMATION))
         if self.leader is not None and not near[self.leader]:
@@ -255,19 +222,21 @@ class FormationController:
         return modes
 
     def _paper(self, x, v, near):
+        """§IV: consensus for the followers in the clear, the planner (eq. 19) toward the
+        formation slot for the agents inside the detection radius, the cruise for the clear
+        leader; all but consensus in :func:`pmform.kernels.switching_inputs`."""
         p = self.params
         u = consensus(self.laplacian, x, v, self.offsets, p.alpha, p.beta)
-        if self.leader is not None and not near[self.leader]:
-            u[self.leader] = self._cruise(x[self.leader], v[self.leader])
-        if near.any():
-            idx = np.flatnonzero(near)
-            here, targets = x[idx], self._targets(x, idx)
-            headings = self._plan(x, idx, here, targets)
-            speed = np.minimum(p.max_speed, p.track_gain * norm(targets - here))
-            if self.leader is not None:
-                speed[idx == self.leader] = self._leader_speed(x[self.leader])
-            u[idx] = velocity_tracking(v[idx], speed[:, None] * headings, p.track_gain)
-        return u, self._modes(near)
+        first, row, wall_first, wall = (self._influencing.by_agent(x) if near.any()
+                                        else self._nothing_listed)
+        obs = self.obstacles
+        starts, ends, thickness = obs.walls if obs.walls is not None else self._no_walls
+        return kernels.switching_inputs(
+            u, np.empty(len(x), dtype=np.int8), x, v, near,
+            -1 if self.leader is None else self.leader, self.goal, self.offsets, first, row,
+            obs.moving_rows, obs.centers, obs.radii, wall_first, wall, starts, ends, thickness,
+            self.radius, potentials.heading_directions(self.potential.headings),
+            self._potential_row, self._gains, (FORMATION, AVOIDING, LEADER))
 
     def _blended(self, x, v, near):
         p = self.params

@@ -20,8 +20,10 @@ import math
 import numpy as np
 from numba import njit
 
+from .potentials import EXP_MAX, EXP_MIN
+
 GAUSSIAN, CLASSICAL = 0, 1
-"""Codes of the obstacle potentials for :func:`plan_listed_headings` (eq. 21, eq. 9)."""
+"""Codes of the obstacle potentials for :func:`switching_inputs` (eq. 21, eq. 9)."""
 
 
 @njit(cache=True)
@@ -153,8 +155,8 @@ def closest_pair(x, radius, cap, hint_i, hint_j):
     cell = max(best, 0.0) + 2.0 * rmax
     if cell <= 0.0:                                   # point agents on top of each other
         cell = 1.0
-    while ((xmax - xmin) / cell + 1.0) * ((ymax - ymin) / cell + 1.0) > 2.0 * n:
-        cell *= 1.5                                   # at most ~2N cells
+    while ((xmax - xmin) / cell + 1.0) * ((ymax - ymin) / cell + 1.0) > 8.0 * n:
+        cell *= 1.25                                  # at most ~8N cells, mostly empty
     nx = int((xmax - xmin) / cell) + 1
     ny = int((ymax - ymin) / cell) + 1
     inv = 1.0 / cell
@@ -214,72 +216,118 @@ def closest_pair(x, radius, cap, hint_i, hint_j):
 
 
 @njit(cache=True)
-def plan_listed_headings(p, goal, slot, agent, obstacle, shared, centers, radii, agent_radius,
-                         headings, step, w_a, kind, w2, sigma, eta, rho0, rho_floor):
-    """The planner of eq. 19 for a few agents, each seeing only its listed obstacles.
+def switching_inputs(u, modes, x, v, near, leader, goal, offsets, first, obstacle, shared,
+                     centers, radii, wall_first, wall, starts, ends, wall_radii, agent_radius,
+                     headings, potential, gains, codes):
+    """The inputs of the report's switching scheme (§IV) for the agents that do not run
+    consensus, written into ``u`` (N, 2), and every agent's mode into ``modes`` (N,).
 
-    For the agents ``p`` (A, 2) steering to ``goal`` (A, 2): of the K candidates
-    ``P + step·headings[k]``, the one of least ``U_a + U_ob`` (eq. 20 + eq. 21, or eq. 9
-    for ``kind = CLASSICAL``) wins, ties to the lowest k, as in
-    :func:`pmform.potentials.plan_headings`. Agent ``a`` sees obstacle row
-    ``obstacle[k]`` for every listed pair with ``slot[agent[k]] == a`` (``slot`` maps agent
-    numbers to rows of ``p``, -1 for the others), and every row of ``shared``.
+    * An agent with ``near[i]`` (inside the detection radius) plans: its target is its
+      formation slot ``x[leader] - offsets[leader] + offsets[i]``, or ``goal`` for the leader
+      and for everyone when ``leader < 0``; of the K candidates ``x_i + step·headings[k]``
+      the one of least ``U_a + U_ob`` wins (eq. 19, with eq. 20 and eq. 21, or eq. 9 for
+      ``kind = CLASSICAL``; ties to the lowest k), exactly as
+      :func:`pmform.potentials.plan_headings` decides it. It tracks that heading at the speed
+      ``min(max_speed, track_gain·|target - x_i|)`` (the leader at its cruise speed):
+      ``u_i = track_gain·(speed·heading - v_i)``. Mode ``codes[1]``.
+    * The leader when clear heads straight for the goal at the cruise speed,
+      ``cruise_speed·min(1, |goal - x|/slow_radius)``, tracked the same way. Mode
+      ``codes[2]``.
+    * The other followers keep their row of ``u`` (consensus). Mode ``codes[0]``.
 
-    Returns
-    -------
-    (A, 2) array
-        One unit heading per agent.
+    Agent i sees the circular obstacles ``obstacle[first[i]:first[i+1]]`` and every one in
+    ``shared`` (rows of ``centers``, ``radii``), and the walls
+    ``wall[wall_first[i]:wall_first[i+1]]`` (segments ``starts``-``ends`` of half-thickness
+    ``wall_radii``, measured from their nearest point, as
+    :func:`pmform.potentials.wall_potential` does).
+
+    Parameters
+    ----------
+    potential : (8,) array
+        ``kind, step, w_a, w2, sigma, eta, rho0, rho_floor``.
+    gains : (4,) array
+        ``track_gain, max_speed, cruise_speed, slow_radius``.
+    codes : tuple of 3 ints
+        Mode numbers for formation, avoiding and leader.
     """
-    n_agents = p.shape[0]
-    n_headings = headings.shape[0]
-    total = np.empty((n_agents, n_headings))
-    for a in range(n_agents):
-        for k in range(n_headings):
-            cx = p[a, 0] + step * headings[k, 0] - goal[a, 0]
-            cy = p[a, 1] + step * headings[k, 1] - goal[a, 1]
-            total[a, k] = w_a * (cx * cx + cy * cy)
-    inv_s2 = 1.0 / (sigma * sigma)
-    m = agent.shape[0] + shared.shape[0]
-    for q in range(m):
-        if q < agent.shape[0]:
-            a = slot[agent[q]]
-            if a < 0:
-                continue
-            o = obstacle[q]
-            _add_obstacle(total, a, p, centers[o, 0], centers[o, 1], radii[o], agent_radius[a],
-                          headings, step, kind, w2, inv_s2, eta, rho0, rho_floor)
+    step, w_a = potential[1], potential[2]
+    gain, max_speed, cruise, slow = gains[0], gains[1], gains[2], gains[3]
+    n, n_headings = x.shape[0], headings.shape[0]
+    leader_speed = 0.0
+    if leader >= 0:
+        dx = goal[0] - x[leader, 0]
+        dy = goal[1] - x[leader, 1]
+        leader_speed = cruise * min(1.0, math.sqrt(dx * dx + dy * dy) / slow)
+    total = np.empty(n_headings)
+    for i in range(n):
+        if not near[i]:
+            if i == leader:
+                dx = goal[0] - x[i, 0]
+                dy = goal[1] - x[i, 1]
+                d = math.sqrt(dx * dx + dy * dy)
+                hx, hy = (dx / d, dy / d) if d > 0 else (0.0, 0.0)
+                u[i, 0] = gain * (leader_speed * hx - v[i, 0])
+                u[i, 1] = gain * (leader_speed * hy - v[i, 1])
+                modes[i] = codes[2]
+            else:
+                modes[i] = codes[0]
+            continue
+        if leader < 0 or i == leader:
+            tx, ty = goal[0], goal[1]
         else:
-            o = shared[q - agent.shape[0]]
-            for a in range(n_agents):
-                _add_obstacle(total, a, p, centers[o, 0], centers[o, 1], radii[o],
-                              agent_radius[a], headings, step, kind, w2, inv_s2, eta, rho0,
-                              rho_floor)
-    out = np.empty((n_agents, 2))
-    for a in range(n_agents):
+            tx = x[leader, 0] - offsets[leader, 0] + offsets[i, 0]
+            ty = x[leader, 1] - offsets[leader, 1] + offsets[i, 1]
+        for k in range(n_headings):
+            cx = x[i, 0] + step * headings[k, 0] - tx
+            cy = x[i, 1] + step * headings[k, 1] - ty
+            total[k] = w_a * (cx * cx + cy * cy)
+        for q in range(first[i], first[i + 1] + shared.shape[0]):
+            o = obstacle[q] if q < first[i + 1] else shared[q - first[i + 1]]
+            for k in range(n_headings):
+                dx = x[i, 0] + step * headings[k, 0] - centers[o, 0]
+                dy = x[i, 1] + step * headings[k, 1] - centers[o, 1]
+                total[k] += _obstacle_term(dx * dx + dy * dy, agent_radius[i], radii[o],
+                                           potential)
+        for q in range(wall_first[i], wall_first[i + 1]):
+            w = wall[q]
+            ex = ends[w, 0] - starts[w, 0]
+            ey = ends[w, 1] - starts[w, 1]
+            length2 = ex * ex + ey * ey
+            for k in range(n_headings):
+                ax = x[i, 0] + step * headings[k, 0] - starts[w, 0]
+                ay = x[i, 1] + step * headings[k, 1] - starts[w, 1]
+                t = min(max((ax * ex + ay * ey) / length2, 0.0), 1.0) if length2 > 0 else 0.0
+                dx = ax - t * ex
+                dy = ay - t * ey
+                total[k] += _obstacle_term(dx * dx + dy * dy, agent_radius[i], wall_radii[w],
+                                           potential)
         best = 0
         for k in range(1, n_headings):
-            if total[a, k] < total[a, best]:
+            if total[k] < total[best]:
                 best = k
-        out[a, 0] = headings[best, 0]
-        out[a, 1] = headings[best, 1]
-    return out
+        if i == leader:
+            speed = leader_speed
+        else:
+            dx = tx - x[i, 0]
+            dy = ty - x[i, 1]
+            speed = min(max_speed, gain * math.sqrt(dx * dx + dy * dy))
+        u[i, 0] = gain * (speed * headings[best, 0] - v[i, 0])
+        u[i, 1] = gain * (speed * headings[best, 1] - v[i, 1])
+        modes[i] = codes[1]
+    return u, modes
 
 
 @njit(cache=True)
-def _add_obstacle(total, a, p, ox, oy, r, R, headings, step, kind, w2, inv_s2, eta, rho0,
-                  rho_floor):
-    """Add one obstacle's potential at agent ``a``'s K candidates to ``total[a]``."""
-    for k in range(headings.shape[0]):
-        dx = p[a, 0] + step * headings[k, 0] - ox
-        dy = p[a, 1] + step * headings[k, 1] - oy
-        d2 = dx * dx + dy * dy
-        if kind == GAUSSIAN:
-            e = min(max((R * R + r * r - d2) * inv_s2, -700.0), 600.0)
-            total[a, k] += w2 * math.exp(e)
-        else:
-            f = 1.0 / max(math.sqrt(d2) - R - r, rho_floor) - 1.0 / rho0
-            if f > 0.0:
-                total[a, k] += 0.5 * eta * f * f
+def _obstacle_term(d2, R, r, potential):
+    """One obstacle's potential at squared centre distance ``d2``: eq. 21
+    ``w2·exp((R² + r² - d²)/σ²)`` (exponent clipped to [EXP_MIN, EXP_MAX]) or eq. 9
+    ``η/2·(1/ρ - 1/ρ₀)²`` for ``ρ = max(d - R - r, ρ_floor) < ρ₀``."""
+    if potential[0] == GAUSSIAN:
+        sigma = potential[4]
+        e = min(max((R * R + r * r - d2) / (sigma * sigma), EXP_MIN), EXP_MAX)
+        return potential[3] * math.exp(e)
+    f = 1.0 / max(math.sqrt(d2) - R - r, potential[7]) - 1.0 / potential[6]
+    return 0.5 * potential[5] * f * f if f > 0.0 else 0.0
 
 
 @njit(cache=True)

@@ -104,6 +104,7 @@ class ObstacleNeighbours:
         self._version = None
         self._measured_x = self._measured = self._checked_x = None
         self.agent = self.obstacle = np.zeros(0, dtype=np.intp)
+        self.first = self.wall_first = np.zeros(len(self.agent_radius) + 1, dtype=np.intp)
         self.wall_agent = self.wall = np.zeros(0, dtype=np.intp)
 
     def _refresh(self) -> None:
@@ -116,18 +117,23 @@ class ObstacleNeighbours:
         self._version = obs.version
         self._built_at = None
         self.agent = self.obstacle = np.zeros(0, dtype=np.intp)
+        self.first = self.wall_first = np.zeros(len(self.agent_radius) + 1, dtype=np.intp)
 
     def _rebuild(self, x: np.ndarray) -> None:
         if self._tree is not None:
             pairs = self._tree.sparse_distance_matrix(cKDTree(x), self._reach,
                                                       output_type="ndarray")
-            self.agent = pairs["j"].astype(np.intp)
-            self.obstacle = self.obstacles.standing_rows[pairs["i"]]
+            by_agent = np.argsort(pairs["j"], kind="stable")
+            self.agent = pairs["j"][by_agent].astype(np.intp)
+            self.obstacle = self.obstacles.standing_rows[pairs["i"][by_agent]]
             self._radius_sum = (self.agent_radius[self.agent]
                                 + self.obstacles.radii[self.obstacle])
         if self.obstacles.walls is not None:
             gap = wall_distance(x, *self.obstacles.walls, self.agent_radius)
             self.wall_agent, self.wall = np.nonzero(gap < self.horizon + self.skin)
+        everyone = np.arange(len(x) + 1)
+        self.first = np.searchsorted(self.agent, everyone)
+        self.wall_first = np.searchsorted(self.wall_agent, everyone)
         self._built_at = x.copy()
 
     def _stale(self, x: np.ndarray) -> bool:
@@ -191,29 +197,14 @@ class ObstacleNeighbours:
                                  edge[:, 1])
         return agent, np.sqrt(dx * dx + dy * dy) - self.agent_radius[agent] - r[wall]
 
-    def pairs(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(agent, row)`` of the listed agent-obstacle pairs (standing obstacles); every
-        pair whose gap is below ``horizon`` is among them."""
+    def by_agent(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The lists grouped by agent: ``(first, row, wall_first, wall)``, where agent i's
+        standing obstacles are ``row[first[i]:first[i + 1]]`` and its walls
+        ``wall[wall_first[i]:wall_first[i + 1]]``; every obstacle and wall whose gap to agent
+        i is below ``horizon`` is among them (moving obstacles are not: see
+        ``Obstacles.moving_rows``)."""
         self._current(x)
-        return self.agent, self.obstacle
-
-    def obstacles_of(self, x: np.ndarray, agents: np.ndarray) -> np.ndarray:
-        """Sorted rows of the obstacles listed for ``agents`` (a superset of those whose
-        surface is within ``horizon`` of any of them), moving ones included."""
-        listed = self.obstacle
-        if self._current(x):
-            chosen = np.zeros(len(x), dtype=bool)
-            chosen[agents] = True
-            listed = self.obstacle[chosen[self.agent]]
-        return np.union1d(listed, self.obstacles.moving_rows)
-
-    def walls_of(self, x: np.ndarray, agents: np.ndarray) -> np.ndarray:
-        """Sorted indices of the walls listed for ``agents`` (a superset of those whose
-        surface is within ``horizon`` of any of them)."""
-        self._current(x)
-        chosen = np.zeros(len(x), dtype=bool)
-        chosen[agents] = True
-        return np.unique(self.wall[chosen[self.wall_agent]])
+        return self.first, self.obstacle, self.wall_first, self.wall
 
     def near(self, x: np.ndarray, distance: float) -> np.ndarray:
         """(N,) bool: agents whose surface is closer than ``distance`` (<= horizon) to an

@@ -106,34 +106,77 @@ def test_laplacian_feedback_matches_dense_product(seed):
     np.testing.assert_allclose(u, -alpha * lap @ (x - h) - beta * lap @ v, atol=1e-12)
 
 
-@pytest.mark.parametrize("kind", ["gaussian", "classical"])
-@pytest.mark.parametrize("seed", range(4))
-def test_compiled_planner_matches_numpy_planner(kind, seed):
+def switching_case(seed, kind, leader):
+    """A random team near random obstacles and walls, with per-agent neighbour lists."""
     rng = np.random.default_rng(seed)
     params = potentials.PotentialParams(kind=kind, headings=int(rng.integers(3, 40)),
                                         sigma=float(rng.uniform(1, 5)), rho0=6.0)
-    n, m = 12, 9
-    x = rng.uniform(0, 30, (n, 2))
-    centers, radii = rng.uniform(0, 30, (m, 2)), rng.uniform(0.5, 3.0, m)
-    radius = rng.uniform(0.2, 0.8, n)
-    goal = rng.uniform(0, 30, (n, 2))
-    idx = np.array(sorted(rng.choice(n, 5, replace=False)))
-    # obstacle 8 is "moving": seen by every planning agent; the others through pairs
-    pairs = [(a, o) for a in range(n) for o in range(8) if rng.random() < 0.6]
-    agent = np.array([a for a, _ in pairs], dtype=np.intp)
-    obstacle = np.array([o for _, o in pairs], dtype=np.intp)
-    slot = np.full(n, -1, dtype=np.intp)
-    slot[idx] = np.arange(len(idx))
-    got = kernels.plan_listed_headings(
-        x[idx], goal[idx], slot, agent, obstacle, np.array([8], dtype=np.intp), centers, radii,
-        radius[idx], potentials.heading_directions(params.headings), params.step, params.w_a,
-        kernels.GAUSSIAN if kind == "gaussian" else kernels.CLASSICAL, params.w2,
-        params.sigma, params.eta, params.rho0, params.rho_floor)
-    for row, a in enumerate(idx):
-        seen = sorted({o for b, o in pairs if b == a} | {8})
-        want = potentials.plan_headings(x[a][None], goal[a], centers[seen], radii[seen],
-                                        radius[a], params)[0]
-        np.testing.assert_array_equal(got[row], want)
+    n, m, n_walls = 12, 9, 3
+    case = dict(
+        params=params, leader=leader, x=rng.uniform(0, 30, (n, 2)), v=rng.normal(0, 1, (n, 2)),
+        goal=rng.uniform(0, 30, 2), offsets=rng.uniform(-4, 4, (n, 2)),
+        centers=rng.uniform(0, 30, (m, 2)), radii=rng.uniform(0.5, 3.0, m),
+        radius=rng.uniform(0.2, 0.8, n), near=rng.random(n) < 0.5,
+        walls=(rng.uniform(0, 30, (n_walls, 2)), rng.uniform(0, 30, (n_walls, 2)),
+               rng.uniform(0.1, 0.5, n_walls)),
+        gains=np.array([1.5, 3.0, 2.0, 10.0]))   # track_gain, max_speed, cruise, slow radius
+    case["near"][0] = True
+    # obstacle 8 is "moving": seen by every planning agent; the others listed per agent
+    case["seen"] = [sorted(o for o in range(8) if rng.random() < 0.6) for _ in range(n)]
+    case["seen_walls"] = [sorted(w for w in range(n_walls) if rng.random() < 0.5)
+                          for _ in range(n)]
+    return case
+
+
+def run_switching(case, consensus_rows):
+    p, n = case["params"], len(case["x"])
+    first = np.cumsum([0] + [len(s) for s in case["seen"]])
+    wall_first = np.cumsum([0] + [len(s) for s in case["seen_walls"]])
+    row = np.array([o for s in case["seen"] for o in s], dtype=np.intp)
+    wall = np.array([w for s in case["seen_walls"] for w in s], dtype=np.intp)
+    potential = np.array([kernels.GAUSSIAN if p.kind == "gaussian" else kernels.CLASSICAL,
+                          p.step, p.w_a, p.w2, p.sigma, p.eta, p.rho0, p.rho_floor])
+    return kernels.switching_inputs(
+        consensus_rows.copy(), np.full(n, -1, dtype=np.int8), case["x"], case["v"],
+        case["near"], -1 if case["leader"] is None else case["leader"], case["goal"],
+        case["offsets"], first, row, np.array([8], dtype=np.intp), case["centers"],
+        case["radii"], wall_first, wall, *case["walls"], case["radius"],
+        potentials.heading_directions(p.headings), potential, case["gains"], (0, 1, 2))
+
+
+@pytest.mark.parametrize("kind", ["gaussian", "classical"])
+@pytest.mark.parametrize("leader", [None, 3])
+@pytest.mark.parametrize("seed", range(3))
+def test_switching_inputs_match_the_numpy_planner(kind, leader, seed):
+    case = switching_case(seed, kind, leader)
+    x, v, goal, h = case["x"], case["v"], case["goal"], case["offsets"]
+    gain, max_speed, cruise, slow = case["gains"]
+    consensus_rows = np.random.default_rng(99).normal(size=x.shape)
+    u, modes = run_switching(case, consensus_rows)
+    starts, ends, thickness = case["walls"]
+    for i in range(len(x)):
+        if case["near"][i]:
+            target = goal if leader in (None, i) else x[leader] - h[leader] + h[i]
+            seen = case["seen"][i] + [8]
+            w = case["seen_walls"][i]
+            walls = (starts[w], ends[w], thickness[w]) if w else None
+            heading = potentials.plan_headings(x[i][None], target, case["centers"][seen],
+                                               case["radii"][seen], case["radius"][i],
+                                               case["params"], walls=walls)[0]
+            if i == leader:
+                speed = cruise * min(1.0, np.linalg.norm(goal - x[i]) / slow)
+            else:
+                speed = min(max_speed, gain * np.linalg.norm(target - x[i]))
+            np.testing.assert_allclose(u[i], gain * (speed * heading - v[i]), atol=1e-12)
+            assert modes[i] == 1
+        elif i == leader:
+            speed = cruise * min(1.0, np.linalg.norm(goal - x[i]) / slow)
+            heading = (goal - x[i]) / np.linalg.norm(goal - x[i])
+            np.testing.assert_allclose(u[i], gain * (speed * heading - v[i]), atol=1e-12)
+            assert modes[i] == 2
+        else:
+            np.testing.assert_array_equal(u[i], consensus_rows[i])     # consensus kept
+            assert modes[i] == 0
 
 
 @pytest.mark.parametrize("leader", [None, 2])
