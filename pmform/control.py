@@ -132,20 +132,22 @@ class FormationController:
         The obstacles and walls, shared with the simulation loop, which keeps them current.
     params : ControlParams
     potential : potentials.PotentialParams
-    detection : pmform.proximity.ObstacleNeighbours, optional
-        A neighbour list over ``obstacles`` to detect with, shared with the loop's clearance
-        measurement so the distances of a state are computed once; used while its horizon
-        covers the detection radius, else the controller keeps a list of its own.
+    neighbours : pmform.proximity.ObstacleNeighbours, optional
+        A neighbour list over ``obstacles``, shared with the loop's clearance measurement so
+        the distances of a state are computed once: used for detection while its horizon
+        covers the detection radius, and for the planner while it covers the potential's
+        reach (see :func:`neighbour_horizon`); otherwise the controller keeps lists of its
+        own.
     """
 
     def __init__(self, adjacency, offsets, leader, goal, radius, obstacles: Obstacles,
                  params: ControlParams, potential: potentials.PotentialParams,
-                 detection: ObstacleNeighbours | None = None):
+                 neighbours: ObstacleNeighbours | None = None):
         self.laplacian = scipy.sparse.csr_array(graph.laplacian(adjacency))
         self.leader = leader
         self.radius = np.asarray(radius, dtype=float)
         self.obstacles = obstacles
-        self._shared_detection = detection
+        self._shared = neighbours
         n = len(offsets)
         self.is_follower = np.ones(n, dtype=bool)
         nobody = np.zeros(n + 1, dtype=np.intp)
@@ -157,13 +159,13 @@ class FormationController:
 
     @classmethod
     def from_scenario(cls, scenario, obstacles: Obstacles | None = None,
-                      detection: ObstacleNeighbours | None = None) -> FormationController:
+                      neighbours: ObstacleNeighbours | None = None) -> FormationController:
         """The controller a :class:`pmform.Scenario` describes; ``obstacles`` defaults to
-        the scenario's at t = 0 (see :func:`scenario_obstacles`); ``detection`` is a
+        the scenario's at t = 0 (see :func:`scenario_obstacles`); ``neighbours`` is a
         neighbour list to share (see the class)."""
         return cls(scenario.adjacency, scenario.offsets, scenario.leader, scenario.goal,
                    scenario.radius, obstacles or scenario_obstacles(scenario),
-                   ControlParams(**scenario.data["control"]), scenario.potential, detection)
+                   ControlParams(**scenario.data["control"]), scenario.potential, neighbours)
 
     def update(self, *, offsets=None, goal=None, params: ControlParams | None = None,
                potential: potentials.PotentialParams | None = None) -> None:
@@ -178,16 +180,17 @@ class FormationController:
             self.params = params
         if potential is not None:
             self.potential = potential
-        # the reach of the potential depends on its parameters and on the largest obstacle
-        shared = self._shared_detection
+        shared = self._shared
         if shared is not None and shared.horizon >= self.params.detection_radius:
             self._detected = shared
         else:
             self._detected = ObstacleNeighbours(self.obstacles, self.radius,
                                                 horizon=self.params.detection_radius)
-        reach = self.potential.step + potentials.influence_distance(
-            self.potential, self.radius.max(), self.obstacles.largest_radius)
-        self._influencing = ObstacleNeighbours(self.obstacles, self.radius, reach)
+        reach = planner_reach(self.potential, self.radius, self.obstacles)
+        if shared is not None and shared.horizon >= reach:
+            self._influencing = shared
+        else:
+            self._influencing = ObstacleNeighbours(self.obstacles, self.radius, reach)
         pot, p = self.potential, self.params
         self._potential_row = np.array([
             kernels.GAUSSIAN if pot.kind == "gaussian" else kernels.CLASSICAL, pot.step,
@@ -254,6 +257,22 @@ class FormationController:
             v_des = self._leader_speed(xl) * unit(descent)[0]
             u[self.leader] = velocity_tracking(v[self.leader], v_des, p.track_gain)
         return u, self._modes(near)
+
+
+def planner_reach(potential: potentials.PotentialParams, radius,
+                  obstacles: Obstacles) -> float:
+    """Surface distance within which an obstacle can change a planner decision: one heading
+    step plus the potential's :func:`pmform.potentials.influence_distance` for the largest
+    agent and obstacle (the reach depends on the potential and on the obstacles present)."""
+    return potential.step + potentials.influence_distance(potential, float(np.max(radius)),
+                                                          obstacles.largest_radius)
+
+
+def neighbour_horizon(detection_radius: float, potential: potentials.PotentialParams, radius,
+                      obstacles: Obstacles) -> float:
+    """The horizon a shared :class:`pmform.proximity.ObstacleNeighbours` needs to serve a
+    controller both for detection and for the planner."""
+    return max(detection_radius, planner_reach(potential, radius, obstacles))
 
 
 def scenario_obstacles(scenario) -> Obstacles:

@@ -53,15 +53,18 @@ def laplacian_feedback(indptr, indices, data, x, v, h, alpha, beta):
     (N, 2) array
     """
     n = x.shape[0]
+    y = np.empty((n, 2))
+    for j in range(n):
+        y[j, 0] = alpha * (x[j, 0] - h[j, 0]) + beta * v[j, 0]
+        y[j, 1] = alpha * (x[j, 1] - h[j, 1]) + beta * v[j, 1]
     u = np.empty((n, 2))
     for i in range(n):
         sx = 0.0
         sy = 0.0
         for k in range(indptr[i], indptr[i + 1]):
             j = indices[k]
-            w = data[k]
-            sx += w * (alpha * (x[j, 0] - h[j, 0]) + beta * v[j, 0])
-            sy += w * (alpha * (x[j, 1] - h[j, 1]) + beta * v[j, 1])
+            sx += data[k] * y[j, 0]
+            sy += data[k] * y[j, 1]
         u[i, 0] = -sx
         u[i, 1] = -sy
     return u
@@ -340,11 +343,12 @@ def formation_summary(x, h, leader, goal):
     * ``error = sqrt(((e - c)**2).sum() / N)``, the formation error of
       :func:`pmform.formation.formation_error`;
     * ``c``, the formation's reference point (:func:`pmform.formation.reference`);
-    * ``spread = abs(x - goal).max()``, nan when the state is not finite.
+    * ``spread = abs(x - goal).max()``, nan when the state is not finite;
+    * ``leader_distance = |x[leader] - goal|`` (nan without a leader).
 
     Returns
     -------
-    error, cx, cy, spread : float
+    error, cx, cy, spread, leader_distance : float
     """
     n = x.shape[0]
     spread = 0.0
@@ -358,16 +362,20 @@ def formation_summary(x, h, leader, goal):
             cx += x[i, 0] - h[i, 0]
             cy += x[i, 1] - h[i, 1]
     if not math.isfinite(spread):
-        return np.nan, np.nan, np.nan, np.nan
+        return np.nan, np.nan, np.nan, np.nan, np.nan
+    leader_distance = np.nan
     if leader < 0:
         cx /= n
         cy /= n
     else:
         cx = x[leader, 0] - h[leader, 0]
         cy = x[leader, 1] - h[leader, 1]
+        dx = x[leader, 0] - goal[0]
+        dy = x[leader, 1] - goal[1]
+        leader_distance = math.sqrt(dx * dx + dy * dy)
     total = 0.0
     for i in range(n):
         dx = x[i, 0] - h[i, 0] - cx
         dy = x[i, 1] - h[i, 1] - cy
         total += dx * dx + dy * dy
-    return math.sqrt(total / n), cx, cy, spread
+    return math.sqrt(total / n), cx, cy, spread, leader_distance

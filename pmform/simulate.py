@@ -29,7 +29,7 @@ import numpy as np
 from tqdm import tqdm
 
 from . import formation, kernels, metrics
-from .control import FormationController, scenario_obstacles
+from .control import FormationController, neighbour_horizon, scenario_obstacles
 from .events import OBSTACLE_ACTIONS, Plan, action_path
 from .proximity import AgentClearance, ObstacleNeighbours, Obstacles
 from .result import Result
@@ -89,8 +89,9 @@ class _StallWatch:
         """A new goal: progress is counted afresh from time ``t``."""
         self.goal, self.best, self.since = goal, math.inf, t
 
-    def stuck(self, position: np.ndarray, t: float) -> bool:
-        distance = math.dist(position, self.goal)
+    def stuck(self, distance: float, t: float) -> bool:
+        """Whether the leader, ``distance`` from the goal at time ``t``, has made no
+        progress for longer than the patience."""
         if distance < self.tolerance or distance < self.best - 0.1 * self.tolerance:
             self.best, self.since = distance, t
         return self.patience > 0 and t - self.since > self.patience
@@ -216,9 +217,10 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
     world = build_world(scenario)
     obstacles = scenario_obstacles(scenario)
     horizon = sim["clearance_horizon"]
-    # one list for the clearance and the controller's detection
-    obstacle_gaps = ObstacleNeighbours(
-        obstacles, scenario.radius, max(horizon, scenario.data["control"]["detection_radius"]))
+    # one list for the clearance and the controller's detection and planner
+    obstacle_gaps = ObstacleNeighbours(obstacles, scenario.radius, max(horizon, neighbour_horizon(
+        scenario.data["control"]["detection_radius"], scenario.potential, scenario.radius,
+        obstacles)))
     builtin = FormationController.from_scenario(scenario, obstacles, obstacle_gaps)
     scene = _Scene(scenario, world, obstacles)
     moving, walls = scene.paths is not None, scenario.walls is not None
@@ -295,7 +297,8 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
         gap_agents = min(gap_agents, agent_gaps.min_gap(x))
         if walls:
             gap_walls = min(gap_walls, obstacle_gaps.min_wall_gap(x))
-        error, ref_x, ref_y, spread = kernels.formation_summary(x, h, leader_row, goal)
+        error, ref_x, ref_y, spread, leader_distance = kernels.formation_summary(x, h, leader_row,
+                                                                                 goal)
         if not spread <= sim["runaway_distance"]:         # spread is nan when not finite
             status = "diverged"
             reason = (f"an agent ran more than simulation.runaway_distance = "
@@ -305,7 +308,7 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
                                                         ref_y - goal[1]) < tolerance:
             status, time_to_goal = "goal_reached", t
             reason = f"goal reached in formation at t = {t:.3f} s"
-        elif leader is not None and step % substeps == 0 and stall.stuck(x[leader], t):
+        elif leader is not None and step % substeps == 0 and stall.stuck(leader_distance, t):
             status = "stalled"
             reason = (f"the leader came no closer to the goal for simulation.stall_time = "
                       f"{sim['stall_time']} s (a local minimum of the potential?) at "

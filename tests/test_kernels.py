@@ -185,11 +185,15 @@ def test_formation_summary_matches_formation_module(leader):
     h = formation.offsets("grid", 9, spacing=2.0, leader=leader)
     x = h + rng.normal(0, 0.4, h.shape) + [30.0, -4.0]
     goal = np.array([35.0, 2.0])
-    error, cx, cy, spread = kernels.formation_summary(x, h, -1 if leader is None else leader,
-                                                      goal)
+    error, cx, cy, spread, leader_distance = kernels.formation_summary(
+        x, h, -1 if leader is None else leader, goal)
     assert error == pytest.approx(formation.formation_error(x, h, leader), rel=1e-12)
     np.testing.assert_allclose([cx, cy], formation.reference(x, h, leader), rtol=1e-12)
     assert spread == np.abs(x - goal).max()
+    if leader is None:
+        assert np.isnan(leader_distance)
+    else:
+        assert leader_distance == pytest.approx(np.linalg.norm(x[leader] - goal), rel=1e-12)
     x[4, 1] = np.inf
     assert np.isnan(kernels.formation_summary(x, h, 0, goal)[3])
 
