@@ -115,47 +115,44 @@ def flag_agents(n, agent, gap, distance, out):
 
 
 @njit(cache=True)
-def closest_pair(x, radius, cap, hint_i, hint_j):
-    """The smallest surface gap between two agents, ``min_{i<j} |x_i - x_j| - r_i - r_j``,
-    capped at ``cap``, with the pair that has it.
+def close_pairs(x, radius, limit):
+    """Every pair of agents whose surfaces are closer than ``limit``, found on a grid.
 
-    A pair known to be close (the closest pair of the last step, ``hint_i, hint_j``; -1 for
-    none) gives an upper bound ``b`` on the answer first. Every pair closer than ``b`` then
-    has its centres within ``b + 2 r_max``, so the agents are sorted into a grid of cells of
-    that size and only pairs in the same or adjacent cells are measured. As agents whose
-    surfaces are ``b`` apart cannot crowd a cell, this is O(N) work.
+    The pairs ``i < j`` with ``|x_i - x_j| - r_i - r_j < limit``, as a brute-force loop over
+    all pairs would list them (in another order). Their centres are within
+    ``limit + 2 r_max``, so the agents are sorted into cells of that size (fewer than about
+    8N cells) and only the same and adjacent cells are searched: O(N) work while the agents
+    cannot crowd a cell, as when ``limit`` is about the smallest gap.
 
     Returns
     -------
-    gap : float
-        ``min(cap, smallest gap)``; nan when a position is not finite.
-    i, j : int
-        The pair, ``i < j``, or ``-1, -1`` when no pair is closer than ``cap``.
+    first, second : (P,) int arrays
+    gap : (P,) array
+        All three empty, with ``finite = False``, when a position is not finite.
+    finite : bool
     """
     n = x.shape[0]
-    best, bi, bj = cap, -1, -1
-    if n < 2:
-        return best, bi, bj
+    capacity = 4 * n + 16
+    first = np.empty(capacity, np.int64)
+    second = np.empty(capacity, np.int64)
+    gaps = np.empty(capacity)
+    found = 0
     rmax = 0.0
     xmin = ymin = np.inf
     xmax = ymax = -np.inf
     for i in range(n):
         if not (math.isfinite(x[i, 0]) and math.isfinite(x[i, 1])):
-            return np.nan, -1, -1
+            return first[:0], second[:0], gaps[:0], False
         rmax = max(rmax, radius[i])
         xmin = min(xmin, x[i, 0])
         xmax = max(xmax, x[i, 0])
         ymin = min(ymin, x[i, 1])
         ymax = max(ymax, x[i, 1])
+    if n < 2:
+        return first[:0], second[:0], gaps[:0], True
     if not (math.isfinite(xmax - xmin) and math.isfinite(ymax - ymin)):
-        return np.nan, -1, -1                         # spread beyond float range
-    if 0 <= hint_i < n and 0 <= hint_j < n and hint_i != hint_j:
-        dx = x[hint_i, 0] - x[hint_j, 0]
-        dy = x[hint_i, 1] - x[hint_j, 1]
-        g = math.sqrt(dx * dx + dy * dy) - radius[hint_i] - radius[hint_j]
-        if g < best:
-            best, bi, bj = g, min(hint_i, hint_j), max(hint_i, hint_j)
-    cell = max(best, 0.0) + 2.0 * rmax
+        return first[:0], second[:0], gaps[:0], False     # spread beyond float range
+    cell = max(limit, 0.0) + 2.0 * rmax
     if cell <= 0.0:                                   # point agents on top of each other
         cell = 1.0
     while ((xmax - xmin) / cell + 1.0) * ((ymax - ymin) / cell + 1.0) > 8.0 * n:
@@ -205,17 +202,71 @@ def closest_pair(x, radius, cap, hint_i, hint_j):
                 if a < 0 or a >= nx:
                     continue
                 c = b * nx + a
-                first = s + 1 if dyc == 0 and dxc == 0 else start[c]
-                for t in range(first, start[c + 1]):
+                for t in range(s + 1 if dyc == 0 and dxc == 0 else start[c], start[c + 1]):
                     dx = xi - px[t]
                     dy = yi - py[t]
-                    reach = best + ri + pr[t]
+                    reach = limit + ri + pr[t]
                     d2 = dx * dx + dy * dy
-                    if d2 < reach * reach:
+                    if d2 < reach * reach and reach > 0.0:
                         g = math.sqrt(d2) - ri - pr[t]
-                        if g < best:
-                            best, bi, bj = g, min(i, order[t]), max(i, order[t])
-    return best, bi, bj
+                        if g < limit:
+                            if found == capacity:       # grow the output
+                                capacity *= 2
+                                first = _grown(first, capacity)
+                                second = _grown(second, capacity)
+                                gaps = _grown(gaps, capacity)
+                            first[found] = min(i, order[t])
+                            second[found] = max(i, order[t])
+                            gaps[found] = g
+                            found += 1
+    return first[:found], second[:found], gaps[:found], True
+
+
+@njit(cache=True)
+def _grown(a, capacity):
+    """``a`` copied into a new array of ``capacity`` entries."""
+    out = np.empty(capacity, a.dtype)
+    out[:a.shape[0]] = a
+    return out
+
+
+@njit(cache=True)
+def listed_pair_gaps(x, x0, first, second, radius_sum):
+    """The smallest gap of a list of agent pairs now, and how far the agents have moved
+    relative to one another since ``x0``.
+
+    Returns
+    -------
+    smallest : float
+        ``min(|x[first] - x[second]| - radius_sum)``, inf for an empty list, nan when a
+        gap is not finite.
+    moved : float
+        ``max_i |d_i - mean(d)|`` for the displacements ``d = x - x0``: no pair's gap has
+        changed by more than twice this since ``x0`` (nan when not finite).
+    """
+    n = x.shape[0]
+    mx = 0.0
+    my = 0.0
+    for i in range(n):
+        mx += x[i, 0] - x0[i, 0]
+        my += x[i, 1] - x0[i, 1]
+    mx /= n
+    my /= n
+    moved2 = 0.0
+    for i in range(n):
+        dx = x[i, 0] - x0[i, 0] - mx
+        dy = x[i, 1] - x0[i, 1] - my
+        d2 = dx * dx + dy * dy
+        if not d2 <= moved2:
+            moved2 = d2 if d2 > moved2 else np.nan
+    smallest = np.inf
+    for k in range(first.shape[0]):
+        dx = x[first[k], 0] - x[second[k], 0]
+        dy = x[first[k], 1] - x[second[k], 1]
+        g = math.sqrt(dx * dx + dy * dy) - radius_sum[k]
+        if not g >= smallest:
+            smallest = g if g < smallest else np.nan
+    return smallest, math.sqrt(moved2)
 
 
 @njit(cache=True)

@@ -8,8 +8,8 @@ Agent-obstacle pairs are kept as a Verlet neighbour list: the pairs whose surfac
 ``horizon + skin`` are found with a k-d tree, and the list is rebuilt only when some agent has
 moved more than ``skin / 2`` since the last build. Between rebuilds, every pair whose surface
 distance is below ``horizon`` is in the list, so the distances reported below ``horizon`` are
-exact. The closest pair of agents is found afresh at every step on a grid of cells
-(:func:`pmform.kernels.closest_pair`); the measurements themselves are compiled loops in
+exact. The closest agent pairs are kept the same way, in a list rebuilt on a grid of cells
+(:class:`AgentClearance`); the measurements themselves are compiled loops in
 :mod:`pmform.kernels`.
 
 Verlet lists assume the obstacles stand still. :class:`Obstacles` holds the obstacles as they
@@ -231,22 +231,54 @@ class ObstacleNeighbours:
 
 
 class AgentClearance:
-    """The smallest agent-agent surface distance of each state, capped at ``horizon``.
+    """The smallest agent-agent surface distance of each state, capped at ``horizon``, kept
+    exactly by a Verlet list of the closest pairs.
 
-    :func:`pmform.kernels.closest_pair` measures it exactly on a grid of cells as wide as
-    the gap of the previous state's closest pair plus two radii, so every call is O(N) and
-    nothing has to be kept between steps but that pair.
+    The list holds every pair whose gap was below ``limit = min(smallest gap, horizon) +
+    skin`` when it was built (:func:`pmform.kernels.close_pairs`). A pair outside it had a
+    gap of at least ``limit`` then; once the agents have moved by at most ``D`` relative to
+    one another (the team's common motion taken out), its gap is at least ``limit - 2D``.
+    So while the list's smallest gap is below that bound it is the answer, and otherwise
+    the list is built again.
     """
 
-    def __init__(self, agent_radius, horizon: float):
+    def __init__(self, agent_radius, horizon: float, skin: float = 2.0):
         self.agent_radius = np.ascontiguousarray(agent_radius, dtype=float)
-        self.horizon = float(horizon)
-        self.pair = (-1, -1)
+        self.horizon, self.skin = float(horizon), float(skin)
+        self._built_at: np.ndarray | None = None
+        self._last = self.horizon
+
+    def _rebuild(self, x: np.ndarray) -> float:
+        """List the pairs within ``min(gap, horizon) + skin`` of each other; the gap."""
+        cap = self.horizon + self.skin
+        limit = min(self._last, self.horizon) + self.skin
+        while True:
+            first, second, gap, finite = kernels.close_pairs(x, self.agent_radius, limit)
+            if not finite:
+                self._built_at = None
+                return np.nan
+            if len(gap) or limit >= cap:
+                break
+            limit = min(max(2.0 * limit, limit + self.skin), cap)   # the gap has grown
+        smallest = min(float(gap.min(initial=np.inf)), self.horizon)
+        self._limit = smallest + self.skin
+        keep = gap < self._limit
+        self._first, self._second = first[keep], second[keep]
+        self._radius_sum = self.agent_radius[self._first] + self.agent_radius[self._second]
+        self._built_at = x.copy()
+        return smallest
 
     def min_gap(self, x: np.ndarray) -> float:
         """Smallest agent-agent surface distance, or ``horizon`` if none is closer (nan for a
         state that is not finite)."""
-        gap, i, j = kernels.closest_pair(x, self.agent_radius, self.horizon, *self.pair)
-        if i >= 0:
-            self.pair = (i, j)
-        return gap
+        if len(x) < 2:
+            return self.horizon
+        if self._built_at is not None:
+            smallest, moved = kernels.listed_pair_gaps(x, self._built_at, self._first,
+                                                       self._second, self._radius_sum)
+            answer = min(smallest, self.horizon)
+            if answer <= self._limit - 2.0 * moved:
+                self._last = answer
+                return answer
+        self._last = self._rebuild(x)
+        return self._last

@@ -6,61 +6,112 @@ distances, the dense matrix product for the consensus law, the NumPy planner of
 rest. Random cases are seeded.
 """
 
-import itertools
 
 import numpy as np
 import pytest
 import scipy.sparse
 
 from pmform import formation, kernels, potentials
+from pmform.proximity import AgentClearance
 
 
-def brute_min_gap(x, radius):
-    """Smallest surface gap over all pairs, and the pair, by looping over all of them."""
-    best = (np.inf, -1, -1)
-    for i, j in itertools.combinations(range(len(x)), 2):
-        gap = np.hypot(*(x[i] - x[j])) - radius[i] - radius[j]
-        best = min(best, (gap, i, j))
-    return best
+def brute_gaps(x, radius):
+    """Surface gap of every pair ``i < j`` (all N² distances, then the upper triangle)."""
+    i, j = np.triu_indices(len(x), k=1)
+    gap = np.hypot(*(x[i] - x[j]).T) - radius[i] - radius[j]
+    return dict(zip(zip(i.tolist(), j.tolist(), strict=True), gap.tolist(), strict=True))
 
 
-@pytest.mark.parametrize("seed", range(6))
-@pytest.mark.parametrize("layout", ["uniform", "clustered", "far_apart", "overlapping"])
-def test_closest_pair_matches_brute_force(seed, layout):
+def brute_min_gap(x, radius, cap):
+    i, j = np.triu_indices(len(x), k=1)
+    return min(float((np.hypot(*(x[i] - x[j]).T) - radius[i] - radius[j]).min()), cap)
+
+
+def layout(seed, kind):
     rng = np.random.default_rng(seed)
     n = int(rng.integers(2, 160))
-    if layout == "uniform":
+    if kind == "uniform":
         x = rng.uniform(0, 60, (n, 2))
-    elif layout == "clustered":                 # a few dense clumps far apart
+    elif kind == "clustered":                   # a few dense clumps far apart
         x = rng.normal(0, 1.5, (n, 2)) + 200 * rng.integers(0, 3, (n, 1))
-    elif layout == "far_apart":                 # one agent ran away: a huge bounding box
+    elif kind == "far_apart":                   # one agent ran away: a huge bounding box
         x = rng.uniform(0, 30, (n, 2))
         x[0] = [9000.0, -7000.0]
     else:
         x = rng.uniform(0, 5, (n, 2))
-    radius = rng.uniform(0.1, 1.0, n)
-    truth, i, j = brute_min_gap(x, radius)
-    for cap in (np.inf, 5.0, 0.5):
-        for hint in ((-1, -1), (0, n - 1), (i, j), (j, i)):
-            gap, a, b = kernels.closest_pair(x, radius, cap, *hint)
-            assert gap == pytest.approx(min(truth, cap), abs=1e-12)
-            if truth < cap:
-                assert (a, b) == (i, j)
-            else:
-                assert gap == cap
+    return x, rng.uniform(0.1, 1.0, n)
 
 
-def test_closest_pair_small_and_degenerate_cases():
+LAYOUTS = ["uniform", "clustered", "far_apart", "overlapping"]
+
+
+@pytest.mark.parametrize("seed", range(5))
+@pytest.mark.parametrize("kind", LAYOUTS)
+def test_close_pairs_match_brute_force(seed, kind):
+    x, radius = layout(seed, kind)
+    truth = brute_gaps(x, radius)
+    for limit in (-0.5, 0.0, 0.7, 3.0, 12.0):
+        first, second, gap, finite = kernels.close_pairs(x, radius, limit)
+        assert finite
+        got = dict(zip(zip(first.tolist(), second.tolist(), strict=True), gap.tolist(),
+                       strict=True))
+        want = {pair: g for pair, g in truth.items() if g < limit}
+        assert got.keys() == want.keys()
+        for pair, g in want.items():
+            assert got[pair] == pytest.approx(g, abs=1e-12)
+
+
+def test_close_pairs_degenerate_cases():
     radius = np.full(3, 0.5)
-    assert kernels.closest_pair(np.zeros((1, 2)), radius[:1], 5.0, -1, -1) == (5.0, -1, -1)
-    # two agents on top of each other: gap = -(r_i + r_j)
-    assert kernels.closest_pair(np.zeros((2, 2)), radius[:2], 5.0, -1, -1) == (-1.0, 0, 1)
-    # zero radii and coincident points: still found
-    gap, i, j = kernels.closest_pair(np.array([[0.0, 0], [3, 0], [3, 0]]), np.zeros(3), 9.0,
-                                     -1, -1)
-    assert (gap, i, j) == (0.0, 1, 2)
-    bad = np.array([[0.0, 0.0], [np.nan, 1.0], [2.0, 0.0]])
-    assert np.isnan(kernels.closest_pair(bad, radius, 5.0, -1, -1)[0])
+    assert len(kernels.close_pairs(np.zeros((1, 2)), radius[:1], 5.0)[2]) == 0
+    first, second, gap, _ = kernels.close_pairs(np.zeros((2, 2)), radius[:2], 5.0)
+    assert (first.tolist(), second.tolist(), gap.tolist()) == ([0], [1], [-1.0])
+    # zero radii and coincident points
+    first, second, gap, _ = kernels.close_pairs(np.array([[0.0, 0], [3, 0], [3, 0]]),
+                                                np.zeros(3), 0.5)
+    assert (first.tolist(), second.tolist(), gap.tolist()) == ([1], [2], [0.0])
+    assert not kernels.close_pairs(np.array([[0.0, 0.0], [np.nan, 1.0]]), radius[:2], 5.0)[3]
+    assert not kernels.close_pairs(np.array([[-1e308, 0.0], [1e308, 0.0]]), radius[:2], 5.0)[3]
+    # many pairs: the output grows past its first allocation
+    x = np.zeros((60, 2))
+    assert len(kernels.close_pairs(x, np.full(60, 0.5), 1.0)[2]) == 60 * 59 // 2
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("kind", LAYOUTS)
+def test_agent_clearance_follows_moving_agents_exactly(seed, kind):
+    """The Verlet list gives the brute-force minimum at every step of a random walk in
+    which the team drifts, spreads and crowds."""
+    rng = np.random.default_rng(seed)
+    x, radius = layout(seed, kind)
+    clearance = AgentClearance(radius, horizon=5.0)
+    velocity = rng.normal(0, 0.5, x.shape)
+    for step in range(150):
+        squeeze = 0.02 if step < 75 else -0.02      # crowd, then spread
+        x = x + 0.1 * velocity + rng.normal(0, 0.03, x.shape) + [0.4, 0.0]
+        x = x - squeeze * (x - x.mean(axis=0))
+        assert clearance.min_gap(x) == pytest.approx(brute_min_gap(x, radius, 5.0), abs=1e-12)
+
+
+def test_agent_clearance_reuses_its_list_while_the_team_moves_together():
+    rng = np.random.default_rng(1)
+    x, radius = rng.uniform(0, 40, (80, 2)), np.full(80, 0.5)
+    clearance = AgentClearance(radius, horizon=5.0, skin=1.0)
+    rebuilds = 0
+    for _ in range(100):               # 20 m of common motion, 1 cm of jitter per step
+        x = x + [0.2, 0.1] + rng.normal(0, 0.01, x.shape)
+        built = clearance._built_at
+        assert clearance.min_gap(x) == pytest.approx(brute_min_gap(x, radius, 5.0), abs=1e-12)
+        rebuilds += clearance._built_at is not built
+    assert rebuilds <= 5
+
+
+def test_agent_clearance_edge_cases():
+    assert AgentClearance([0.5], 5.0).min_gap(np.zeros((1, 2))) == 5.0
+    far = np.array([[0.0, 0.0], [100.0, 0.0]])
+    assert AgentClearance([0.5, 0.5], 5.0).min_gap(far) == 5.0
+    assert np.isnan(AgentClearance([0.5, 0.5], 5.0).min_gap(np.array([[0.0, 0.0],
+                                                                      [np.inf, 0.0]])))
 
 
 def test_listed_gaps_and_flags():
@@ -205,10 +256,3 @@ def test_gather_state():
     np.testing.assert_array_equal(x, rows[index, 0:2])
     np.testing.assert_array_equal(v, rows[index, 2:4])
     assert x.flags.c_contiguous and v.flags.c_contiguous
-
-
-def test_closest_pair_survives_extreme_spread():
-    x = np.array([[-1e308, 0.0], [1e308, 0.0], [0.0, 0.0]])
-    assert np.isnan(kernels.closest_pair(x, np.full(3, 0.5), 5.0, -1, -1)[0])
-    x = np.array([[-1e150, 0.0], [1e150, 0.0], [0.0, 1.5]])
-    assert kernels.closest_pair(x, np.full(3, 0.5), 5.0, -1, -1) == (5.0, -1, -1)
