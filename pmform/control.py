@@ -1,5 +1,5 @@
 """Control laws: second-order consensus with formation offsets, the leader's input, and the
-report's switching obstacle-avoidance scheme, as pure NumPy functions of ``(x, v, t)``.
+report's switching obstacle-avoidance scheme, as pure functions of ``(x, v, t)``.
 
 Reference: *Formation Control and Obstacle Avoidance in Second-Order Multi-agent Systems*
 (the report). The laws, with its typos corrected (see ``docs/theory.md``):
@@ -30,6 +30,11 @@ simulation loop, and :meth:`FormationController.update` takes the changes an eve
 
 Accelerations are limited in magnitude per agent (``accel_limit``). Nothing here knows about
 pymunk: the world turns ``u`` into ``force = mass * u``.
+
+The laws run at every control tick, so the sparse consensus product and the paper mode's
+planner, tracking and cruise run as compiled loops (:mod:`pmform.kernels`), which compute
+what :func:`consensus`, :func:`velocity_tracking` and :func:`pmform.potentials.plan_headings`
+state.
 """
 
 from __future__ import annotations
@@ -79,7 +84,7 @@ def consensus(laplacian, x: np.ndarray, v: np.ndarray, h: np.ndarray, alpha: flo
     makes the product in one pass over its rows.
     """
     if scipy.sparse.issparse(laplacian):
-        lap = laplacian.tocsr()
+        lap = laplacian if isinstance(laplacian, scipy.sparse.csr_array) else laplacian.tocsr()
         return kernels.laplacian_feedback(lap.indptr, lap.indices, lap.data, x, v, h, alpha,
                                           beta)
     return -(laplacian @ (alpha * (x - h) + beta * v))
@@ -199,17 +204,18 @@ class FormationController:
 
     def __call__(self, x: np.ndarray, v: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Accelerations (N, 2) and modes (N,) (``FORMATION``, ``AVOIDING``, ``LEADER``)."""
-        near = self._near_obstacle(x)
+        near, anyone = self._near_obstacle(x)
         if self.params.mode == "paper":
-            u, modes = self._paper(x, v, near)
+            u, modes = self._paper(x, v, near, anyone)
         else:
             u, modes = self._blended(x, v, near)
         return limit_acceleration(u, self.params.accel_limit), modes
 
-    def _near_obstacle(self, x: np.ndarray) -> np.ndarray:
+    def _near_obstacle(self, x: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Who is inside the detection radius, and whether anyone is."""
         obs = self.obstacles
         if (len(obs.radii) == 0 and obs.walls is None) or self.params.detection_radius <= 0:
-            return np.zeros(len(x), dtype=bool)
+            return np.zeros(len(x), dtype=bool), False
         return self._detected.near(x, self.params.detection_radius)
 
     def _leader_speed(self, x_leader: np.ndarray) -> float:
@@ -224,13 +230,13 @@ class FormationController:
             modes[self.leader] = LEADER
         return modes
 
-    def _paper(self, x, v, near):
+    def _paper(self, x, v, near, anyone):
         """§IV: consensus for the followers in the clear, the planner (eq. 19) toward the
         formation slot for the agents inside the detection radius, the cruise for the clear
         leader; all but consensus in :func:`pmform.kernels.switching_inputs`."""
         p = self.params
         u = consensus(self.laplacian, x, v, self.offsets, p.alpha, p.beta)
-        first, row, wall_first, wall = (self._influencing.by_agent(x) if near.any()
+        first, row, wall_first, wall = (self._influencing.by_agent(x) if anyone
                                         else self._nothing_listed)
         obs = self.obstacles
         starts, ends, thickness = obs.walls if obs.walls is not None else self._no_walls

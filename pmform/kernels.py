@@ -105,13 +105,27 @@ def listed_gaps(x, agent, centers, obstacle, radius_sum):
 
 
 @njit(cache=True)
-def flag_agents(n, agent, gap, distance, out):
-    """Set ``out[agent[k]] = True`` where ``gap[k] < distance``; the flags are ORed into
-    ``out`` (N,) and it is returned."""
+def current_listed_gaps(x, x0, limit, agent, centers, obstacle, radius_sum):
+    """:func:`listed_gaps` of a Verlet list built at ``x0``, with its staleness check in
+    the same call: ``(True, empty, nan)`` when :func:`moved_beyond` ``(x, x0, limit)``,
+    else ``(False, gap, smallest)``."""
+    if moved_beyond(x, x0, limit):
+        return True, np.empty(0), np.nan
+    gap, smallest = listed_gaps(x, agent, centers, obstacle, radius_sum)
+    return False, gap, smallest
+
+
+@njit(cache=True)
+def flag_agents(n, agent, gap, distance):
+    """(N,) bool array, True for the agents of the pairs closer than ``distance``:
+    ``out[agent[gap < distance]] = True`` on ``n`` False flags; and whether any is True."""
+    out = np.zeros(n, np.bool_)
+    anyone = False
     for k in range(agent.shape[0]):
         if gap[k] < distance:
             out[agent[k]] = True
-    return out
+            anyone = True
+    return out, anyone
 
 
 @njit(cache=True)

@@ -1,8 +1,8 @@
 """Small helpers for arrays of planar vectors, shape (N, 2), on the per-step path.
 
-For (N, 2) arrays NumPy's general machinery (``np.linalg.norm(a, axis=1)``, ``a[rows]``,
-``a.mean(axis=0)``) costs several times more than the explicit forms below; at N = 1000 the
-difference is a good part of a physics step.
+For (N, 2) arrays NumPy's general machinery (``np.linalg.norm(a, axis=1)``, ``a[rows]``)
+costs several times more than the explicit forms below; at N = 1000 the difference is a good
+part of a physics step.
 """
 
 from __future__ import annotations
@@ -29,8 +29,3 @@ def unit(a: np.ndarray) -> np.ndarray:
 def rows(a: np.ndarray, index: np.ndarray) -> np.ndarray:
     """``a[index]`` for an integer index array, through the faster ``np.take``."""
     return np.take(a, index, axis=0)
-
-
-def column_mean(a: np.ndarray) -> np.ndarray:
-    """``a.mean(axis=0)`` as a matrix product, (2,)."""
-    return np.ones(len(a)) @ a / len(a)

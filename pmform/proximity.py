@@ -163,10 +163,20 @@ class ObstacleNeighbours:
         computed once. (State arrays are fresh each step and never written to.)"""
         if x is self._measured_x and self._version == self.obstacles.version:
             return self._measured
-        if not self._current(x):
-            return self.agent, self.obstacle, np.zeros(0), np.inf
-        gap, smallest = kernels.listed_gaps(x, self.agent, self.obstacles.centers,
-                                            self.obstacle, self._radius_sum)
+        stale = True
+        if self._version == self.obstacles.version and self._built_at is not None and (
+                self._tree is not None and self._built_at.shape == x.shape):
+            # the staleness check and the gaps in one pass
+            stale, gap, smallest = kernels.current_listed_gaps(
+                x, self._built_at, 0.5 * self.skin, self.agent, self.obstacles.centers,
+                self.obstacle, self._radius_sum)
+            if not stale:
+                self._checked_x = x
+        if stale:
+            if not self._current(x):
+                return self.agent, self.obstacle, np.zeros(0), np.inf
+            gap, smallest = kernels.listed_gaps(x, self.agent, self.obstacles.centers,
+                                                self.obstacle, self._radius_sum)
         self._measured_x, self._measured = x, (self.agent, self.obstacle, gap, smallest)
         return self._measured
 
@@ -206,17 +216,19 @@ class ObstacleNeighbours:
         self._current(x)
         return self.first, self.obstacle, self.wall_first, self.wall
 
-    def near(self, x: np.ndarray, distance: float) -> np.ndarray:
+    def near(self, x: np.ndarray, distance: float) -> tuple[np.ndarray, bool]:
         """(N,) bool: agents whose surface is closer than ``distance`` (<= horizon) to an
-        obstacle's or a wall's surface."""
+        obstacle's or a wall's surface; and whether there is any."""
         agent, _, gap = self.gaps(x)
-        near = kernels.flag_agents(len(x), agent, gap, distance, np.zeros(len(x), dtype=bool))
+        near, anyone = kernels.flag_agents(len(x), agent, gap, distance)
         if len(self.obstacles.moving_rows):
             near |= (self.moving_gaps(x) < distance).any(axis=1)
         if self.obstacles.walls is not None:
             agent, gap = self.wall_gaps(x)
             near[agent[gap < distance]] = True
-        return near
+        if len(self.obstacles.moving_rows) or self.obstacles.walls is not None:
+            anyone = bool(near.any())
+        return near, anyone
 
     def min_gap(self, x: np.ndarray) -> float:
         """Smallest agent-obstacle surface distance, or ``horizon`` if none is closer."""

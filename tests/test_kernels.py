@@ -124,13 +124,19 @@ def test_listed_gaps_and_flags():
     np.testing.assert_allclose(gap, expected, rtol=0, atol=1e-12)
     assert smallest == expected.min()
     assert kernels.listed_gaps(x, agent[:0], centers, obstacle[:0], radius_sum[:0])[1] == np.inf
-    flags = np.zeros(30, dtype=bool)
-    flags[0] = True                                        # flags are ORed in
-    out = kernels.flag_agents(30, agent, gap, 4.0, flags)
-    truth = np.zeros(30, dtype=bool)
-    truth[agent[expected < 4.0]] = True
-    truth[0] = True
-    np.testing.assert_array_equal(out, truth)
+    built = x + [0.3, 0.4]                                 # every agent moved 0.5
+    stale, current_gap, current_smallest = kernels.current_listed_gaps(
+        x, built, 0.5 + 1e-9, agent, centers, obstacle, radius_sum)
+    assert not stale and current_smallest == smallest
+    np.testing.assert_array_equal(current_gap, gap)
+    assert kernels.current_listed_gaps(x, built, 0.49, agent, centers, obstacle,
+                                       radius_sum)[0]
+    for distance in (4.0, -10.0):
+        out, anyone = kernels.flag_agents(30, agent, gap, distance)
+        truth = np.zeros(30, dtype=bool)
+        truth[agent[expected < distance]] = True
+        np.testing.assert_array_equal(out, truth)
+        assert anyone == truth.any()
 
 
 def test_moved_beyond():
