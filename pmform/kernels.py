@@ -27,13 +27,11 @@ GAUSSIAN, CLASSICAL = 0, 1
 
 
 @njit(cache=True)
-def gather_state(rows, index):
+def gather_state(rows, index, x, v):
     """Positions and velocities of the agents from ``pymunk.batch`` rows
-    ``(x, y, vx, vy)``: ``rows[index, 0:2], rows[index, 2:4]``, as two contiguous arrays."""
-    n = index.shape[0]
-    x = np.empty((n, 2))
-    v = np.empty((n, 2))
-    for k in range(n):
+    ``(x, y, vx, vy)``: ``x[:] = rows[index, 0:2]; v[:] = rows[index, 2:4]``, into two
+    contiguous (N, 2) arrays."""
+    for k in range(index.shape[0]):
         r = index[k]
         x[k, 0] = rows[r, 0]
         x[k, 1] = rows[r, 1]

@@ -55,11 +55,17 @@ class _Recorder:
         self.clearance_walls = np.empty(capacity) if walls else None
         self.size = 0
 
+    def next_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """The position and velocity rows the next sample goes to, for the state to be read
+        straight into them."""
+        return self.positions[self.size], self.velocities[self.size]
+
     def append(self, t, x, v, modes, error, gap_obstacle, gap_agents) -> None:
         k = self.size
         self.t[k] = t
-        self.positions[k] = x
-        self.velocities[k] = v
+        if x.base is not self.positions:               # else read into its row already
+            self.positions[k] = x
+            self.velocities[k] = v
         self.modes[k] = modes
         self.formation_error[k] = error
         self.clearance_obstacle[k] = gap_obstacle
@@ -290,7 +296,7 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
         world.step(dt)
         step += 1
         t = step * dt
-        x, v = world.state()
+        x, v = world.state(*rec.next_rows()) if step % every == 0 else world.state()
         if moving:
             scene.after_step()
         gap_obstacle = min(gap_obstacle, obstacle_gaps.min_gap(x))

@@ -138,9 +138,9 @@ class PerBodyIO:
     def __init__(self, space: pymunk.Space, bodies: list[pymunk.Body]):
         self._bodies = bodies
 
-    def state(self) -> tuple[np.ndarray, np.ndarray]:
-        x = np.array([tuple(b.position) for b in self._bodies], dtype=float).reshape(-1, 2)
-        v = np.array([tuple(b.velocity) for b in self._bodies], dtype=float).reshape(-1, 2)
+    def state(self, x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x[:] = np.array([tuple(b.position) for b in self._bodies], dtype=float).reshape(-1, 2)
+        v[:] = np.array([tuple(b.velocity) for b in self._bodies], dtype=float).reshape(-1, 2)
         return x, v
 
     def set_forces(self, forces: np.ndarray) -> None:
@@ -173,11 +173,12 @@ class BatchIO:
         self._force_buffer = pymunk.batch.Buffer()
         self._force_buffer.set_float_buf(self._force_rows)
 
-    def state(self) -> tuple[np.ndarray, np.ndarray]:
+    def state(self, x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         self._state_buffer.clear()
         pymunk.batch.get_space_bodies(self._space, self._STATE, self._state_buffer)
         rows = np.frombuffer(self._state_buffer.float_buf(), dtype=float).reshape(-1, 4)
-        return kernels.gather_state(rows, self._rows)
+        kernels.gather_state(rows, self._rows, x, v)
+        return x, v
 
     def set_forces(self, forces: np.ndarray) -> None:
         self._force_rows[self._rows] = forces
@@ -297,9 +298,14 @@ class World:
         for j, (vx, vy) in zip(indices, np.asarray(velocities).tolist(), strict=True):
             self._moving[j].velocity = vx, vy
 
-    def state(self) -> tuple[np.ndarray, np.ndarray]:
-        """Positions and velocities of the agents, two (N, 2) arrays."""
-        return self._io.state()
+    def state(self, x: np.ndarray | None = None,
+              v: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities of the agents, two (N, 2) arrays: new ones, or ``x``
+        and ``v`` filled in place (contiguous float arrays, such as the rows of a
+        recording)."""
+        n = len(self.bodies)
+        return self._io.state(np.empty((n, 2)) if x is None else x,
+                              np.empty((n, 2)) if v is None else v)
 
     def apply_accelerations(self, accelerations: np.ndarray) -> None:
         """Hold ``force = mass · u`` on every agent until the next call (zero-order hold).

@@ -258,7 +258,9 @@ def test_formation_summary_matches_formation_module(leader):
 def test_gather_state():
     rows = np.arange(24, dtype=float).reshape(6, 4)
     index = np.array([4, 1, 2], dtype=np.intp)
-    x, v = kernels.gather_state(rows, index)
-    np.testing.assert_array_equal(x, rows[index, 0:2])
+    recording = np.full((2, 3, 2), np.nan)
+    x, v = recording[1], np.empty((3, 2))                 # into a row of a recording
+    kernels.gather_state(rows, index, x, v)
+    np.testing.assert_array_equal(recording[1], rows[index, 0:2])
     np.testing.assert_array_equal(v, rows[index, 2:4])
-    assert x.flags.c_contiguous and v.flags.c_contiguous
+    assert np.isnan(recording[0]).all()
