@@ -36,6 +36,7 @@ Examples
 
 from __future__ import annotations
 
+import copy
 import csv
 import io
 import itertools
@@ -510,6 +511,7 @@ def execute(runs: list[Run], spec: SweepSpec, base: Scenario, out: Path, *,
     else:  # opened before anything is written: a bad --dask leaves no folder behind
         if dask is None:
             _check_picklable(base)
+            _load_kernels(base)
         pool = open_executor(min(workers or default_workers(), len(pending)), dask)
     with pool as chosen:
         folder.mkdir(parents=True, exist_ok=True)
@@ -529,6 +531,17 @@ def execute(runs: list[Run], spec: SweepSpec, base: Scenario, out: Path, *,
                 _write_table(rows, out / "results.csv")
                 plot_summary(rows, _plot_params(spec), out / "summary.png")
     return rows, tally
+
+
+def _load_kernels(base: Scenario) -> None:
+    """Simulate two control periods of the base scenario's data (without its script) here.
+
+    Loading the compiled kernels of :mod:`pmform.kernels` costs a process about 0.3 s.
+    Local worker processes are forked from this one when the first run is submitted, so
+    after this they start with the kernels loaded instead of each loading them."""
+    data = copy.deepcopy(base.data)
+    data["simulation"]["duration"] = 2 * data["simulation"]["control_period"]
+    simulate(Scenario.from_dict(data))
 
 
 def _submit_all(executor: Executor, runs: list[Run], folder: Path, tally: Tally, *,

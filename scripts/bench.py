@@ -306,28 +306,31 @@ def bench_sweep(runs: int, repeats: int) -> None:
     """Sweeps of the paper scenario: runs per second with 1 and 2 local workers (alternating,
     in one run); the sweep's time beyond its runs' own time (their loops' ``wall_time``,
     measured in the same sweep, so the machine's load weighs on both), all included and
-    without the per-sweep costs (worker start, table, plot); a rerun of the complete sweep;
-    and a local Dask cluster of 2 workers, whose rows must equal those of local processes.
+    without the per-sweep costs (worker start and kernel loading, table, plot: what a sweep
+    of one run takes beyond that run); a rerun of the complete sweep; and a local Dask
+    cluster of 2 workers, whose rows must equal those of local processes.
     Beside the 2-worker ratio, the same ratio for a plain CPU-bound task (measured between
     the sweeps) says what the shared machine allowed at the time."""
     base = pmform.load_scenario(pmform.PAPER_SCENARIO)
     print(f"\nSweeps of the paper scenario, {runs} runs, median of {repeats} "
           f"(load average before: {_load_average()})", flush=True)
-    one, two, overhead, resume, machine = [], [], [], [], []
+    one, two, overhead, per_run, fixed, resume, machine = [], [], [], [], [], [], []
     for _ in range(repeats):
         t1, again, rows = time_sweep(base, runs, workers=1)
         own = sum(row["wall_time"] for row in rows)
+        single, _, single_rows = time_sweep(base, 1, workers=1)
+        fixed.append(single - single_rows[0]["wall_time"])
         one.append(t1)
         resume.append(again)
         overhead.append((t1 - own) / own)
+        per_run.append((t1 - own - fixed[-1]) / own)
         two.append(time_sweep(base, runs, workers=2)[0])
         machine.append(machine_scaling())
     ratios = [a / b for a, b in zip(one, two, strict=True)]
-    per_sweep = statistics.median(resume) / statistics.median(one)
     print(f"  local, 1 worker         {runs / statistics.median(one):7.3f} runs/s   time "
           f"beyond the runs' own: {100 * statistics.median(overhead):+.1f} % all included, "
-          f"{100 * (statistics.median(overhead) - per_sweep):+.1f} % without the "
-          f"per-sweep costs", flush=True)
+          f"{100 * statistics.median(per_run):+.1f} % without the per-sweep costs "
+          f"({statistics.median(fixed):.2f} s: a 1-run sweep beyond its run)", flush=True)
     print(f"  local, 2 workers        {runs / statistics.median(two):7.3f} runs/s   "
           f"2 workers / 1 worker: {statistics.median(ratios):.2f}x "
           f"(each pair: {', '.join(f'{r:.2f}' for r in ratios)}); a plain CPU-bound "
