@@ -103,6 +103,7 @@ class ObstacleNeighbours:
         self.agent_radius = np.asarray(agent_radius, dtype=float)
         self._version = None
         self._measured_x = self._measured = self._checked_x = None
+        self._wall_measured_x = self._wall_measured = None
         self.agent = self.obstacle = np.zeros(0, dtype=np.intp)
         self.first = self.wall_first = np.zeros(len(self.agent_radius) + 1, dtype=np.intp)
         self.wall_agent = self.wall = np.zeros(0, dtype=np.intp)
@@ -195,7 +196,9 @@ class ObstacleNeighbours:
 
     def wall_gaps(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(agent, gap)`` for the listed agent-wall pairs; every pair with gap < horizon
-        is among them."""
+        is among them. Kept for the last ``x``, like :meth:`gaps`."""
+        if x is self._wall_measured_x:
+            return self._wall_measured
         self._current(x)
         a, b, r = self.obstacles.walls
         agent, wall = self.wall_agent, self.wall
@@ -205,7 +208,9 @@ class ObstacleNeighbours:
         edge = rows(b, wall) - start
         dx, dy = segment_offsets(p[:, 0] - start[:, 0], p[:, 1] - start[:, 1], edge[:, 0],
                                  edge[:, 1])
-        return agent, np.sqrt(dx * dx + dy * dy) - self.agent_radius[agent] - r[wall]
+        gap = np.sqrt(dx * dx + dy * dy) - self.agent_radius[agent] - r[wall]
+        self._wall_measured_x, self._wall_measured = x, (agent, gap)
+        return self._wall_measured
 
     def by_agent(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The lists grouped by agent: ``(first, row, wall_first, wall)``, where agent i's
