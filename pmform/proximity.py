@@ -49,10 +49,13 @@ class Obstacles:
     ----------
     version : int
         Goes up whenever the set of obstacles is replaced; neighbour lists rebuild on it.
+    moves : int
+        Goes up whenever the moving obstacles move.
     """
 
     def __init__(self, centers, radii, moving=None, ids=None, walls=None):
         self.version = -1
+        self.moves = 0
         self.walls = walls
         self.replace(centers, radii, moving, ids)
 
@@ -70,6 +73,7 @@ class Obstacles:
     def move(self, positions: np.ndarray) -> None:
         """Current centres of the moving obstacles, in row order."""
         self.centers[self.moving_rows] = positions
+        self.moves += 1
 
     @property
     def largest_radius(self) -> float:
@@ -103,7 +107,7 @@ class ObstacleNeighbours:
         self.agent_radius = np.asarray(agent_radius, dtype=float)
         self._version = None
         self._measured_x = self._measured = self._checked_x = None
-        self._wall_measured_x = self._wall_measured = None
+        self._wall_measured_x = self._wall_measured = self._moving_measured = None
         self.agent = self.obstacle = np.zeros(0, dtype=np.intp)
         self.first = self.wall_first = np.zeros(len(self.agent_radius) + 1, dtype=np.intp)
         self.wall_agent = self.wall = np.zeros(0, dtype=np.intp)
@@ -187,12 +191,17 @@ class ObstacleNeighbours:
         return self._measure(x)[:3]
 
     def moving_gaps(self, x: np.ndarray) -> np.ndarray:
-        """(N, K) surface distances to the K moving obstacles."""
+        """(N, K) surface distances to the K moving obstacles where they are now (kept for
+        the last ``x`` until they move)."""
         obs = self.obstacles
+        kept = self._moving_measured
+        if kept is not None and kept[0] is x and kept[1:3] == (obs.version, obs.moves):
+            return kept[3]
         c = obs.centers[obs.moving_rows]
         dx, dy = x[:, 0, None] - c[:, 0], x[:, 1, None] - c[:, 1]
-        return (np.sqrt(dx * dx + dy * dy) - self.agent_radius[:, None]
-                - obs.radii[obs.moving_rows])
+        gap = np.sqrt(dx * dx + dy * dy) - self.agent_radius[:, None] - obs.radii[obs.moving_rows]
+        self._moving_measured = x, obs.version, obs.moves, gap
+        return gap
 
     def wall_gaps(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(agent, gap)`` for the listed agent-wall pairs; every pair with gap < horizon
