@@ -103,6 +103,28 @@ def listed_gaps(x, agent, centers, obstacle, radius_sum):
 
 
 @njit(cache=True)
+def listed_wall_gaps(x, agent, starts, ends, wall, radius_sum):
+    """Surface gaps of listed agent-wall pairs: the distance from ``x[agent]`` to the
+    nearest point of segment ``starts[wall]``-``ends[wall]`` (as
+    :func:`pmform.potentials.segment_offsets` finds it) minus ``radius_sum``."""
+    m = agent.shape[0]
+    gap = np.empty(m)
+    for k in range(m):
+        a = agent[k]
+        w = wall[k]
+        ex = ends[w, 0] - starts[w, 0]
+        ey = ends[w, 1] - starts[w, 1]
+        ax = x[a, 0] - starts[w, 0]
+        ay = x[a, 1] - starts[w, 1]
+        length2 = ex * ex + ey * ey
+        t = min(max((ax * ex + ay * ey) / length2, 0.0), 1.0) if length2 > 0 else 0.0
+        dx = ax - t * ex
+        dy = ay - t * ey
+        gap[k] = math.sqrt(dx * dx + dy * dy) - radius_sum[k]
+    return gap
+
+
+@njit(cache=True)
 def current_listed_gaps(x, x0, limit, agent, centers, obstacle, radius_sum):
     """:func:`listed_gaps` of a Verlet list built at ``x0``, with its staleness check in
     the same call: ``(True, empty, nan)`` when :func:`moved_beyond` ``(x, x0, limit)``,

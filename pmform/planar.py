@@ -1,8 +1,7 @@
 """Small helpers for arrays of planar vectors, shape (N, 2), on the per-step path.
 
-For (N, 2) arrays NumPy's general machinery (``np.linalg.norm(a, axis=1)``, ``a[rows]``)
-costs several times more than the explicit forms below; at N = 1000 the difference is a good
-part of a physics step.
+For (N, 2) arrays NumPy's general machinery (``np.linalg.norm(a, axis=1)``) costs several
+times more than the explicit forms below.
 """
 
 from __future__ import annotations
@@ -24,8 +23,3 @@ def unit(a: np.ndarray) -> np.ndarray:
     """Row-wise unit vectors; zero rows stay zero."""
     length = norm(a)
     return a / np.where(length > 0, length, 1.0)[:, None]
-
-
-def rows(a: np.ndarray, index: np.ndarray) -> np.ndarray:
-    """``a[index]`` for an integer index array, through the faster ``np.take``."""
-    return np.take(a, index, axis=0)

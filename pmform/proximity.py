@@ -25,8 +25,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import kernels
-from .planar import rows
-from .potentials import segment_offsets, wall_distance
+from .potentials import wall_distance
 
 
 class Obstacles:
@@ -111,6 +110,7 @@ class ObstacleNeighbours:
         self.agent = self.obstacle = np.zeros(0, dtype=np.intp)
         self.first = self.wall_first = np.zeros(len(self.agent_radius) + 1, dtype=np.intp)
         self.wall_agent = self.wall = np.zeros(0, dtype=np.intp)
+        self._wall_radius_sum = np.zeros(0)
 
     def _refresh(self) -> None:
         """Index the standing obstacles again after the set was replaced."""
@@ -136,6 +136,8 @@ class ObstacleNeighbours:
         if self.obstacles.walls is not None:
             gap = wall_distance(x, *self.obstacles.walls, self.agent_radius)
             self.wall_agent, self.wall = np.nonzero(gap < self.horizon + self.skin)
+            self._wall_radius_sum = (self.agent_radius[self.wall_agent]
+                                     + self.obstacles.walls[2][self.wall])
         everyone = np.arange(len(x) + 1)
         self.first = np.searchsorted(self.agent, everyone)
         self.wall_first = np.searchsorted(self.wall_agent, everyone)
@@ -209,16 +211,10 @@ class ObstacleNeighbours:
         if x is self._wall_measured_x:
             return self._wall_measured
         self._current(x)
-        a, b, r = self.obstacles.walls
-        agent, wall = self.wall_agent, self.wall
-        if not len(agent):
-            return agent, np.zeros(0)
-        p, start = rows(x, agent), rows(a, wall)
-        edge = rows(b, wall) - start
-        dx, dy = segment_offsets(p[:, 0] - start[:, 0], p[:, 1] - start[:, 1], edge[:, 0],
-                                 edge[:, 1])
-        gap = np.sqrt(dx * dx + dy * dy) - self.agent_radius[agent] - r[wall]
-        self._wall_measured_x, self._wall_measured = x, (agent, gap)
+        starts, ends, _ = self.obstacles.walls
+        gap = kernels.listed_wall_gaps(x, self.wall_agent, starts, ends, self.wall,
+                                       self._wall_radius_sum)
+        self._wall_measured_x, self._wall_measured = x, (self.wall_agent, gap)
         return self._wall_measured
 
     def by_agent(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

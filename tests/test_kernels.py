@@ -139,6 +139,19 @@ def test_listed_gaps_and_flags():
         assert anyone == truth.any()
 
 
+def test_listed_wall_gaps_match_wall_distance():
+    rng = np.random.default_rng(4)
+    x, radius = rng.uniform(-5, 25, (20, 2)), rng.uniform(0.2, 0.8, 20)
+    starts, ends = rng.uniform(0, 20, (4, 2)), rng.uniform(0, 20, (4, 2))
+    ends[3] = starts[3]                                     # a wall of zero length
+    thickness = rng.uniform(0.1, 0.5, 4)
+    agent, wall = rng.integers(0, 20, 40), rng.integers(0, 4, 40)
+    gap = kernels.listed_wall_gaps(x, agent, starts, ends, wall,
+                                   radius[agent] + thickness[wall])
+    every = potentials.wall_distance(x, starts, ends, thickness, radius)       # (20, 4)
+    np.testing.assert_allclose(gap, every[agent, wall], rtol=0, atol=1e-12)
+
+
 def test_moved_beyond():
     x0 = np.zeros((5, 2))
     x = x0.copy()
