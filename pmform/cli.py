@@ -24,6 +24,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from . import kernels
 from .result import Result
 from .scenario import LIBRARY, ScenarioError, describe_keys, library, load_scenario, parse_override
 from .simulate import simulate
@@ -144,6 +145,7 @@ def _run(args) -> int:
         return EXIT_FAILED
     out = Path(args.out) if args.out else Path("runs") / Path(args.scenario).stem
     progress = not args.quiet and sys.stderr.isatty()
+    _announce_compilation(args)
     result = simulate(scenario, progress=progress)
     result.save(out, frames_every=args.frames_every, progress=progress)
     if not args.quiet:
@@ -176,7 +178,15 @@ def _render(args) -> int:
     return EXIT_OK
 
 
+def _announce_compilation(args) -> None:
+    """Say why the first run after installing pauses (see :func:`pmform.kernels.cached`)."""
+    if not args.quiet and not kernels.cached():
+        print("pmform: compiling the simulation kernels, once after installing (about 10 s)",
+              file=sys.stderr)
+
+
 def _sweep(args) -> int:
+    _announce_compilation(args)
     try:
         return EXIT_OK if sweep_main(args) else EXIT_FAILED
     except KeyboardInterrupt:

@@ -16,6 +16,7 @@ against a brute-force oracle. The readable statement of the method stays in ``co
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 from numba import njit
@@ -464,3 +465,12 @@ def formation_summary(x, h, leader, goal):
         dy = x[i, 1] - h[i, 1] - cy
         total += dx * dx + dy * dy
     return math.sqrt(total / n), cx, cy, spread, leader_distance
+
+
+def cached(folder: Path | None = None) -> bool:
+    """Whether Numba's cache on disk (``folder``, default where Numba keeps this module's)
+    holds compiled kernels of this module; if not, the first call of each compiles it,
+    several seconds in all, once after installing."""
+    if folder is None:
+        folder = Path(switching_inputs._cache.cache_path)
+    return any(Path(folder).glob(f"{__name__.rpartition('.')[2]}.*.nbi"))

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
+from pmform import kernels
 from pmform.cli import main
 
 
@@ -51,6 +52,16 @@ def test_bad_override_exits_2(tmp_path, capsys):
     assert code == 2
     assert "control.gain" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("cached, quiet, announced", [(False, False, True), (True, False, False),
+                                                     (False, True, False)])
+def test_first_run_says_it_compiles(tmp_path, capsys, monkeypatch, cached, quiet, announced):
+    monkeypatch.setattr(kernels, "cached", lambda: cached)
+    code = main(["run", "--set", "simulation.duration=0.5", "--out", str(tmp_path / "o")]
+                + ["--quiet"] * quiet)
+    assert code == 0
+    assert ("compiling the simulation kernels" in capsys.readouterr().err) == announced
 
 
 def test_set_changes_the_run(tmp_path, capsys):

@@ -277,3 +277,9 @@ def test_gather_state():
     np.testing.assert_array_equal(recording[1], rows[index, 0:2])
     np.testing.assert_array_equal(v, rows[index, 2:4])
     assert np.isnan(recording[0]).all()
+
+
+def test_cached_finds_the_compiled_kernels(tmp_path):
+    kernels.moved_beyond(np.zeros((1, 2)), np.zeros((1, 2)), 1.0)      # compiled or loaded
+    assert kernels.cached()
+    assert not kernels.cached(tmp_path)                                 # an empty cache
