@@ -5,10 +5,12 @@ obstacles, control every physics step, 1000 steps), median seconds per step of
 
     (a) pmform.simulate, everything included (control, recording, clearance, goal checks);
     (b) the bare physics: the same World replaying the forces (a) applied, step by step;
+    (b0) the same without pmform's contact callbacks (pymunk alone, no contact recording);
     (c) a plain per-body Python loop doing the same control (consensus, detection, planner)
         and setting forces one body at a time;
 
-and the ratios a/b (pmform's overhead over bare pymunk) and c/a (speed-up over the plain loop).
+and the ratios a/b (pmform's overhead over bare pymunk), a/b0 (over pymunk without the
+Python contact callbacks) and c/a (speed-up over the plain loop).
 
 Rendering, for N = 4 (the paper run) and N = 1000 (the grid scenario, 240 steps), median
 frames per second of
@@ -50,6 +52,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+import pymunk
 
 import pmform
 from pmform.control import FormationController
@@ -62,6 +65,7 @@ from pmform.render import (
     render_frames,
 )
 from pmform.simulate import build_world
+from pmform.world import AGENT, OBSTACLE, WALL
 
 STEPS = 1000
 
@@ -113,6 +117,22 @@ def time_bare_physics(sc: pmform.Scenario, accelerations: list[np.ndarray]) -> f
     for u in accelerations:
         world.apply_accelerations(u)
         world.step(dt)
+    return (time.perf_counter() - started) / len(accelerations)
+
+
+def time_pymunk_alone(sc: pmform.Scenario, accelerations: list[np.ndarray]) -> float:
+    """(b0) seconds per step of (b) with pmform's contact callbacks (begin, post_solve,
+    separate) taken off the space: what pymunk itself spends."""
+    world, dt = build_world(sc), sc.data["simulation"]["dt"]
+    for kind in (OBSTACLE, AGENT, WALL):
+        world.space.on_collision(AGENT, kind, begin=pymunk.empty_callback,
+                                 post_solve=pymunk.empty_callback,
+                                 separate=pymunk.empty_callback)
+    started = time.perf_counter()
+    for u in accelerations:
+        world.apply_accelerations(u)
+        world.step(dt)
+    assert not world.contacts.episodes, "contact callbacks still on the space"
     return (time.perf_counter() - started) / len(accelerations)
 
 
@@ -181,19 +201,21 @@ def _row(adjacency, i):
 
 def bench_loop(sizes, repeats: int) -> None:
     print(f"simulation loop: median seconds per step over {repeats} runs of {STEPS} steps")
-    print(f"{'N':>6} {'(a) pmform':>12} {'(b) bare':>12} {'(c) plain':>12} "
-          f"{'a/b':>6} {'c/a':>6}")
+    print(f"{'N':>6} {'(a) pmform':>12} {'(b) bare':>12} {'(b0) pymunk':>12} "
+          f"{'(c) plain':>12} {'a/b':>6} {'a/b0':>6} {'c/a':>6}")
     for n in sizes:
         sc = grid_scenario(n)
         forces = recorded_accelerations(sc)
-        a, b, c = [], [], []
-        for _ in range(repeats):            # interleaved, so drifts in load hit all three
+        a, b, b0, c = [], [], [], []
+        for _ in range(repeats):            # interleaved, so drifts in load hit all four
             a.append(time_pmform(sc))
             b.append(time_bare_physics(sc, forces))
+            b0.append(time_pymunk_alone(sc, forces))
             c.append(time_plain_loop(sc))
-        ma, mb, mc = (statistics.median(s) for s in (a, b, c))
-        print(f"{n:>6} {ma * 1e3:>10.3f}ms {mb * 1e3:>10.3f}ms {mc * 1e3:>10.3f}ms "
-              f"{ma / mb:>6.2f} {mc / ma:>6.2f}", flush=True)
+        ma, mb, mb0, mc = (statistics.median(s) for s in (a, b, b0, c))
+        print(f"{n:>6} {ma * 1e3:>10.3f}ms {mb * 1e3:>10.3f}ms {mb0 * 1e3:>10.3f}ms "
+              f"{mc * 1e3:>10.3f}ms {ma / mb:>6.2f} {ma / mb0:>6.2f} {mc / ma:>6.2f}",
+              flush=True)
 
 
 # ----------------------------------------------------------------------------- rendering
