@@ -87,13 +87,13 @@ class _StallWatch:
     """Notices a leader that has stopped getting closer to the goal (a planner caught in a
     local minimum of the potential must give up, not run silently to the time limit)."""
 
-    def __init__(self, goal: np.ndarray, patience: float, tolerance: float):
+    def __init__(self, patience: float, tolerance: float):
         self.patience, self.tolerance = patience, tolerance
-        self.retarget(goal, 0.0)
+        self.retarget(0.0)
 
-    def retarget(self, goal: np.ndarray, t: float) -> None:
+    def retarget(self, t: float) -> None:
         """A new goal: progress is counted afresh from time ``t``."""
-        self.goal, self.best, self.since = goal, math.inf, t
+        self.best, self.since = math.inf, t
 
     def stuck(self, distance: float, t: float) -> bool:
         """Whether the leader, ``distance`` from the goal at time ``t``, has made no
@@ -245,7 +245,7 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
     agent_gaps = AgentClearance(scenario.radius, horizon)
     rec = _Recorder(n_steps // every + 2, scenario.n_agents,
                     len(scene.radii) if scene.records else None, walls)
-    stall = _StallWatch(goal, sim["stall_time"], tolerance)
+    stall = _StallWatch(sim["stall_time"], tolerance)
 
     def tick(step: int, x, v, modes, u):
         """Events due at this control tick, then the controller: the new (u, modes)."""
@@ -260,7 +260,7 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
                 builtin.update(offsets=plan.offsets, goal=plan.goal, params=plan.control,
                                potential=plan.potential)
                 if "goal" in plan.changed:
-                    stall.retarget(plan.goal, t)
+                    stall.retarget(t)
                 plan.changed.clear()
                 h, goal = plan.offsets, plan.goal
                 tolerance = plan.tables["goal"]["tolerance"]
