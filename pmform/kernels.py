@@ -115,14 +115,19 @@ def listed_wall_gaps(x, agent, starts, ends, wall, radius_sum):
         w = wall[k]
         ex = ends[w, 0] - starts[w, 0]
         ey = ends[w, 1] - starts[w, 1]
-        ax = x[a, 0] - starts[w, 0]
-        ay = x[a, 1] - starts[w, 1]
-        length2 = ex * ex + ey * ey
-        t = min(max((ax * ex + ay * ey) / length2, 0.0), 1.0) if length2 > 0 else 0.0
-        dx = ax - t * ex
-        dy = ay - t * ey
+        dx, dy = _segment_offset(x[a, 0] - starts[w, 0], x[a, 1] - starts[w, 1], ex, ey)
         gap[k] = math.sqrt(dx * dx + dy * dy) - radius_sum[k]
     return gap
+
+
+@njit(cache=True)
+def _segment_offset(ax, ay, ex, ey):
+    """Offset of a point from the nearest point of a segment, as
+    :func:`pmform.potentials.segment_offsets` gives it: ``(ax, ay) = P - A``, ``(ex, ey) =
+    B - A``."""
+    length2 = ex * ex + ey * ey
+    t = min(max((ax * ex + ay * ey) / length2, 0.0), 1.0) if length2 > 0 else 0.0
+    return ax - t * ex, ay - t * ey
 
 
 @njit(cache=True)
@@ -381,13 +386,9 @@ def switching_inputs(u, modes, x, v, near, leader, goal, offsets, first, obstacl
             w = wall[q]
             ex = ends[w, 0] - starts[w, 0]
             ey = ends[w, 1] - starts[w, 1]
-            length2 = ex * ex + ey * ey
             for k in range(n_headings):
-                ax = x[i, 0] + step * headings[k, 0] - starts[w, 0]
-                ay = x[i, 1] + step * headings[k, 1] - starts[w, 1]
-                t = min(max((ax * ex + ay * ey) / length2, 0.0), 1.0) if length2 > 0 else 0.0
-                dx = ax - t * ex
-                dy = ay - t * ey
+                dx, dy = _segment_offset(x[i, 0] + step * headings[k, 0] - starts[w, 0],
+                                         x[i, 1] + step * headings[k, 1] - starts[w, 1], ex, ey)
                 total[k] += _obstacle_term(dx * dx + dy * dy, agent_radius[i], wall_radii[w],
                                            potential)
         best = 0
