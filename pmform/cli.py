@@ -15,7 +15,13 @@ stderr, a scenario that fails them unless ``--allow-unstable`` is given.
 the scenario library (``scenarios/``) with a one-line description of each file.
 
 Exit codes: 0 the run finished (goal reached or duration limit), 1 the run diverged or
-stalled, or was refused as unstable, 2 bad input (one line on stderr, nothing written).
+stalled, or was refused as unstable, 2 bad input (one line on stderr, nothing written), 3 the
+code of a Python scenario raised (one line naming the file, the line and the exception;
+``--traceback`` shows the whole trace), 4 an error inside pmform itself (a bug: one line, and
+the trace with ``--traceback``).
+
+Output folders follow :mod:`pmform.folders`: pmform writes only new folders, empty ones and
+its own earlier output, and refuses anything else before simulating.
 """
 
 from __future__ import annotations
@@ -24,22 +30,37 @@ import argparse
 import sys
 from pathlib import Path
 
-from . import kernels
+from . import folders, kernels
+from .errors import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILED,
+    EXIT_OK,
+    PmformError,
+    ScriptError,
+)
 from .result import Result
-from .scenario import LIBRARY, ScenarioError, describe_keys, library, load_scenario, parse_override
+from .scenario import LIBRARY, describe_keys, library, load_scenario, parse_override
 from .simulate import simulate
 from .stability import check
 from .sweep import add_arguments as add_sweep_arguments
 from .sweep import main as sweep_main
 
 PAPER_SCENARIO = Path(__file__).resolve().parent / "data" / "paper.toml"
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_INTERNAL = 4
 EXIT_INTERRUPTED = 130
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # argparse's own usage errors also exit with 2, on one line
-        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+    """Usage errors exit with 2 on one line; every command also takes ``--traceback``."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        if self.prog != "pmform":  # a command: --traceback after it too, kept when absent
+            self.add_argument("--traceback", action="store_true", default=argparse.SUPPRESS,
+                              help="on an error, print the whole Python traceback too")
+
+    def error(self, message):
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {' '.join(message.split())}\n")
 
 
 def _scenario_arguments(command: argparse.ArgumentParser) -> None:
@@ -53,11 +74,15 @@ def _scenario_arguments(command: argparse.ArgumentParser) -> None:
 
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="pmform", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--traceback", action="store_true",
+                        help="on an error, print the whole Python traceback too")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     run = sub.add_parser("run", help="simulate a scenario and write its output folder")
     _scenario_arguments(run)
-    run.add_argument("--out", help="output folder (default: runs/<scenario name>)")
+    run.add_argument("--out", help="output folder: new, empty, or an earlier pmform run "
+                     "folder, which is replaced (default: runs/<scenario name>, or "
+                     "runs/<name>-2... when that holds a different run)")
     run.add_argument("--frames-every", type=_positive_int, metavar="K",
                      help="also draw every K-th recorded sample into OUT/frames/")
     run.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
@@ -93,7 +118,10 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _positive_int(text: str) -> int:
-    value = int(text)
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1")
     return value
@@ -143,14 +171,52 @@ def _run(args) -> int:
               f"({failed[0].detail}); details: pmform check; run anyway: --allow-unstable",
               file=sys.stderr)
         return EXIT_FAILED
-    out = Path(args.out) if args.out else Path("runs") / Path(args.scenario).stem
+    out = _run_folder(args, scenario)
     progress = not args.quiet and sys.stderr.isatty()
     _announce_compilation(args)
-    result = simulate(scenario, progress=progress)
+    result = _user_code(scenario, lambda: simulate(scenario, progress=progress))
     result.save(out, frames_every=args.frames_every, progress=progress)
     if not args.quiet:
         print(format_summary(result, out))
     return EXIT_FAILED if result.metrics["status"] in ("diverged", "stalled") else EXIT_OK
+
+
+def _run_folder(args, scenario) -> Path:
+    """Where ``pmform run`` writes, checked before simulating: ``--out``, or the first of
+    ``runs/<stem>``, ``runs/<stem>-2``... that is free or holds this same run."""
+    if args.out:
+        folders.check_target(args.out, "run")
+        return Path(args.out)
+    digest = scenario.digest()
+    out = folders.free_folder("runs", Path(args.scenario).stem, "run",
+                              lambda marker: marker.get("scenario") == digest)
+    first = Path("runs") / folders.safe_name(Path(args.scenario).stem)
+    if out != first and not args.quiet:
+        print(f"pmform: {first} holds another run; writing {out}", file=sys.stderr)
+    return out
+
+
+def _user_code(scenario, work):
+    """``work()``; an exception raised from the code of the scenario's Python file is that
+    code's error (exit code 3), not pmform's."""
+    try:
+        return work()
+    except PmformError:
+        raise
+    except Exception as exc:
+        if _raised_in(exc, scenario.source):
+            raise ScriptError(scenario.source, exc, "during the run") from exc
+        raise
+
+
+def _raised_in(exc: BaseException, source: str) -> bool:
+    """Whether ``source`` (a ``.py`` scenario file) is among the frames of ``exc``."""
+    import traceback
+
+    if not source.endswith(".py"):
+        return False
+    target = str(Path(source).resolve())
+    return any(f.filename == target for f in traceback.extract_tb(exc.__traceback__))
 
 
 def _render(args) -> int:
@@ -160,18 +226,17 @@ def _render(args) -> int:
     if problem:
         print(f"pmform: error: {problem}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    try:
-        result = Result.load(args.run_dir)
-    except FileNotFoundError as exc:
-        print(f"pmform: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    result = Result.load(args.run_dir)
     folder = Path(args.run_dir) / "frames"
+    folders.check_target(folder, "frames", field="frames folder")
+    if args.video:
+        folders.check_file(args.video, owner=args.run_dir)
     frames = render.render_frames(
         result, folder, every=args.every, workers=args.workers,
         style=render.FrameStyle(heatmap=not args.no_heatmap),
         progress=not args.quiet and sys.stderr.isatty())
     if args.video:
-        render.write_video(frames, args.video, fps=args.fps)
+        render.write_video(frames, args.video, fps=args.fps, owner=args.run_dir)
     if not args.quiet:
         print(f"{len(frames)} frames in {folder}" + (f", video {args.video}" if args.video
                                                       else ""))
@@ -205,25 +270,39 @@ def _scenarios(args) -> int:
     return EXIT_OK
 
 
+_COMMANDS = {"run": _run, "check": _check, "render": _render, "sweep": _sweep,
+             "scenarios": _scenarios}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pmform`` console script."""
     args = _parser().parse_args(argv)
     try:
-        if args.command == "run":
-            return _run(args)
-        if args.command == "check":
-            return _check(args)
-        if args.command == "render":
-            return _render(args)
-        if args.command == "sweep":
-            return _sweep(args)
-        if args.command == "scenarios":
-            return _scenarios(args)
-        print(describe_keys())
-        return EXIT_OK
-    except ScenarioError as exc:
-        print(f"pmform: error: {exc}", file=sys.stderr)
+        if args.command == "keys":
+            print(describe_keys())
+            return EXIT_OK
+        return _COMMANDS[args.command](args)
+    except PmformError as exc:
+        _report(args, exc, str(exc))
+        return exc.exit_code
+    except RecursionError as exc:  # input nested so deep that no check could see it
+        _report(args, exc, f"input nested too deeply to read ({exc})")
         return EXIT_BAD_INPUT
+    except Exception as exc:
+        _report(args, exc, f"internal error, please report it: {type(exc).__name__}: "
+                f"{' '.join(str(exc).split())}")
+        return EXIT_INTERNAL
+
+
+def _report(args, exc: BaseException, line: str) -> None:
+    """One line on stderr; with ``--traceback`` the trace first (of the user's own error
+    when pmform wrapped one)."""
+    if getattr(args, "traceback", False):
+        import traceback
+
+        cause = exc.error if isinstance(exc, ScriptError) else exc
+        traceback.print_exception(cause, file=sys.stderr)
+    print(f"pmform: error: {line}", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -52,6 +52,7 @@ from PIL import Image
 from tqdm import tqdm
 
 from .control import AVOIDING, CUSTOM, FORMATION, LEADER, MODE_NAMES
+from .folders import check_file, record_file, write_folder
 from .potentials import total_potential
 
 MODE_COLORS = {FORMATION: "#1f77b4", AVOIDING: "#ff7f0e", LEADER: "#d62728", CUSTOM: "#2ca02c"}
@@ -578,7 +579,8 @@ def render_frames(result, folder: str | Path, *, every: int = 1,
     ----------
     result : Result
     folder : str or Path
-        Created if needed; frames already there are removed first.
+        New, empty, or an earlier frames folder of pmform's, which is replaced (see
+        :mod:`pmform.folders`); written complete under a temporary name, then renamed.
     every : int
         Frame f shows sample ``f * every`` (see :func:`frame_samples`).
     style : FrameStyle, optional
@@ -594,27 +596,27 @@ def render_frames(result, folder: str | Path, *, every: int = 1,
         The frames, in order.
     """
     style = style or FrameStyle()
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    for old in folder.glob("frame_*.png"):
-        old.unlink()
     n_frames = len(frame_samples(len(result.t), every))
     workers = max(1, min(workers or default_workers(), n_frames))
     chunk = max(1, min(32, math.ceil(n_frames / (4 * workers))))
     chunks = [(first, min(first + chunk, n_frames)) for first in range(0, n_frames, chunk)]
-    with tqdm(total=n_frames, unit="frame", leave=False,
-              disable=not progress or n_frames <= PROGRESS_ABOVE) as bar:
-        if workers == 1:
-            renderer = FrameRenderer(result, style)
-            for first, stop in chunks:
-                bar.update(_render_chunk(folder, every, first, stop, renderer))
-        else:
-            with ProcessPoolExecutor(workers, initializer=_start_worker,
-                                     initargs=(result, style)) as pool:
-                jobs = [pool.submit(_render_chunk, folder, every, first, stop)
-                        for first, stop in chunks]
-                for job in as_completed(jobs):
-                    bar.update(job.result())
+
+    def fill(tmp: Path) -> None:
+        with tqdm(total=n_frames, unit="frame", leave=False,
+                  disable=not progress or n_frames <= PROGRESS_ABOVE) as bar:
+            if workers == 1:
+                renderer = FrameRenderer(result, style)
+                for first, stop in chunks:
+                    bar.update(_render_chunk(tmp, every, first, stop, renderer))
+            else:
+                with ProcessPoolExecutor(workers, initializer=_start_worker,
+                                         initargs=(result, style)) as pool:
+                    jobs = [pool.submit(_render_chunk, tmp, every, first, stop)
+                            for first, stop in chunks]
+                    for job in as_completed(jobs):
+                        bar.update(job.result())
+
+    folder = write_folder(folder, "frames", fill, source="render", field="frames folder")
     return [frame_path(folder, number) for number in range(n_frames)]
 
 
@@ -635,30 +637,45 @@ def video_support(path: str | Path) -> str | None:
     return None
 
 
-def write_video(frames: list[Path], path: str | Path, *, fps: float = 20.0) -> Path:
+def write_video(frames: list[Path], path: str | Path, *, fps: float = 20.0,
+                owner: str | Path | None = None) -> Path:
     """Encode PNG frames as a GIF or an MP4 (H.264 through imageio-ffmpeg's own ffmpeg).
 
     Frames are read one at a time; an MP4 is streamed to the encoder, a GIF is assembled by
-    Pillow in memory (keep GIFs short).
+    Pillow in memory (keep GIFs short). The video is written under a temporary name and
+    renamed into place. An existing file at ``path`` is replaced only when it is the video
+    pmform wrote there from the run folder ``owner`` (see :func:`pmform.folders.check_file`);
+    the new one is recorded there.
 
     Raises
     ------
     RuntimeError
         When the optional extra ``pmform[video]`` is missing or the suffix is not supported.
+    OutputError
+        When ``path`` holds a file pmform did not write, or cannot be written.
     """
     problem = video_support(path)
     if problem:
         raise RuntimeError(problem)
+    check_file(path, owner=owner)
     import imageio.v2 as imageio
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
     options = ({"duration": 1000.0 / fps, "loop": 0} if path.suffix.lower() == ".gif"  # ms
                else {"fps": fps, "codec": "libx264", "pixelformat": "yuv420p",
                      "macro_block_size": 16})
-    with imageio.get_writer(path, **options) as writer:
-        for frame in frames:
-            writer.append_data(imageio.imread(frame))
+    try:
+        with imageio.get_writer(tmp, **options) as writer:
+            for frame in frames:
+                writer.append_data(imageio.imread(frame))
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    if owner is not None:
+        record_file(owner, path)
     return path
 
 

@@ -11,8 +11,11 @@ An output folder holds::
     metrics.png     formation error, clearance, speeds and modes against time
     frames/         frame_00000.png... when asked for (see pmform.render.render_frames)
 
+    .pmform.json    the marker listing what pmform wrote (see pmform.folders)
+
 Folders are written under a temporary name and renamed into place when complete, so a folder
-with the final name is never half-written.
+with the final name is never half-written; ``save`` replaces only an earlier run folder of
+pmform's own, never a folder holding anything else.
 """
 
 from __future__ import annotations
@@ -21,14 +24,13 @@ import csv
 import dataclasses
 import json
 import math
-import os
-import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from . import folders
+from .errors import RunFolderError
 from .scenario import Scenario, load_scenario
 from .world import CONTACT_KINDS, ContactEpisode
 
@@ -91,18 +93,17 @@ class Result:
 
     def save(self, folder: str | Path, *, plots: bool = True, frames_every: int | None = None,
              progress: bool = False, arrays: bool = True) -> Path:
-        """Write the output folder (replacing an existing one) and return its path.
+        """Write the output folder and return its path.
 
-        ``plots`` writes ``trajectory.png`` and ``metrics.png``; ``frames_every = K`` also
-        renders every K-th recorded sample into ``frames/`` (``progress``: a progress bar).
-        ``arrays=False`` leaves out ``result.npz``, the bulk of the folder (as sweeps do by
-        default); such a folder keeps scenario, contacts and metrics but :meth:`load` cannot
-        read it.
+        ``folder`` may be new, empty, or an earlier run folder pmform wrote (which is then
+        replaced); anything else raises :class:`~pmform.errors.OutputError` before anything
+        is written (see :mod:`pmform.folders`). ``plots`` writes ``trajectory.png`` and
+        ``metrics.png``; ``frames_every = K`` also renders every K-th recorded sample into
+        ``frames/`` (``progress``: a progress bar). ``arrays=False`` leaves out
+        ``result.npz``, the bulk of the folder (as sweeps do by default); such a folder keeps
+        scenario, contacts and metrics but :meth:`load` cannot read it.
         """
-        folder = Path(folder)
-        folder.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
-        try:
+        def fill(tmp: Path) -> None:
             (tmp / "scenario.toml").write_text(self.scenario.to_toml(), encoding="utf-8")
             if arrays:
                 np.savez_compressed(tmp / "result.npz", **{
@@ -123,33 +124,102 @@ class Result:
                 from .render import render_frames
 
                 render_frames(self, tmp / "frames", every=frames_every, progress=progress)
-            if folder.exists():
-                shutil.rmtree(folder)
-            os.replace(tmp, folder)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-        return folder
+
+        return folders.write_folder(folder, "run", fill, source="Result.save", field="folder",
+                                    scenario=self.scenario.digest())
 
     @classmethod
     def load(cls, folder: str | Path) -> Result:
-        """Read an output folder written by :meth:`save`."""
+        """Read an output folder written by :meth:`save`.
+
+        Raises
+        ------
+        RunFolderError
+            When a file is missing, truncated or corrupt, or the arrays do not fit together
+            (the message names the file and what is wrong).
+        ScenarioError
+            When ``scenario.toml`` is not a valid scenario.
+        """
         folder = Path(folder)
+        if not folder.is_dir():
+            raise RunFolderError(str(folder), "(folder)", str(folder),
+                                 "a pmform run folder (written by pmform run)")
         missing = [name for name in ("scenario.toml", "result.npz", "contacts.csv",
                                      "metrics.json") if not (folder / name).is_file()]
         if missing:
-            raise FileNotFoundError(f"{folder}: not a pmform run folder "
-                                    f"(missing {', '.join(missing)})")
+            raise RunFolderError(str(folder), "(folder)", str(folder),
+                                 "a pmform run folder with its arrays", "missing "
+                                 + ", ".join(missing) + ("; a sweep writes them with --full"
+                                                         if "result.npz" in missing else ""))
         scenario = load_scenario(folder / "scenario.toml")
-        with np.load(folder / "result.npz", allow_pickle=False) as npz:
-            arrays = {k: npz[k] for k in ARRAYS + OPTIONAL_ARRAYS if k in npz}
-        with open(folder / "contacts.csv", newline="", encoding="utf-8") as fh:
-            rows = list(csv.DictReader(fh))
-        contacts = [ContactEpisode(kind=r["kind"], a=int(r["a"]), b=int(r["b"]),
-                                   **{k: float(r[k]) for k in CONTACT_FIELDS[3:]})
-                    for r in rows]
-        metrics = json.loads((folder / "metrics.json").read_text(encoding="utf-8"))
+        arrays = _read_arrays(folder / "result.npz", scenario.n_agents)
+        contacts = _read_contacts(folder / "contacts.csv")
+        where = folder / "metrics.json"
+        try:
+            metrics = json.loads(where.read_text(encoding="utf-8"))
+        except (ValueError, OSError) as exc:
+            raise RunFolderError(str(where), "(file)", where.name,
+                                 f"the JSON pmform wrote ({type(exc).__name__}: {exc})"
+                                 ) from None
+        if not isinstance(metrics, dict) or not isinstance(metrics.get("status"), str):
+            raise RunFolderError(str(where), "(file)", metrics,
+                                 "a JSON table of metrics with a status")
         return cls(scenario=scenario, contacts=contacts, metrics=metrics, **arrays)
+
+
+def _read_arrays(path: Path, n: int) -> dict[str, np.ndarray]:
+    """The arrays of ``result.npz``, checked to fit together (T samples of N agents)."""
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in ARRAYS + OPTIONAL_ARRAYS if k in npz}
+    except Exception as exc:  # a damaged file can fail in zipfile, zlib or numpy
+        raise RunFolderError(str(path), "(file)", path.name, "the arrays pmform wrote "
+                             f"({type(exc).__name__}: {exc})") from None
+    missing = [k for k in ARRAYS if k not in arrays]
+    if missing:
+        raise RunFolderError(str(path), "(file)", path.name,
+                             f"the arrays {', '.join(ARRAYS)}", f"missing {', '.join(missing)}")
+    t = arrays["t"]
+    shapes = {"t": (len(t),), "positions": (len(t), n, 2), "velocities": (len(t), n, 2),
+              "modes": (len(t), n), **{k: (len(t),) for k in ARRAYS[4:]}}
+    if "clearance_walls" in arrays:
+        shapes["clearance_walls"] = (len(t),)
+    if ("obstacle_positions" in arrays) != ("obstacle_radii" in arrays):
+        raise RunFolderError(str(path), "(file)", path.name, "obstacle_positions and "
+                             "obstacle_radii together, or neither")
+    if "obstacle_radii" in arrays:
+        m = arrays["obstacle_radii"].shape[:1]
+        shapes["obstacle_radii"] = m
+        shapes["obstacle_positions"] = (len(t), *m, 2)
+    for name, shape in shapes.items():
+        array = arrays[name]
+        if array.shape != shape or not np.issubdtype(array.dtype, np.number):
+            raise RunFolderError(str(path), name, f"{array.dtype} array of shape "
+                                 f"{array.shape}", f"numbers of shape {shape} ({len(t)} "
+                                 f"samples of the scenario's {n} agents)")
+    if len(t) == 0:
+        raise RunFolderError(str(path), "t", "(no samples)", "at least one recorded sample")
+    return arrays
+
+
+def _read_contacts(path: Path) -> list[ContactEpisode]:
+    """The contact episodes of ``contacts.csv``."""
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            reader = csv.DictReader(fh)
+            if tuple(reader.fieldnames or ()) != CONTACT_FIELDS:
+                raise ValueError(f"columns {reader.fieldnames}")
+            episodes = [ContactEpisode(kind=r["kind"], a=int(r["a"]), b=int(r["b"]),
+                                       **{k: float(r[k]) for k in CONTACT_FIELDS[3:]})
+                        for r in reader]
+        unknown = [e.kind for e in episodes if e.kind not in CONTACT_KINDS]
+        if unknown:
+            raise ValueError(f"contact kind {unknown[0]!r}")
+        return episodes
+    except (ValueError, TypeError, OSError, csv.Error) as exc:
+        raise RunFolderError(str(path), "(file)", path.name, "the CSV pmform wrote, columns "
+                             f"{', '.join(CONTACT_FIELDS)} ({type(exc).__name__}: {exc})"
+                             ) from None
 
 
 def _finite_or_none(metrics: dict) -> dict:

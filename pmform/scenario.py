@@ -33,6 +33,7 @@ from __future__ import annotations
 import ast
 import copy
 import dataclasses
+import difflib
 import hashlib
 import importlib.util
 import math
@@ -46,28 +47,43 @@ import numpy as np
 import tomli_w
 
 from . import formation, graph
+from .errors import ScenarioError, ScriptError
+from .errors import short as _short
 from .motion import Paths
 from .potentials import PotentialParams, wall_distance
-
-
-class ScenarioError(ValueError):
-    """Invalid scenario input: names the file, the field's dotted path, the value and what
-    was expected."""
-
-    def __init__(self, source: str, path: str, value: Any, expected: str):
-        self.source, self.path, self.value, self.expected = source, path, value, expected
-        shown = _short(value)
-        super().__init__(f"{source}: {path} = {shown}: expected {expected}")
-
-
-def _short(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
 
 
 # ----------------------------------------------------------------------------- the schema
 
 _MISSING = object()
+
+MAX_AGENTS = 1_000_000
+"""Largest ``agents.count``."""
+MAX_DENSE_GRAPH = 10_000
+"""Largest team for the graph kinds built as a dense N x N matrix (complete, cycle, path,
+star: 800 MB at this size); larger teams use ``knn``, ``edges`` or a sparse adjacency."""
+MAX_HEADINGS = 3600
+"""Largest ``potential.headings``."""
+MAX_LENGTH = 1.0e6
+"""Largest coordinate, size or distance (m) anywhere in a scenario: 1000 km."""
+MAX_SPEED = 1.0e4
+"""Largest speed (m/s)."""
+MAX_GAIN = 1.0e6
+"""Largest gain or rate (alpha, beta, track_gain, obstacle_gain)."""
+MAX_WEIGHT = 1.0e9
+"""Largest potential weight (w_a, w_2, eta)."""
+MASS_RANGE = (1.0e-6, 1.0e6)
+"""Smallest and largest agent mass (kg)."""
+DT_RANGE = (1.0e-6, 1.0)
+"""Smallest and largest physics step (s)."""
+MAX_DURATION = 1.0e6
+"""Longest simulated time (s): about 11.6 days."""
+MAX_STEPS = 10**9
+"""Most physics steps of one run (duration / dt)."""
+MAX_RECORDING_BYTES = 4 * 2**30
+"""Largest recording a run may preallocate (4 GiB): samples x agents x 41 bytes."""
+MAX_DEPTH = 16
+"""Deepest nesting of arrays and tables anywhere in a scenario."""
 
 
 @dataclass(frozen=True)
@@ -81,27 +97,35 @@ class Key:
 
 
 def _is_number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and not math.isnan(v)
+    return (isinstance(v, (int, float)) and not isinstance(v, bool)
+            and (isinstance(v, int) or not math.isnan(v)))
 
 
-def _positive(v) -> bool:
-    return _is_number(v) and 0 < v < math.inf
+def _within(low: float, high: float, *, open_low: bool = False):
+    """A number in [low, high] (or (low, high] with ``open_low``)."""
+    def check(v) -> bool:
+        return _is_number(v) and (low < v if open_low else low <= v) and v <= high
+    return check
 
 
-def _non_negative(v) -> bool:
-    return _is_number(v) and v >= 0
+def _positive_up_to(high: float):
+    return _within(0, high, open_low=True)
 
 
 def _finite(v) -> bool:
-    return _is_number(v) and math.isfinite(v)
+    return _within(-MAX_LENGTH, MAX_LENGTH)(v)
 
 
-def _int_at_least(low):
-    return lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= low
+def _length(v) -> bool:
+    return _positive_up_to(MAX_LENGTH)(v)
+
+
+def _int_in(low: int, high: int):
+    return lambda v: isinstance(v, int) and not isinstance(v, bool) and low <= v <= high
 
 
 def _one_of(*choices):
-    return lambda v: v in choices
+    return lambda v: isinstance(v, str) and v in choices
 
 
 def _points(v) -> bool:
@@ -109,8 +133,10 @@ def _points(v) -> bool:
             and all(isinstance(p, list) and len(p) == 2 and all(map(_finite, p)) for p in v))
 
 
-def _positive_or_list(v) -> bool:
-    return _positive(v) or (isinstance(v, list) and len(v) > 0 and all(map(_positive, v)))
+def _per_agent_number(check):
+    """One number, or a list of N of them (N is checked against agents.count later)."""
+    return lambda v: check(v) or (isinstance(v, list) and 0 < len(v) <= MAX_AGENTS
+                                  and all(map(check, v)))
 
 
 def _box(v) -> bool:
@@ -119,25 +145,35 @@ def _box(v) -> bool:
 
 
 def _size(v) -> bool:
-    return _positive(v) or (isinstance(v, list) and len(v) == 2 and all(map(_positive, v)))
+    return _length(v) or (isinstance(v, list) and len(v) == 2 and all(map(_length, v)))
 
 
 def _matrix(v) -> bool:
-    return isinstance(v, list) and len(v) > 0 and all(
-        isinstance(row, list) and all(map(_finite, row)) for row in v)
+    weight = _within(0, MAX_WEIGHT)
+    return isinstance(v, list) and 0 < len(v) <= MAX_DENSE_GRAPH and all(
+        isinstance(row, list) and all(map(weight, row)) for row in v)
 
 
 def _edges(v) -> bool:
+    weight = _within(-MAX_WEIGHT, MAX_WEIGHT)
     return isinstance(v, list) and all(
-        isinstance(e, list) and len(e) in (2, 3) and all(map(_is_number, e)) for e in v)
+        isinstance(e, list) and len(e) in (2, 3) and all(map(weight, e)) for e in v)
 
 
 def _leader(v) -> bool:
-    return v == "none" or _int_at_least(0)(v)
+    return v == "none" or _int_in(0, MAX_AGENTS - 1)(v)
 
 
 def _point(v) -> bool:
     return isinstance(v, list) and len(v) == 2 and all(map(_finite, v))
+
+
+def _velocity(v) -> bool:
+    return isinstance(v, list) and len(v) == 2 and all(map(_within(-MAX_SPEED, MAX_SPEED), v))
+
+
+def _velocities(v) -> bool:
+    return isinstance(v, list) and len(v) > 0 and all(map(_velocity, v))
 
 
 def _waypoints(v) -> bool:
@@ -146,41 +182,54 @@ def _waypoints(v) -> bool:
             and v[0][0] > 0 and all(a[0] < b[0] for a, b in zip(v, v[1:], strict=False)))
 
 
+_LENGTH = "a positive distance up to 1e6 m"
+_GAIN = "a number in [0, 1e6]"
+_WEIGHT = "a number in [0, 1e9]"
+_SPEED = "a positive speed up to 1e4 m/s"
+
 SCHEMA: dict[str, dict[str, Key]] = {
     "simulation": {
-        "dt": Key(0.01, "a positive number of seconds", _positive, "physics step (s)"),
-        "control_period": Key(0.05, "a positive multiple of simulation.dt", _positive,
+        "dt": Key(0.01, "a number of seconds in [1e-6, 1]", _within(*DT_RANGE),
+                  "physics step (s)"),
+        "control_period": Key(0.05, "a positive multiple of simulation.dt, at most 10 s",
+                              _positive_up_to(10.0),
                               "controller sampling period T, zero-order hold (s), §III.B"),
-        "duration": Key(150.0, "a positive number of seconds", _positive,
+        "duration": Key(150.0, "a positive number of seconds up to 1e6",
+                        _positive_up_to(MAX_DURATION),
                         "longest simulated time (s); the run stops earlier at the goal"),
-        "seed": Key(0, "an integer >= 0", _int_at_least(0),
+        "seed": Key(0, "an integer in [0, 2**63 - 1]", _int_in(0, 2**63 - 1),
                     "seed of the random initial positions (agents.box)"),
-        "record_every": Key(1, "an integer >= 1", _int_at_least(1),
+        "record_every": Key(1, "an integer in [1, 1e9]", _int_in(1, MAX_STEPS),
                             "record the state every this many physics steps"),
-        "elasticity": Key(0.5, "a number in [0, 1]", lambda v: _non_negative(v) and v <= 1,
+        "elasticity": Key(0.5, "a number in [0, 1]", _within(0, 1),
                           "contact elasticity of all shapes"),
-        "friction": Key(0.0, "a number >= 0", _non_negative, "contact friction of all shapes"),
+        "friction": Key(0.0, "a number in [0, 100]", _within(0, 100),
+                        "contact friction of all shapes"),
         "batch": Key(True, "true or false", lambda v: isinstance(v, bool),
                      "read state and write forces through pymunk.batch (else per body)"),
-        "stall_time": Key(30.0, "a number of seconds >= 0 (0: never give up)", _non_negative,
+        "stall_time": Key(30.0, "a number of seconds in [0, 1e6] (0: never give up)",
+                          _within(0, MAX_DURATION),
                           "stop as stalled when the leader gets no closer for this long"),
-        "clearance_horizon": Key(5.0, "a positive distance (m)", _positive,
+        "clearance_horizon": Key(5.0, _LENGTH, _length,
                                  "clearances are measured exactly up to this distance"),
-        "runaway_distance": Key(1.0e4, "a positive number of metres", _positive,
+        "runaway_distance": Key(1.0e4, "a positive number of metres (inf: never)",
+                                _positive_up_to(math.inf),
                                 "stop as diverged when an agent gets this far from the goal"),
     },
     "agents": {
-        "count": Key(4, "an integer >= 1", _int_at_least(1), "number of agents N"),
-        "radius": Key(1.0, "a positive number or a list of N of them", _positive_or_list,
-                      "agent radius R (m), eq. 21"),
-        "mass": Key(1.0, "a positive number or a list of N of them", _positive_or_list,
+        "count": Key(4, f"an integer in [1, {MAX_AGENTS}]", _int_in(1, MAX_AGENTS),
+                     "number of agents N"),
+        "radius": Key(1.0, "a positive number up to 1e6 m, or a list of N of them",
+                      _per_agent_number(_length), "agent radius R (m), eq. 21"),
+        "mass": Key(1.0, "a mass in [1e-6, 1e6] kg, or a list of N of them",
+                    _per_agent_number(_within(*MASS_RANGE)),
                     "agent mass (kg); force = mass * acceleration"),
-        "positions": Key(None, "a list of N [x, y] pairs", _points,
+        "positions": Key(None, "a list of N [x, y] pairs, each in [-1e6, 1e6] m", _points,
                          "initial positions; when absent, drawn at random inside agents.box"),
-        "velocities": Key(None, "a list of N [vx, vy] pairs", _points,
-                          "initial velocities (m/s); zero when absent"),
-        "box": Key([0.0, 0.0, 10.0, 10.0], "[xmin, ymin, xmax, ymax] with xmin < xmax and "
-                   "ymin < ymax", _box, "box of the random initial positions"),
+        "velocities": Key(None, "a list of N [vx, vy] pairs, each in [-1e4, 1e4] m/s",
+                          _velocities, "initial velocities (m/s); zero when absent"),
+        "box": Key([0.0, 0.0, 10.0, 10.0], "[xmin, ymin, xmax, ymax] in [-1e6, 1e6] m with "
+                   "xmin < xmax and ymin < ymax", _box, "box of the random initial positions"),
         "leader": Key(3, 'an agent index or "none"', _leader,
                       "index of the leader (all-zero Laplacian row), §IV"),
     },
@@ -188,85 +237,88 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "kind": Key("paper", "one of " + ", ".join(graph.GRAPH_KINDS + ("adjacency", "edges")),
                     _one_of(*graph.GRAPH_KINDS, "adjacency", "edges"),
                     "communication graph builder, §II.A"),
-        "adjacency": Key(None, "an N x N matrix of weights >= 0", _matrix,
+        "adjacency": Key(None, f"an N x N matrix of weights in [0, 1e9], N <= "
+                         f"{MAX_DENSE_GRAPH}", _matrix,
                          "A[i][j] > 0: agent i receives from agent j"),
         "edges": Key(None, "a list of [i, j] or [i, j, weight]", _edges,
                      "edge [i, j, w]: agent i receives from agent j with weight w"),
-        "k": Key(3, "an integer >= 1", _int_at_least(1), "neighbours of the knn graph"),
+        "k": Key(3, "an integer >= 1", _int_in(1, MAX_AGENTS), "neighbours of the knn graph"),
         "directed": Key(None, "true or false", lambda v: isinstance(v, bool),
                         "cycle or path directed? (default: directed cycle, undirected path)"),
-        "center": Key(0, "an agent index", _int_at_least(0), "centre of the star graph"),
+        "center": Key(0, "an agent index", _int_in(0, MAX_AGENTS - 1),
+                      "centre of the star graph"),
     },
     "formation": {
         "shape": Key("rectangle", "one of " + ", ".join(formation.FORMATION_SHAPES),
                      _one_of(*formation.FORMATION_SHAPES), "formation shape, §III.A"),
-        "size": Key(None, "a positive number or [width, height]", _size,
+        "size": Key(None, "a positive number or [width, height], up to 1e6 m", _size,
                     "rectangle [width, height] or polygon circumradius (m); default: spacing"),
-        "spacing": Key(4.0, "a positive number of metres", _positive,
+        "spacing": Key(4.0, _LENGTH, _length,
                        "distance between neighbours in line, wedge and grid formations"),
-        "rotation": Key(0.0, "a finite number of degrees", _finite,
+        "rotation": Key(0.0, "a number of degrees in [-1e6, 1e6]", _finite,
                         "rotation of the formation, counter-clockwise (degrees)"),
-        "offsets": Key(None, "a list of N [x, y] pairs", _points,
+        "offsets": Key(None, "a list of N [x, y] pairs, each in [-1e6, 1e6] m", _points,
                        'explicit offsets h for shape = "offsets"'),
     },
     "control": {
         "mode": Key("paper", '"paper" or "blended"', _one_of("paper", "blended"),
                     "paper: switching planner (§IV); blended: consensus + potential force"),
-        "alpha": Key(1.0, "a number >= 0", _non_negative, "position gain alpha, eq. 6"),
-        "beta": Key(2.0, "a number >= 0", _non_negative, "velocity gain beta, eq. 6"),
-        "detection_radius": Key(10.0, "a number >= 0 (0 switches avoidance off)",
-                                _non_negative,
+        "alpha": Key(1.0, _GAIN, _within(0, MAX_GAIN), "position gain alpha, eq. 6"),
+        "beta": Key(2.0, _GAIN, _within(0, MAX_GAIN), "velocity gain beta, eq. 6"),
+        "detection_radius": Key(10.0, "a distance in [0, 1e6] m (0 switches avoidance off)",
+                                _within(0, MAX_LENGTH),
                                 "surface distance below which an agent avoids (m), §IV"),
-        "cruise_speed": Key(2.0, "a positive speed (m/s)", _positive, "leader cruise speed"),
-        "max_speed": Key(4.0, "a positive speed (m/s)", _positive,
+        "cruise_speed": Key(2.0, _SPEED, _positive_up_to(MAX_SPEED), "leader cruise speed"),
+        "max_speed": Key(4.0, _SPEED, _positive_up_to(MAX_SPEED),
                          "top speed of an avoiding follower heading to its slot"),
-        "track_gain": Key(2.0, "a positive rate (1/s)", _positive,
+        "track_gain": Key(2.0, "a positive rate up to 1e6 (1/s)", _positive_up_to(MAX_GAIN),
                           "velocity-tracking gain k_v: u = k_v (v_desired - v)"),
-        "slow_radius": Key(10.0, "a positive distance (m)", _positive,
+        "slow_radius": Key(10.0, _LENGTH, _length,
                            "the leader slows down linearly inside this distance of the goal"),
         "accel_limit": Key(math.inf, "a positive number (inf for no limit)",
                            lambda v: _is_number(v) and v > 0,
                            "largest acceleration magnitude of any agent (m/s^2)"),
-        "obstacle_gain": Key(1.0, "a number >= 0", _non_negative,
+        "obstacle_gain": Key(1.0, _GAIN, _within(0, MAX_GAIN),
                              "blended mode: weight of the potential force -grad U_ob"),
     },
     "potential": {
         "kind": Key("gaussian", '"gaussian" or "classical"', _one_of("gaussian", "classical"),
                     "obstacle potential: Gaussian eq. 21 or classical eq. 9"),
-        "w_a": Key(0.05, "a number >= 0", _non_negative, "attraction weight w_a, eq. 20"),
-        "w2": Key(100.0, "a number >= 0", _non_negative, "Gaussian weight w_2, eq. 21"),
-        "sigma": Key(4.0, "a positive number", _positive, "Gaussian width sigma, eq. 21"),
-        "eta": Key(50.0, "a number >= 0", _non_negative, "classical gain eta, eq. 9"),
-        "rho0": Key(8.0, "a positive distance (m)", _positive,
-                    "classical influence distance rho_0, eq. 9"),
-        "headings": Key(9, "an integer >= 2", _int_at_least(2),
+        "w_a": Key(0.05, _WEIGHT, _within(0, MAX_WEIGHT), "attraction weight w_a, eq. 20"),
+        "w2": Key(100.0, _WEIGHT, _within(0, MAX_WEIGHT), "Gaussian weight w_2, eq. 21"),
+        "sigma": Key(4.0, _LENGTH, _length, "Gaussian width sigma, eq. 21"),
+        "eta": Key(50.0, _WEIGHT, _within(0, MAX_WEIGHT), "classical gain eta, eq. 9"),
+        "rho0": Key(8.0, _LENGTH, _length, "classical influence distance rho_0, eq. 9"),
+        "headings": Key(9, f"an integer in [2, {MAX_HEADINGS}]", _int_in(2, MAX_HEADINGS),
                         "planner headings K, 360/K degrees apart, eq. 19"),
-        "step": Key(1.0, "a positive distance (m)", _positive, "planner look-ahead lambda"),
+        "step": Key(1.0, _LENGTH, _length, "planner look-ahead lambda"),
     },
     "goal": {
-        "x": Key(100.0, "a finite number", _finite, "target x (m)"),
-        "y": Key(100.0, "a finite number", _finite, "target y (m)"),
-        "tolerance": Key(1.0, "a positive distance (m)", _positive,
+        "x": Key(100.0, "a number in [-1e6, 1e6]", _finite, "target x (m)"),
+        "y": Key(100.0, "a number in [-1e6, 1e6]", _finite, "target y (m)"),
+        "tolerance": Key(1.0, _LENGTH, _length,
                          "the formation reference must come this close to the target"),
-        "formation_tolerance": Key(0.5, "a positive distance (m)", _positive,
+        "formation_tolerance": Key(0.5, _LENGTH, _length,
                                    "formation error below which the formation holds"),
     },
 }
 
 OBSTACLE_KEYS: dict[str, Key] = {
-    "x": Key(_MISSING, "a finite number", _finite, "centre x (m) (at t = 0 if it moves)"),
-    "y": Key(_MISSING, "a finite number", _finite, "centre y (m) (at t = 0 if it moves)"),
-    "radius": Key(_MISSING, "a positive number", _positive, "radius r (m), eq. 21"),
-    "velocity": Key(None, "[vx, vy], two finite numbers", _point,
+    "x": Key(_MISSING, "a number in [-1e6, 1e6]", _finite,
+             "centre x (m) (at t = 0 if it moves)"),
+    "y": Key(_MISSING, "a number in [-1e6, 1e6]", _finite,
+             "centre y (m) (at t = 0 if it moves)"),
+    "radius": Key(_MISSING, _LENGTH, _length, "radius r (m), eq. 21"),
+    "velocity": Key(None, "[vx, vy], two numbers in [-1e4, 1e4]", _velocity,
                     "moves on at this velocity from (x, y) (m/s); a kinematic body"),
     "path": Key(None, "a list of [t, x, y] with times > 0 strictly increasing", _waypoints,
                 "moves in straight lines through these timed waypoints, then rests"),
 }
 
 WALL_KEYS: dict[str, Key] = {
-    "a": Key(_MISSING, "[x, y], two finite numbers", _point, "one end of the wall (m)"),
-    "b": Key(_MISSING, "[x, y], two finite numbers", _point, "the other end (m)"),
-    "radius": Key(0.25, "a positive number", _positive,
+    "a": Key(_MISSING, "[x, y], two numbers in [-1e6, 1e6]", _point, "one end of the wall (m)"),
+    "b": Key(_MISSING, "[x, y], two numbers in [-1e6, 1e6]", _point, "the other end (m)"),
+    "radius": Key(0.25, _LENGTH, _length,
                   "half-thickness (m): the wall is every point this close to the segment"),
 }
 
@@ -275,19 +327,23 @@ LISTS = {"obstacles": OBSTACLE_KEYS, "walls": WALL_KEYS}
 
 
 def describe_keys() -> str:
-    """Every scenario key with its default and meaning, one per line (``pmform keys``)."""
-    lines = []
+    """Every scenario key with its default, meaning and accepted values, one per line
+    (``pmform keys``), after the limits that hold across keys."""
+    lines = [f"# limits: agents.count <= {MAX_AGENTS}; complete, cycle, path and star graphs "
+             f"for at most {MAX_DENSE_GRAPH} agents (dense matrices; knn beyond); "
+             f"duration / dt <= {MAX_STEPS:.0e} steps; a recording of at most "
+             f"{MAX_RECORDING_BYTES / 2**30:.0f} GiB; nesting at most {MAX_DEPTH} levels deep"]
     for section, keys in SCHEMA.items():
         lines.append(f"[{section}]")
         for name, key in keys.items():
             default = "(none)" if key.default is None else _short(key.default)
-            lines.append(f"  {name:<20} {default:<22} {key.doc}")
+            lines.append(f"  {name:<20} {default:<22} {key.doc}; {key.expected}")
     for section, keys in LISTS.items():
         lines.append(f"[[{section}]]   (a list of tables)")
         for name, key in keys.items():
             default = "(required)" if key.default is _MISSING else (
                 "(none)" if key.default is None else _short(key.default))
-            lines.append(f"  {name:<20} {default:<22} {key.doc}")
+            lines.append(f"  {name:<20} {default:<22} {key.doc}; {key.expected}")
     return "\n".join(lines)
 
 
@@ -350,6 +406,7 @@ class Scenario:
         """
         if not isinstance(raw, dict):
             raise ScenarioError(source, "(top level)", raw, "a table of sections")
+        check_depth(raw, source)
         data = _resolve(raw, source)
         made = cls(data=data, source=source, **_derive(data, source))
         return made if script is None else made.with_script(script)
@@ -390,46 +447,80 @@ class Scenario:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+SCENARIO_SUFFIXES = (".toml", ".py")
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Load a scenario from a TOML file or a Python file defining ``scenario()``.
 
-    The Python function may return a :class:`Scenario` or a raw dict.
+    The Python function may return a :class:`Scenario` or a raw dict. A Python scenario is
+    code: loading it runs it.
+
+    Raises
+    ------
+    ScenarioError
+        When the file is missing, not ``.toml`` or ``.py``, not valid TOML, or not a valid
+        scenario.
+    ScriptError
+        When the code of a Python scenario raises (at import or in ``scenario()``).
     """
     path = Path(path)
     source = str(path)
     if not path.is_file():
         raise ScenarioError(source, "(file)", str(path), "an existing .toml or .py file")
+    if path.suffix not in SCENARIO_SUFFIXES:
+        raise ScenarioError(source, "(file)", path.name, "a .toml or .py scenario file",
+                            f"pmform reads no {path.suffix or 'suffix-less'} files; write the "
+                            "scenario as TOML (see docs/scenarios.md)")
     if path.suffix == ".py":
         return _load_python(path)
     try:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ScenarioError(source, "(file)", path.name, f"valid TOML ({exc})") from None
+    except RecursionError:
+        raise ScenarioError(source, "(file)", path.name, f"TOML with arrays and tables nested "
+                            f"at most {MAX_DEPTH} levels deep") from None
+    except OSError as exc:
+        raise ScenarioError(source, "(file)", path.name, f"a readable file ({exc})") from None
     return Scenario.from_dict(raw, source)
 
 
 def _load_python(path: Path) -> Scenario:
     """Run the file's ``scenario()``; errors raised inside it without a file name (a
-    ``Scenario.from_dict`` call in the file) are reported as the file's."""
+    ``Scenario.from_dict`` call in the file) are reported as the file's, and anything else
+    the code raises (or a ``sys.exit``) is a :class:`~pmform.errors.ScriptError`."""
     source = str(path)
     spec = importlib.util.spec_from_file_location(f"pmform_scenario_{path.stem}", path)
     module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    try:
+        spec.loader.exec_module(module)
+    except ScenarioError as exc:
+        raise _as_file_error(exc, source) from None
+    except (Exception, SystemExit) as exc:
+        raise ScriptError(source, exc, "at import") from None
     build = getattr(module, "scenario", None)
     if not callable(build):
         raise ScenarioError(source, "scenario", build, "a function scenario() in the file")
     try:
         made = build()
     except ScenarioError as exc:
-        if exc.source != Scenario.source:
-            raise
-        raise ScenarioError(source, exc.path, exc.value, exc.expected) from None
+        raise _as_file_error(exc, source) from None
+    except (Exception, SystemExit) as exc:
+        raise ScriptError(source, exc, "in scenario()") from None
     if isinstance(made, Scenario):
         return made if made.source != Scenario.source else dataclasses.replace(made,
                                                                                source=source)
     if isinstance(made, dict):
         return Scenario.from_dict(made, source)
     raise ScenarioError(source, "scenario()", type(made).__name__, "a Scenario or a dict")
+
+
+def _as_file_error(exc: ScenarioError, source: str) -> ScenarioError:
+    """An error of a ``from_dict`` call without a source, as the file's own."""
+    if exc.source != Scenario.source:
+        return exc
+    return type(exc)(source, exc.path, exc.value, exc.expected, exc.hint)
 
 
 LIBRARY = Path(__file__).resolve().parents[1] / "scenarios"
@@ -477,6 +568,10 @@ def parse_override(text: str, source: str = "--set") -> tuple[str, Any]:
         parsed = tomllib.loads(f"v = {value.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         parsed = value.strip()
+    except RecursionError:
+        raise ScenarioError(source, key.strip(), value, f"a TOML value nested at most "
+                            f"{MAX_DEPTH} levels deep") from None
+    check_depth(parsed, source, key.strip())
     return key.strip(), parsed
 
 
@@ -496,7 +591,8 @@ def _resolve(raw: dict, source: str) -> dict:
     for section in raw:
         if section not in SCHEMA and section not in LISTS:
             raise ScenarioError(source, section, raw[section],
-                                "one of the sections " + ", ".join([*SCHEMA, *LISTS]))
+                                "one of the sections " + ", ".join([*SCHEMA, *LISTS]),
+                                did_you_mean(section, [*SCHEMA, *LISTS]))
     for section, keys in SCHEMA.items():
         given = raw.get(section, {})
         if not isinstance(given, dict):
@@ -525,22 +621,52 @@ def check_table(given: dict, keys: dict[str, Key], prefix: str, source: str) -> 
     for name in given:
         if name not in keys:
             raise ScenarioError(source, f"{prefix}.{name}", given[name],
-                                "one of the keys " + ", ".join(keys))
+                                "one of the keys " + ", ".join(keys), did_you_mean(name, keys))
     table = {}
     for name, key in keys.items():
         value = given.get(name, key.default)
         if value is _MISSING:
             raise ScenarioError(source, f"{prefix}.{name}", "(missing)", key.expected)
+        if value is None and key.default is not None:
+            raise ScenarioError(source, f"{prefix}.{name}", None, key.expected,
+                                "leave the key out for its default")
         if value is not None and not key.check(value):
             raise ScenarioError(source, f"{prefix}.{name}", value, key.expected)
-        if value is not None:
-            table[name] = float(value) if isinstance(key.default, float) else value
-        else:
-            table[name] = None
+        table[name] = _as_float(value) if isinstance(key.default, float) else value
     return table
 
 
+def _as_float(value):
+    """Numbers of a float-typed key as floats (one value or a per-agent list)."""
+    if isinstance(value, list):
+        return [float(v) for v in value]
+    return None if value is None else float(value)
+
+
+def did_you_mean(name: str, choices) -> str:
+    """``"did you mean 'x'?"`` for the choice closest to a misspelled ``name``, or ``""``."""
+    close = difflib.get_close_matches(str(name), [str(c) for c in choices], n=1, cutoff=0.6)
+    return f"did you mean {close[0]!r}?" if close else ""
+
+
+def check_depth(value: Any, source: str, path: str = "(top level)",
+                limit: int = MAX_DEPTH) -> None:
+    """Refuse arrays and tables nested deeper than ``limit`` (without recursing)."""
+    stack = [(value, path, 0)]
+    while stack:
+        item, where, depth = stack.pop()
+        if depth > limit:
+            raise ScenarioError(source, where, "(nested too deep)",
+                                f"arrays and tables nested at most {limit} levels deep")
+        if isinstance(item, dict):
+            stack.extend((v, f"{k}" if where == "(top level)" else f"{where}.{k}", depth + 1)
+                         for k, v in item.items())
+        elif isinstance(item, (list, tuple)):
+            stack.extend((v, f"{where}.{j}", depth + 1) for j, v in enumerate(item))
+
+
 def _set_dotted(raw: dict, path: str, value: Any, source: str) -> None:
+    check_depth(value, source, path)
     parts = path.split(".")
     where: Any = raw
     for depth, part in enumerate(parts):
@@ -548,10 +674,15 @@ def _set_dotted(raw: dict, path: str, value: Any, source: str) -> None:
         if isinstance(where, list):
             if not part.isdigit() or int(part) >= len(where):
                 raise ScenarioError(source, path, value,
-                                    f"an index 0..{len(where) - 1} at '{part}'")
+                                    f"an index 0..{len(where) - 1} at '{part}'"
+                                    if where else f"an existing item at '{part}' (the list "
+                                    "is empty)")
             part = int(part)
         elif not isinstance(where, dict) or (part not in where and not _known(parts[:depth + 1])):
-            raise ScenarioError(source, path, value, "a known dotted key (see pmform keys)")
+            choices = ([*SCHEMA, *LISTS] if depth == 0 else
+                       [*SCHEMA.get(parts[0], LISTS.get(parts[0], {}))])
+            raise ScenarioError(source, path, value, "a known dotted key (see pmform keys)",
+                                did_you_mean(part, choices))
         if last:
             where[part] = value
         else:
@@ -565,16 +696,16 @@ def _known(parts: list[str]) -> bool:
 
 
 def _per_agent(values, n: int, path: str, source: str) -> np.ndarray:
-    array = np.asarray(values, dtype=float)
-    if array.ndim == 1 and len(array) != n:
+    if isinstance(values, list) and len(values) != n:
         raise ScenarioError(source, path, values, f"one value or a list of {n} (agents.count)")
-    return np.broadcast_to(array, (n,)).copy()
+    return np.broadcast_to(np.asarray(values, dtype=float), (n,)).copy()
 
 
 def _derive(data: dict, source: str) -> dict:
     """Compute the arrays the simulation needs and check the cross-field constraints."""
     sim, agents, ctl = data["simulation"], data["agents"], data["control"]
     n = agents["count"]
+    _check_sizes(data, source)
     radius = _per_agent(agents["radius"], n, "agents.radius", source)
     mass = _per_agent(agents["mass"], n, "agents.mass", source)
 
@@ -594,9 +725,11 @@ def _derive(data: dict, source: str) -> dict:
             raise ScenarioError(source, "agents.positions", agents["positions"],
                                 f"{n} [x, y] pairs (agents.count)")
     else:
+        _check_room(radius, agents["box"], source)
         positions = _random_positions(n, radius, agents["box"], centers, radii, walls,
                                       sim["seed"], source)
     _check_start(positions, radius, centers, radii, walls, source)
+    _check_goal(data, positions, radius, centers[~moving], radii[~moving], walls, source)
 
     velocities = np.zeros((n, 2))
     if agents["velocities"] is not None:
@@ -708,28 +841,103 @@ def potential_params(spec: dict, source: str, prefix: str = "potential") -> Pote
         raise ScenarioError(source, prefix, spec, str(exc)) from None
 
 
+def _check_sizes(data: dict, source: str) -> None:
+    """What the team size and the duration would cost, checked before anything is
+    allocated: lists of N, the step count, the recording, dense graphs."""
+    sim, agents = data["simulation"], data["agents"]
+    n = agents["count"]
+    for path, value in (("agents.positions", agents["positions"]),
+                        ("agents.velocities", agents["velocities"])):
+        if value is not None and len(value) != n:
+            raise ScenarioError(source, path, value, f"{n} [x, y] pairs (agents.count)")
+    steps = math.ceil(sim["duration"] / sim["dt"] - 1e-9)
+    if steps > MAX_STEPS:
+        raise ScenarioError(source, "simulation.duration", sim["duration"],
+                            f"at most {MAX_STEPS:.0e} physics steps of simulation.dt = "
+                            f"{sim['dt']} s (that is {MAX_STEPS * sim['dt']:.3g} s)")
+    recording = (steps // sim["record_every"] + 2) * n * 41
+    if recording > MAX_RECORDING_BYTES:
+        raise ScenarioError(source, "simulation.record_every", sim["record_every"],
+                            f"a recording of at most {MAX_RECORDING_BYTES / 2**30:.0f} GiB "
+                            f"(this one: {recording / 2**30:.3g} GiB for {n} agents over "
+                            f"{steps} steps); record less often or shorten the duration")
+    kind = data["graph"]["kind"]
+    if kind in ("complete", "cycle", "path", "star") and n > MAX_DENSE_GRAPH:
+        raise ScenarioError(source, "graph.kind", kind,
+                            f'"knn" or "edges" for more than {MAX_DENSE_GRAPH} agents (a {kind} '
+                            f"graph of {n} agents is a dense matrix of {8 * n * n / 2**30:.3g} "
+                            "GiB)")
+
+
+def _check_room(radius: np.ndarray, box: list, source: str) -> None:
+    """Random starts need room: discs dropped at random jam near 55 % coverage, so more than
+    half the box covered by agents is refused at once."""
+    covered = math.pi * float(np.sum(radius ** 2))
+    area = (box[2] - box[0]) * (box[3] - box[1])
+    if covered > 0.5 * area:
+        raise ScenarioError(source, "agents.box", box,
+                            f"room for {len(radius)} non-overlapping agents: they cover "
+                            f"{covered:.4g} m^2, more than half of the box's {area:.4g} m^2")
+
+
+def _check_goal(data: dict, positions, radius, centers, radii, walls, source: str) -> None:
+    """The target lies outside every standing obstacle and wall, and within
+    ``simulation.runaway_distance`` of every start (else the run would end as diverged at
+    once)."""
+    goal = np.array([data["goal"]["x"], data["goal"]["y"]])
+    inside = np.flatnonzero(np.linalg.norm(centers - goal, axis=1) < radii)
+    if inside.size:
+        j = inside[0]
+        raise ScenarioError(source, "goal", goal.tolist(),
+                            f"a target outside the obstacles (it lies inside one at "
+                            f"{centers[j].tolist()}, radius {radii[j]})")
+    gap = wall_distance(goal[None], *walls, np.zeros(1))
+    if gap.size and gap.min() < 0:
+        j = int(np.argmin(gap))
+        raise ScenarioError(source, "goal", goal.tolist(),
+                            f"a target outside the walls (it lies inside wall {j})")
+    far = np.linalg.norm(positions - goal, axis=1)
+    runaway = data["simulation"]["runaway_distance"]
+    if far.max() >= runaway:
+        i = int(np.argmax(far))
+        raise ScenarioError(source, "goal", goal.tolist(),
+                            f"a target within simulation.runaway_distance = {runaway} m of "
+                            f"every start (agent {i} starts {far[i]:.4g} m away)")
+
+
 def _check_start(positions, radius, centers, radii, walls, source: str) -> None:
-    gap = np.linalg.norm(positions[:, None] - centers[None], axis=-1) - radius[:, None] - radii
-    if gap.size and gap.min() < 0:
-        i, j = np.unravel_index(np.argmin(gap), gap.shape)
-        raise ScenarioError(source, f"agents.positions.{i}", positions[i].tolist(),
-                            f"a start outside obstacle {j} (centre {centers[j].tolist()}, "
-                            f"radius {radii[j]}) for an agent of radius {radius[i]}")
-    gap = wall_distance(positions, *walls, radius)
-    if gap.size and gap.min() < 0:
-        i, j = np.unravel_index(np.argmin(gap), gap.shape)
-        raise ScenarioError(source, f"agents.positions.{i}", positions[i].tolist(),
-                            f"a start clear of wall {j} (from {walls[0][j].tolist()} to "
-                            f"{walls[1][j].tolist()}, radius {walls[2][j]}) for an agent of "
-                            f"radius {radius[i]}")
-    pair = np.linalg.norm(positions[:, None] - positions[None], axis=-1)
-    pair -= radius[:, None] + radius[None]
-    np.fill_diagonal(pair, np.inf)
-    if pair.size and pair.min() < 0:
-        i, k = np.unravel_index(np.argmin(pair), pair.shape)
-        raise ScenarioError(source, f"agents.positions.{i}", positions[i].tolist(),
-                            f"a start that does not overlap agent {k} at "
-                            f"{positions[k].tolist()}")
+    """No agent starts inside an obstacle, a wall or another agent; O(N log N) through a
+    k-d tree of the starts."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(positions)
+    reach = float(radius.max())
+    for j, (center, r) in enumerate(zip(centers, radii, strict=True)):
+        near = tree.query_ball_point(center, r + reach)
+        gap = np.linalg.norm(positions[near] - center, axis=1) - radius[near] - r
+        if gap.size and gap.min() < 0:
+            i = near[int(np.argmin(gap))]
+            raise ScenarioError(source, f"agents.positions.{i}", positions[i].tolist(),
+                                f"a start outside obstacle {j} (centre {center.tolist()}, "
+                                f"radius {r}) for an agent of radius {radius[i]}")
+    if len(walls[2]):
+        gap = wall_distance(positions, *walls, radius)
+        if gap.min() < 0:
+            i, j = np.unravel_index(np.argmin(gap), gap.shape)
+            raise ScenarioError(source, f"agents.positions.{i}", positions[i].tolist(),
+                                f"a start clear of wall {j} (from {walls[0][j].tolist()} to "
+                                f"{walls[1][j].tolist()}, radius {walls[2][j]}) for an agent "
+                                f"of radius {radius[i]}")
+    pairs = tree.query_pairs(2 * reach, output_type="ndarray")
+    if len(pairs):
+        i, k = pairs[:, 0], pairs[:, 1]
+        gap = np.linalg.norm(positions[i] - positions[k], axis=1) - radius[i] - radius[k]
+        if gap.min() < 0:
+            worst = int(np.argmin(gap))
+            a, b = sorted((int(i[worst]), int(k[worst])))
+            raise ScenarioError(source, f"agents.positions.{a}", positions[a].tolist(),
+                                f"a start that does not overlap agent {b} at "
+                                f"{positions[b].tolist()}")
 
 
 def _random_positions(n, radius, box, centers, radii, walls, seed, source) -> np.ndarray:

@@ -183,7 +183,7 @@ def test_render_without_a_result_exits_2_with_one_clear_line(tmp_path, make):
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and "not a pmform run folder" in lines[0] and str(folder) in lines[0]
+    assert len(lines) == 1 and "a pmform run folder" in lines[0] and str(folder) in lines[0]
     assert not (folder / "frames").exists()
 
 

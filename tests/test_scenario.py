@@ -35,15 +35,15 @@ def test_defaults_fill_every_key_of_the_schema():
 @pytest.mark.parametrize("text, path, expected", [
     ("[agents]\ncolour = 3\n", "agents.colour", "one of the keys"),
     ("[agent]\ncount = 3\n", "agent", "one of the sections"),
-    ("[agents]\ncount = \"four\"\n", "agents.count", "an integer >= 1"),
+    ("[agents]\ncount = \"four\"\n", "agents.count", "an integer in [1, 1000000]"),
     ("[agents]\nradius = -1.0\n", "agents.radius", "positive"),
     ("[agents]\nleader = 7\n", "agents.leader", "an agent index 0..3"),
     ("[formation]\nshape = \"offsets\"\noffsets = [[0, 0], [1, 0]]\n", "formation.offsets",
      "4 [x, y] pairs"),
     ("[agents]\npositions = [[50, 50], [0, 0], [5, 0], [0, 5]]\n[[obstacles]]\nx = 51\n"
      "y = 50\nradius = 3\n", "agents.positions.0", "outside obstacle 0"),
-    ("[[obstacles]]\nx = 1\ny = 2\n", "obstacles.0.radius", "a positive number"),
-    ("[[obstacles]]\nx = 1\ny = 2\nradius = -3\n", "obstacles.0.radius", "a positive number"),
+    ("[[obstacles]]\nx = 1\ny = 2\n", "obstacles.0.radius", "a positive distance"),
+    ("[[obstacles]]\nx = 1\ny = 2\nradius = -3\n", "obstacles.0.radius", "a positive distance"),
     ("[simulation]\ndt = 0.01\ncontrol_period = 0.015\n", "simulation.control_period",
      "whole multiple"),
     ("[graph]\nkind = \"tree\"\n", "graph.kind", "one of complete"),
@@ -75,7 +75,7 @@ def test_overrides_and_set_share_one_path():
         sc.with_overrides({"control.betta": 1.0})
     with pytest.raises(ScenarioError, match="obstacles.4.x"):
         sc.with_overrides({"obstacles.4.x": 1.0})
-    with pytest.raises(ScenarioError, match=r"control.beta = -1.*a number >= 0"):
+    with pytest.raises(ScenarioError, match=r"control.beta = -1.*a number in \[0, 1e6\]"):
         sc.with_overrides({"control.beta": -1})
 
 

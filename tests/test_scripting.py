@@ -292,7 +292,7 @@ def test_a_hook_sees_a_read_only_view_and_can_stop_the_run():
     (dict(events=[Event(at=1.0, do=RemoveObstacle(3))]), "script.events.0.do.index",
      "an obstacle present"),
     (dict(events=[Event(at=1.0, do=AddObstacle(1.0, 2.0, -1.0))]), "script.events.0.do.radius",
-     "a positive number"),
+     "a positive distance"),
     (dict(events=[Event(at=1.0, do=SetFormation(shape="hexagon"))]),
      "script.events.0.do.shape", "one of rectangle"),
     (dict(events=[Event(at=1.0, do=[SetGoal(x=5.0), SetGains(betta=1.0)])]),

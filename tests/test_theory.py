@@ -29,9 +29,9 @@ def team(count=5, leader="none", graph_spec=None, **sections):
     raw = {"agents": {"count": count, "leader": leader, "radius": 0.1, "positions": positions},
            "graph": graph_spec or {"kind": "cycle", "directed": True},
            "formation": {"shape": "polygon", "size": 4.0},
-           "goal": {"x": 1e6, "y": 1e6}}
+           "goal": {"x": 1e5, "y": 1e5}, "simulation": {"runaway_distance": 1e6}}
     for name, table in sections.items():
-        raw[name] = table
+        raw[name] = {**raw.get(name, {}), **table}
     return pmform.Scenario.from_dict(raw)
 
 

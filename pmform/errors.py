@@ -1,0 +1,113 @@
+"""The errors pmform raises on purpose, each with the exit code the CLI gives it.
+
+``PmformError`` is the root. Below it:
+
+- :class:`ScenarioError` (exit code 2): bad input, in a scenario file, a dict, a ``--set``
+  value, a sweep file or on the command line; its message names the file, the field's dotted
+  path, the bad value and what was expected.
+- :class:`OutputError` (exit code 2, a ``ScenarioError``): an output place pmform refuses to
+  write, such as a folder holding files pmform did not write (see :mod:`pmform.folders`).
+- :class:`RunFolderError` (exit code 2, a ``ScenarioError``): a run folder that cannot be read
+  back (missing, truncated or corrupt files).
+- :class:`ScriptError` (exit code 3): code in a Python scenario file raised (at import, in
+  ``scenario()``, or in one of its hooks, events or controllers during the run); its message
+  names the file, the line and the exception.
+
+This module imports nothing of pmform's, so every layer may use it.
+"""
+
+from __future__ import annotations
+
+import reprlib
+import traceback
+from pathlib import Path
+from typing import Any
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_USER_CODE = 0, 1, 2, 3
+"""Exit codes of the CLI: success, diverged / stalled / refused as unstable, bad input, an
+error raised by the user's own code."""
+
+_SHORT = reprlib.Repr()
+_SHORT.maxlevel, _SHORT.maxstring, _SHORT.maxother = 3, 40, 40
+_SHORT.maxlist = _SHORT.maxtuple = _SHORT.maxdict = 6
+
+
+def short(value: Any, width: int = 60) -> str:
+    """A repr of ``value`` of at most ``width`` characters, safe for values nested
+    arbitrarily deep (it never recurses past a few levels)."""
+    text = _SHORT.repr(value)
+    return text if len(text) <= width else text[:width - 3] + "..."
+
+
+class PmformError(Exception):
+    """Root of the errors pmform raises on purpose; ``exit_code`` is the CLI's."""
+
+    exit_code = EXIT_FAILED
+
+
+class ScenarioError(PmformError, ValueError):
+    """Invalid scenario input: names the file, the field's dotted path, the value and what
+    was expected (and, for a misspelled key, what was probably meant)."""
+
+    exit_code = EXIT_BAD_INPUT
+
+    def __init__(self, source: str, path: str, value: Any, expected: str, hint: str = ""):
+        self.source, self.path, self.value, self.expected = source, path, value, expected
+        self.hint = hint
+        super().__init__(f"{source}: {path} = {short(value)}: expected {expected}"
+                         + (f" ({hint})" if hint else ""))
+
+    def __reduce__(self):  # keeps the error picklable across worker processes
+        return type(self), (self.source, self.path, self.value, self.expected, self.hint)
+
+
+class OutputError(ScenarioError):
+    """An output place pmform refuses to write (it would replace what pmform did not
+    write, or it cannot be written)."""
+
+
+class RunFolderError(ScenarioError):
+    """A run folder that cannot be read back."""
+
+
+class ScriptError(PmformError):
+    """The user's own code (a Python scenario file, or a script it attaches) raised.
+
+    Parameters
+    ----------
+    file : str
+        The scenario file.
+    error : BaseException
+        What the code raised; its traceback gives the line reported (the innermost frame in
+        ``file``, else the innermost frame).
+    when : str
+        Where it happened, e.g. "at import" or "in scenario()".
+    """
+
+    exit_code = EXIT_USER_CODE
+
+    def __init__(self, file: str, error: BaseException, when: str):
+        self.file, self.error, self.when = file, error, when
+        self.line = _line_in(file, error)
+        where = f"{file}, line {self.line}" if self.line else file
+        text = " ".join(str(error).split()) or "(no message)"
+        text = text if len(text) <= 160 else text[:157] + "..."
+        super().__init__(f"{where}: {type(error).__name__} {when}: {text}")
+
+    def __reduce__(self):
+        return type(self), (self.file, self.error, self.when)
+
+
+def _line_in(file: str, error: BaseException) -> int | None:
+    """The line of ``file`` where ``error`` was raised (a syntax error's own line), or the
+    innermost line of its traceback."""
+    if isinstance(error, SyntaxError) and error.lineno:
+        return error.lineno
+    frames = traceback.extract_tb(error.__traceback__)
+    try:
+        target = str(Path(file).resolve())
+    except OSError:
+        target = file
+    own = [f for f in frames if f.filename == target or f.filename == file]
+    chosen = own or frames
+    return chosen[-1].lineno if chosen else None
