@@ -23,10 +23,13 @@ Examples
 >>> import tempfile, pathlib
 >>> base = pathlib.Path(tempfile.mkdtemp())
 >>> (base / "mine").mkdir(); _ = (base / "mine" / "notes.txt").write_text("keep me")
->>> check_target(base / "mine", "run")                       # doctest: +ELLIPSIS
-Traceback (most recent call last):
-...
-pmform.errors.OutputError: ...: expected a new folder, an empty one or an earlier pmform run folder (... holds notes.txt, which pmform did not write)
+>>> try:
+...     check_target(base / "mine", "run")
+... except OutputError as error:
+...     print(error.hint.split(" holds ")[1])
+notes.txt, which pmform did not write
+>>> check_target(base / "new" / "run", "run")
+'new'
 >>> safe_name("..."), safe_name("my run!"), safe_name("paper")
 ('scenario', 'my_run_', 'paper')
 """
@@ -88,11 +91,16 @@ def foreign_entry(folder: str | Path) -> str | None:
 
 def write_marker(folder: Path, kind: str, **info: Any) -> None:
     """Write the marker of ``folder``, listing the entries it holds now."""
+    files = [name for name in os.listdir(folder) if name != MARKER]
+    write_file_atomic(folder / MARKER, marker_bytes(kind, files, **info))
+
+
+def marker_bytes(kind: str, files, **info: Any) -> bytes:
+    """The content of a marker of ``kind`` listing ``files``."""
     from . import __version__
 
-    files = sorted(name for name in os.listdir(folder) if name != MARKER)
-    marker = {"kind": kind, "version": __version__, "files": files, **info}
-    write_file_atomic(folder / MARKER, (json.dumps(marker, indent=1) + "\n").encode())
+    marker = {"kind": kind, "version": __version__, "files": sorted(files), **info}
+    return (json.dumps(marker, indent=1) + "\n").encode()
 
 
 def write_file_atomic(path: Path, data: bytes) -> None:

@@ -52,7 +52,6 @@ from .errors import short as _short
 from .motion import Paths
 from .potentials import PotentialParams, wall_distance
 
-
 # ----------------------------------------------------------------------------- the schema
 
 _MISSING = object()

@@ -190,6 +190,22 @@ class _Events:
         return bool(due)
 
 
+MEASURABLE = 1.0e12
+"""Farthest an agent may be from the goal (m) for distances to be measured at all: beyond
+it a run is diverged whatever ``simulation.runaway_distance`` says."""
+
+
+def _divergence(spread: float, runaway: float, t: float) -> str:
+    """Why a run whose agents are ``spread`` from the goal at time ``t`` diverged."""
+    if not math.isfinite(spread):
+        return f"non-finite state at t = {t:.3f} s"
+    if spread > runaway:
+        return (f"an agent ran more than simulation.runaway_distance = {runaway} m from the "
+                f"goal at t = {t:.3f} s")
+    return (f"an agent ran more than {MEASURABLE:.0e} m from the goal at t = {t:.3f} s, "
+            "beyond what can be measured")
+
+
 def build_world(scenario: Scenario) -> World:
     """The pymunk world a scenario describes (agents at their start, obstacles and walls as
     they are at t = 0)."""
@@ -246,6 +262,7 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
     rec = _Recorder(n_steps // every + 2, scenario.n_agents,
                     len(scene.radii) if scene.records else None, walls)
     stall = _StallWatch(sim["stall_time"], tolerance)
+    runaway = min(sim["runaway_distance"], MEASURABLE)
 
     def tick(step: int, x, v, modes, u):
         """Events due at this control tick, then the controller: the new (u, modes)."""
@@ -299,26 +316,24 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
         x, v = world.state(*rec.next_rows()) if step % every == 0 else world.state()
         if moving:
             scene.after_step()
-        gap_obstacle = min(gap_obstacle, obstacle_gaps.min_gap(x))
-        gap_agents = min(gap_agents, agent_gaps.min_gap(x))
-        if walls:
-            gap_walls = min(gap_walls, obstacle_gaps.min_wall_gap(x))
         error, ref_x, ref_y, spread, leader_distance = kernels.formation_summary(x, h, leader_row,
                                                                                  goal)
-        if not spread <= sim["runaway_distance"]:         # spread is nan when not finite
-            status = "diverged"
-            reason = (f"an agent ran more than simulation.runaway_distance = "
-                      f"{sim['runaway_distance']} m from the goal at t = {t:.3f} s"
-                      if math.isfinite(spread) else f"non-finite state at t = {t:.3f} s")
-        elif error < formation_tolerance and math.hypot(ref_x - goal[0],
-                                                        ref_y - goal[1]) < tolerance:
-            status, time_to_goal = "goal_reached", t
-            reason = f"goal reached in formation at t = {t:.3f} s"
-        elif leader is not None and step % substeps == 0 and stall.stuck(leader_distance, t):
-            status = "stalled"
-            reason = (f"the leader came no closer to the goal for simulation.stall_time = "
-                      f"{sim['stall_time']} s (a local minimum of the potential?) at "
-                      f"t = {t:.3f} s")
+        if not spread <= runaway:            # spread is nan when not finite; checked first
+            status, reason = "diverged", _divergence(spread, sim["runaway_distance"], t)
+        else:
+            gap_obstacle = min(gap_obstacle, obstacle_gaps.min_gap(x))
+            gap_agents = min(gap_agents, agent_gaps.min_gap(x))
+            if walls:
+                gap_walls = min(gap_walls, obstacle_gaps.min_wall_gap(x))
+            if error < formation_tolerance and math.hypot(ref_x - goal[0],
+                                                          ref_y - goal[1]) < tolerance:
+                status, time_to_goal = "goal_reached", t
+                reason = f"goal reached in formation at t = {t:.3f} s"
+            elif leader is not None and step % substeps == 0 and stall.stuck(leader_distance, t):
+                status = "stalled"
+                reason = (f"the leader came no closer to the goal for simulation.stall_time = "
+                          f"{sim['stall_time']} s (a local minimum of the potential?) at "
+                          f"t = {t:.3f} s")
         if hooks is not None:
             view._update(t, step, x, v, modes, u, goal, h)
             for hook in hooks:

@@ -18,6 +18,10 @@ temporary name renamed into place when complete. The output folder holds::
     runs/<id>/     scenario.toml, metrics.json, contacts.csv (+ result.npz, trajectory.png,
                    metrics.png with full=True; + error.txt when the run raised)
 
+The output folder must be new, empty, or a sweep folder pmform wrote (which is resumed); it
+and its ``runs/`` carry pmform's marker (see :mod:`pmform.folders`), and anything else there
+is refused before any run starts.
+
 ``results.csv`` is rebuilt from the run folders at the end of every sweep, so it can never
 disagree with them. Running the same sweep again skips every run whose folder exists; a
 killed sweep loses nothing that finished and leaves no half-written run folder. A run that
@@ -44,6 +48,7 @@ import json
 import math
 import os
 import pickle
+import re
 import shutil
 import sys
 import tempfile
@@ -63,7 +68,22 @@ import tomli_w
 from tqdm import tqdm
 
 from .executors import default_workers, open_executor
-from .scenario import SCHEMA, Scenario, ScenarioError, load_scenario, parse_override
+from .folders import (
+    MARKER,
+    check_target,
+    free_folder,
+    make_folder,
+    marker_bytes,
+    write_file_atomic,
+)
+from .scenario import (
+    SCHEMA,
+    Scenario,
+    ScenarioError,
+    check_depth,
+    load_scenario,
+    parse_override,
+)
 from .simulate import simulate
 
 SEED = "simulation.seed"
@@ -316,6 +336,9 @@ def load_sweep(path: str | Path) -> tuple[SweepSpec, Path, Path | None]:
     except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ScenarioError(source, "(file)", path.name, f"a readable TOML file ({exc})"
                             ) from None
+    except RecursionError:
+        raise ScenarioError(source, "(file)", path.name, "TOML nested less deeply") from None
+    check_depth(doc, source)
     for key in doc:
         if key not in _FILE_KEYS:
             raise ScenarioError(source, key, doc[key], "one of " + ", ".join(_FILE_KEYS))
@@ -355,9 +378,13 @@ def parse_values(text: str, source: str) -> tuple[str, list]:
     key, _ = parse_override(text, source)
     raw = text.partition("=")[2].strip()
     try:
-        return key, tomllib.loads(f"v = [{raw}]")["v"]
+        values = tomllib.loads(f"v = [{raw}]")["v"]
     except tomllib.TOMLDecodeError:
         return key, [parse_override(f"{key}={item}", source)[1] for item in raw.split(",")]
+    except RecursionError:
+        raise ScenarioError(source, key, raw, "values nested less deeply") from None
+    check_depth(values, source, key)
+    return key, values
 
 
 # ----------------------------------------------------------------------------- one run
@@ -386,28 +413,27 @@ def run_one(scenario: Scenario, full: bool = False) -> dict[str, bytes]:
             return {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
     except Exception as exc:
         metrics = {"status": "error", "error": f"{type(exc).__name__}: {exc}"}
-        return {"scenario.toml": scenario.to_toml().encode(),
-                "metrics.json": (json.dumps(metrics, indent=2) + "\n").encode(),
-                "error.txt": traceback.format_exc().encode()}
+        files = {"scenario.toml": scenario.to_toml().encode(),
+                 "metrics.json": (json.dumps(metrics, indent=2) + "\n").encode(),
+                 "error.txt": traceback.format_exc().encode()}
+        return {**files, MARKER: marker_bytes("run", files, scenario=scenario.digest())}
 
 
 def _write_folder(folder: Path, files: dict[str, bytes]) -> None:
     """Write ``files`` into ``folder`` through a temporary name renamed into place."""
-    tmp = folder.with_name(f".{folder.name}.{uuid.uuid4().hex[:8]}")
+    tmp = folder.with_name(f".{folder.name}.tmp-{uuid.uuid4().hex[:8]}")
     tmp.mkdir()
     try:
         for name, data in files.items():
             (tmp / name).write_bytes(data)
         os.replace(tmp, folder)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(tmp, ignore_errors=True)  # pmform's own temporary folder
         raise
 
 
 def _write_file(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    write_file_atomic(path, data)
 
 
 # ----------------------------------------------------------------------------- the sweep
@@ -503,6 +529,7 @@ def execute(runs: list[Run], spec: SweepSpec, base: Scenario, out: Path, *,
         again next time.
     """
     folder = out / "runs"
+    check_target(out, "sweep", source="sweep")
     tally = Tally(total=len(runs))
     started = time.perf_counter()
     pending = _incomplete(runs, folder)
@@ -514,12 +541,12 @@ def execute(runs: list[Run], spec: SweepSpec, base: Scenario, out: Path, *,
             _load_kernels(base)
         pool = open_executor(min(workers or default_workers(), len(pending)), dask)
     with pool as chosen:
-        folder.mkdir(parents=True, exist_ok=True)
+        make_folder(out, "sweep", source="sweep")
+        make_folder(folder, "sweep-runs", source="sweep", field="runs folder")
         with _exclusive(out):
             _remove_stale(folder)
-            (out / "base.toml").write_text(base.to_toml(), encoding="utf-8")
-            (out / "sweep.toml").write_text(spec.to_toml(_base_reference(base), "."),
-                                            encoding="utf-8")
+            _write_file(out / "base.toml", base.to_toml().encode())
+            _write_file(out / "sweep.toml", spec.to_toml(_base_reference(base), ".").encode())
             pending = _incomplete(pending, folder)  # again, now that no one else writes
             tally.skipped = len(runs) - len(pending)
             try:
@@ -613,10 +640,13 @@ def _exclusive(out: Path) -> Iterator[None]:
         yield
 
 
+_STALE = re.compile(r"\..+\.tmp-[0-9a-f]{8}")
+
+
 def _remove_stale(folder: Path) -> None:
-    """Remove temporary run folders a killed sweep left behind."""
+    """Remove the temporary run folders (``.ID.tmp-XXXXXXXX``) a killed sweep left behind."""
     for entry in folder.iterdir():
-        if entry.name.startswith(".") and entry.is_dir():
+        if _STALE.fullmatch(entry.name) and entry.is_dir() and not entry.is_symlink():
             shutil.rmtree(entry, ignore_errors=True)
 
 
@@ -839,7 +869,11 @@ def main(args) -> bool:
     spec, base_path, out = _spec_from_args(args)
     base = load_scenario(base_path)
     runs = spec.plan(base)
-    out = Path(args.out) if args.out else out or Path("runs") / Path(args.spec).stem
+    if args.out or out:
+        out = Path(args.out) if args.out else out
+        check_target(out, "sweep")
+    else:
+        out = free_folder("runs", Path(args.spec).stem, "sweep", lambda marker: True)
     if spec.seed_values and all(r.scenario.data["agents"]["positions"] is not None
                                 for r in runs):
         print("pmform: note: the runs set agents.positions, so simulation.seed changes no "

@@ -18,7 +18,9 @@ moments the report shows, each picked from the run's own events rather than from
 
 plus ``sequence.png`` (all five on one sheet), ``instants.json`` (name, caption, sample and
 time of each) and the run's output folder ``run/``. Exits with 1 and says which moment is
-missing when the run lacks one of them.
+missing when the run lacks one of them. OUTDIR must be new, empty, or an earlier OUTDIR of
+this script (which is then replaced): anything else is refused with exit code 2 before the
+simulation starts (see ``pmform.folders``).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 import pmform
+from pmform import folders
 from pmform.control import AVOIDING
 from pmform.render import FrameRenderer, contact_sheet
 
@@ -90,19 +93,23 @@ def pick_instants(result: pmform.Result) -> list[Instant]:
 
 
 def reproduce(outdir: str | Path) -> list[Instant]:
-    """Simulate the paper scenario and write the sequence into ``outdir``."""
-    outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
+    """Simulate the paper scenario and write the sequence into ``outdir`` (written complete
+    under a temporary name, then renamed into place)."""
+    folders.check_target(outdir, "figures", field="OUTDIR")
     result = pmform.simulate(pmform.load_scenario(pmform.PAPER_SCENARIO))
-    result.save(outdir / "run")
     instants = pick_instants(result)
-    renderer = FrameRenderer(result)
-    images = [renderer.save(i.sample, outdir / f"{i.name}.png", title=i.caption)
-              for i in instants]
-    contact_sheet(images, [f"{i.caption}, t = {i.time:.1f} s" for i in instants],
-                  outdir / "sequence.png", columns=3)
-    (outdir / "instants.json").write_text(
-        json.dumps([asdict(i) for i in instants], indent=2) + "\n", encoding="utf-8")
+
+    def fill(tmp: Path) -> None:
+        result.save(tmp / "run")
+        renderer = FrameRenderer(result)
+        images = [renderer.save(i.sample, tmp / f"{i.name}.png", title=i.caption)
+                  for i in instants]
+        contact_sheet(images, [f"{i.caption}, t = {i.time:.1f} s" for i in instants],
+                      tmp / "sequence.png", columns=3)
+        (tmp / "instants.json").write_text(
+            json.dumps([asdict(i) for i in instants], indent=2) + "\n", encoding="utf-8")
+
+    folders.write_folder(outdir, "figures", fill, field="OUTDIR")
     return instants
 
 
@@ -112,6 +119,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         instants = reproduce(args.outdir)
+    except pmform.ScenarioError as exc:
+        print(f"reproduce_paper: error: {exc}", file=sys.stderr)
+        return 2
     except ValueError as exc:
         print(f"reproduce_paper: {exc}", file=sys.stderr)
         return 1

@@ -111,7 +111,7 @@ def test_sweep_runs_equal_pmform_run_and_the_table_matches_the_folders(tmp_path,
     assert [(float(r["control.alpha"]), float(r["control.detection_radius"]),
              int(r["simulation.seed"])) for r in rows] == list(
         itertools.product([0.5, 1.0], [0.0, 10.0], [0, 1]))
-    folders = sorted(p.name for p in (out / "runs").iterdir())
+    folders = sorted(p.name for p in (out / "runs").iterdir() if p.is_dir())
     assert folders == sorted(r["run"] for r in rows)
     for row in rows:                       # the id is the digest of the saved scenario
         saved = pmform.load_scenario(out / "runs" / row["run"] / "scenario.toml")
@@ -168,7 +168,7 @@ def test_resume_after_sigkill_loses_nothing_and_recomputes_nothing(tmp_path):
     done = subprocess.run(command[:-1], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert f"{12 - len(finished)} run now, {len(finished)} already complete" in done.stdout
-    names = [p.name for p in runs.iterdir()]
+    names = [p.name for p in runs.iterdir() if p.name != ".pmform.json"]
     assert len(names) == 12 and not [n for n in names if n.startswith(".")]
     rows = read_rows(out)
     assert sorted(r["run"] for r in rows) == sorted(names)
