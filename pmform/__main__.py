@@ -1,4 +1,4 @@
-"""``python -m pmform`` is the ``pmform`` command."""
+"""``python -m pmform``: the same as the ``pmform`` command."""
 
 import sys
 
