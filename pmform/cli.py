@@ -27,6 +27,7 @@ its own earlier output, and refuses anything else before simulating.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -98,7 +99,8 @@ def _parser() -> argparse.ArgumentParser:
                         help="one frame every K recorded samples (default 10)")
     render.add_argument("--video", metavar="FILE", help="also encode the frames as FILE "
                         "(.mp4 or .gif; needs pip install 'pmform[video]')")
-    render.add_argument("--fps", type=float, default=20.0, help="video frame rate (default 20)")
+    render.add_argument("--fps", type=_positive_float, default=20.0,
+                        help="video frame rate (default 20)")
     render.add_argument("--workers", type=_positive_int, metavar="N",
                         help="worker processes (default: the usable cores)")
     render.add_argument("--no-heatmap", action="store_true",
@@ -124,6 +126,16 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 0 < value <= 1000:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a number in (0, 1000]")
     return value
 
 
@@ -285,6 +297,9 @@ def main(argv: list[str] | None = None) -> int:
     except PmformError as exc:
         _report(args, exc, str(exc))
         return exc.exit_code
+    except KeyboardInterrupt:
+        print("pmform: interrupted; nothing half-written was left", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except RecursionError as exc:  # input nested so deep that no check could see it
         _report(args, exc, f"input nested too deeply to read ({exc})")
         return EXIT_BAD_INPUT

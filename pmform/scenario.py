@@ -531,11 +531,14 @@ def describe_file(path: str | Path, width: int = 100) -> str:
     sentence of a Python file's docstring or of a TOML file's leading comment block,
     shortened to ``width`` characters."""
     path = Path(path)
-    text = path.read_text(encoding="utf-8")
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except OSError as exc:
+        return f"(unreadable: {exc.strerror})"
     if path.suffix == ".py":
         try:
             words = (ast.get_docstring(ast.parse(text)) or "").split("\n\n")[0]
-        except SyntaxError:
+        except (SyntaxError, ValueError, RecursionError, MemoryError):  # not Python
             words = ""
     else:
         block = []
