@@ -37,6 +37,7 @@ from .errors import (
     EXIT_FAILED,
     EXIT_OK,
     PmformError,
+    ScenarioError,
     ScriptError,
 )
 from .result import Result
@@ -61,7 +62,9 @@ class _Parser(argparse.ArgumentParser):
                               help="on an error, print the whole Python traceback too")
 
     def error(self, message):
-        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {' '.join(message.split())}\n")
+        command = self.prog.removeprefix("pmform").strip()
+        self.exit(EXIT_BAD_INPUT, f"pmform: error: {command + ': ' if command else ''}"
+                  f"{' '.join(message.split())}\n")
 
 
 def _scenario_arguments(command: argparse.ArgumentParser) -> None:
@@ -196,7 +199,9 @@ def _run(args) -> int:
 def _run_folder(args, scenario) -> Path:
     """Where ``pmform run`` writes, checked before simulating: ``--out``, or the first of
     ``runs/<stem>``, ``runs/<stem>-2``... that is free or holds this same run."""
-    if args.out:
+    if args.out is not None:
+        if not args.out.strip():
+            raise ScenarioError("command line", "--out", args.out, "a folder name")
         folders.check_target(args.out, "run")
         return Path(args.out)
     digest = scenario.digest()

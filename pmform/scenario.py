@@ -83,6 +83,8 @@ MAX_RECORDING_BYTES = 4 * 2**30
 """Largest recording a run may preallocate (4 GiB): samples x agents x 41 bytes."""
 MAX_DEPTH = 16
 """Deepest nesting of arrays and tables anywhere in a scenario."""
+MAX_ITEMS = 100_000
+"""Most ``[[obstacles]]`` and most ``[[walls]]``."""
 
 
 @dataclass(frozen=True)
@@ -330,6 +332,7 @@ def describe_keys() -> str:
     (``pmform keys``), after the limits that hold across keys."""
     lines = [f"# limits: agents.count <= {MAX_AGENTS}; complete, cycle, path and star graphs "
              f"for at most {MAX_DENSE_GRAPH} agents (dense matrices; knn beyond); "
+             f"at most {MAX_ITEMS} obstacles and {MAX_ITEMS} walls; "
              f"duration / dt <= {MAX_STEPS:.0e} steps; a recording of at most "
              f"{MAX_RECORDING_BYTES / 2**30:.0f} GiB; nesting at most {MAX_DEPTH} levels deep"]
     for section, keys in SCHEMA.items():
@@ -475,7 +478,7 @@ def load_scenario(path: str | Path) -> Scenario:
         return _load_python(path)
     try:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except ValueError as exc:  # TOMLDecodeError, UnicodeDecodeError, int too long
         raise ScenarioError(source, "(file)", path.name, f"valid TOML ({exc})") from None
     except RecursionError:
         raise ScenarioError(source, "(file)", path.name, f"TOML with arrays and tables nested "
@@ -568,7 +571,7 @@ def parse_override(text: str, source: str = "--set") -> tuple[str, Any]:
         raise ScenarioError(source, text, text, "key=value, e.g. control.beta=2.0")
     try:
         parsed = tomllib.loads(f"v = {value.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
+    except ValueError:  # not TOML: a plain string
         parsed = value.strip()
     except RecursionError:
         raise ScenarioError(source, key.strip(), value, f"a TOML value nested at most "
@@ -595,6 +598,7 @@ def _resolve(raw: dict, source: str) -> dict:
             raise ScenarioError(source, section, raw[section],
                                 "one of the sections " + ", ".join([*SCHEMA, *LISTS]),
                                 did_you_mean(section, [*SCHEMA, *LISTS]))
+    _check_lengths(raw, source)
     for section, keys in SCHEMA.items():
         given = raw.get(section, {})
         if not isinstance(given, dict):
@@ -615,6 +619,25 @@ def _resolve(raw: dict, source: str) -> dict:
             if data["graph"][kind] is not None:
                 data["graph"]["kind"] = kind
     return data
+
+
+def _check_lengths(raw: dict, source: str) -> None:
+    """Per-agent lists whose length differs from ``agents.count``, and lists longer than
+    pmform takes, refused before their items are checked one by one."""
+    agents = raw.get("agents")
+    if isinstance(agents, dict):
+        count = agents.get("count", SCHEMA["agents"]["count"].default)
+        n = count if _int_in(1, MAX_AGENTS)(count) else None
+        for name in ("positions", "velocities", "radius", "mass"):
+            value = agents.get(name)
+            if isinstance(value, list) and n is not None and len(value) != n:
+                raise ScenarioError(source, f"agents.{name}", value,
+                                    f"a list of {n} (agents.count)")
+    for section in LISTS:
+        items = raw.get(section)
+        if isinstance(items, list) and len(items) > MAX_ITEMS:
+            raise ScenarioError(source, section, f"({len(items)} items)",
+                                f"at most {MAX_ITEMS} [[{section}]] tables")
 
 
 def check_table(given: dict, keys: dict[str, Key], prefix: str, source: str) -> dict:
@@ -796,6 +819,11 @@ def _walls(walls: list[dict], source: str) -> tuple[np.ndarray, np.ndarray, np.n
 
 def _adjacency(spec: dict, n: int, positions: np.ndarray, leader, source: str):
     kind = spec["kind"]
+    if kind == "star" and spec["center"] >= n:
+        raise ScenarioError(source, "graph.center", spec["center"], f"an agent index 0..{n - 1}")
+    if kind == "knn" and spec["k"] >= n:
+        raise ScenarioError(source, "graph.k", spec["k"], f"an integer in [1, {n - 1}] "
+                            f"(agents.count - 1)")
     try:
         if kind == "adjacency":
             if spec["adjacency"] is None:

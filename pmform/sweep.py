@@ -294,7 +294,7 @@ def is_sweep_file(path: str | Path) -> bool:
         return False
     try:
         return isinstance(tomllib.loads(path.read_text(encoding="utf-8")).get("scenario"), str)
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError):
+    except (ValueError, RecursionError, OSError):  # not a readable TOML file: not a sweep
         return False
 
 
@@ -333,7 +333,7 @@ def load_sweep(path: str | Path) -> tuple[SweepSpec, Path, Path | None]:
     source = str(path)
     try:
         doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except (OSError, ValueError) as exc:  # also TOMLDecodeError, UnicodeDecodeError
         raise ScenarioError(source, "(file)", path.name, f"a readable TOML file ({exc})"
                             ) from None
     except RecursionError:
@@ -379,7 +379,7 @@ def parse_values(text: str, source: str) -> tuple[str, list]:
     raw = text.partition("=")[2].strip()
     try:
         values = tomllib.loads(f"v = [{raw}]")["v"]
-    except tomllib.TOMLDecodeError:
+    except ValueError:  # not TOML: plain words
         return key, [parse_override(f"{key}={item}", source)[1] for item in raw.split(",")]
     except RecursionError:
         raise ScenarioError(source, key, raw, "values nested less deeply") from None
