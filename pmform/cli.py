@@ -26,12 +26,15 @@ its own earlier output, and refuses anything else before simulating.
 
 from __future__ import annotations
 
+# The heavy modules (simulation, physics, plots, sweeps) are imported by the command that
+# needs them, so that `pmform keys` or a refused input answers at once.
 import argparse
 import math
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from . import folders, kernels
+from . import folders
 from .errors import (
     EXIT_BAD_INPUT,
     EXIT_FAILED,
@@ -40,14 +43,18 @@ from .errors import (
     ScenarioError,
     ScriptError,
 )
-from .result import Result
-from .scenario import LIBRARY, describe_keys, library, load_scenario, parse_override
-from .simulate import simulate
-from .stability import check
-from .sweep import add_arguments as add_sweep_arguments
-from .sweep import main as sweep_main
+from .scenario import (
+    LIBRARY,
+    PAPER_SCENARIO,
+    describe_keys,
+    library,
+    load_scenario,
+    parse_override,
+)
 
-PAPER_SCENARIO = Path(__file__).resolve().parent / "data" / "paper.toml"
+if TYPE_CHECKING:
+    from .result import Result
+
 EXIT_INTERNAL = 4
 EXIT_INTERRUPTED = 130
 
@@ -112,7 +119,7 @@ def _parser() -> argparse.ArgumentParser:
 
     sweep = sub.add_parser("sweep", help="many runs over a parameter grid, in parallel, "
                            "resumable (locally or on Dask)")
-    add_sweep_arguments(sweep, PAPER_SCENARIO)
+    _sweep_arguments(sweep, PAPER_SCENARIO)
 
     sub.add_parser("keys", help="list every scenario key with its default and meaning")
     scenarios = sub.add_parser("scenarios", help="list the scenario library with one-line "
@@ -120,6 +127,42 @@ def _parser() -> argparse.ArgumentParser:
     scenarios.add_argument("folder", nargs="?", default=str(LIBRARY),
                            help="a folder of .toml / .py scenarios (default: the library)")
     return parser
+
+
+def _sweep_arguments(parser, default_scenario: Path) -> None:
+    """The arguments of ``pmform sweep`` (see :func:`pmform.sweep.main`)."""
+    parser.add_argument("spec", nargs="?", default=str(default_scenario), metavar="FILE",
+                        help="a sweep file, or the base scenario (.toml or .py) of a sweep "
+                             "given by the options (default: the bundled paper scenario)")
+    sweep_args = parser.add_argument_group("what to sweep (added to a sweep file's spec)")
+    for flag, meta, text in (
+            ("--grid", "KEY=V1,V2,...", "every combination of these values"),
+            ("--zip", "KEY=V1,V2,...", "lists of one length taken together row by row"),
+            ("--random", "KEY=LOW,HIGH", "a range of --samples seeded random points")):
+        sweep_args.add_argument(flag, action="append", default=[], metavar=meta,
+                                help=f"{text} (repeatable)")
+    sweep_args.add_argument("--samples", type=int, metavar="N",
+                            help="number of random points of the --random ranges")
+    sweep_args.add_argument("--sample-seed", type=int, metavar="S",
+                            help="seed of the random points (default 0)")
+    sweep_args.add_argument("--seeds", type=int, metavar="N",
+                            help="repeat every point with simulation.seed = 0..N-1 (changes "
+                                 "the random initial positions of agents.box scenarios)")
+    sweep_args.add_argument("--set", dest="overrides", action="append", default=[],
+                            metavar="KEY=VALUE", help="a fixed override of every run")
+    parser.add_argument("--out", help="output folder (default: the sweep file's out, or "
+                                      "runs/<name>)")
+    parser.add_argument("--workers", type=int, metavar="N",
+                        help="local worker processes, or workers of --dask local "
+                             "(default: the usable cores)")
+    parser.add_argument("--dask", metavar="ADDRESS",
+                        help='run on Dask: "local" for a local cluster, or a scheduler '
+                             "address such as tcp://host:8786")
+    parser.add_argument("--full", action="store_true",
+                        help="also write each run's arrays (result.npz) and plots")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="list the runs (and which are already complete), run nothing")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
 
 
 def _positive_int(text: str) -> int:
@@ -173,12 +216,17 @@ def _load(args):
 
 
 def _check(args) -> int:
+    from .stability import check
+
     report = check(_load(args))
     print(report)
     return EXIT_OK if report.ok else EXIT_FAILED
 
 
 def _run(args) -> int:
+    from .simulate import simulate
+    from .stability import check
+
     scenario = _load(args)
     failed = [] if args.allow_unstable else check(scenario).failures
     if failed:
@@ -188,7 +236,10 @@ def _run(args) -> int:
         return EXIT_FAILED
     out = _run_folder(args, scenario)
     progress = not args.quiet and sys.stderr.isatty()
-    _announce_compilation(args)
+    if not args.quiet:
+        from .kernels import announce_compilation
+
+        announce_compilation()
     result = _user_code(scenario, lambda: simulate(scenario, progress=progress))
     result.save(out, frames_every=args.frames_every, progress=progress)
     if not args.quiet:
@@ -238,6 +289,7 @@ def _raised_in(exc: BaseException, source: str) -> bool:
 
 def _render(args) -> int:
     from . import render
+    from .result import Result
 
     problem = args.video and render.video_support(args.video)
     if problem:
@@ -260,15 +312,9 @@ def _render(args) -> int:
     return EXIT_OK
 
 
-def _announce_compilation(args) -> None:
-    """Say why the first run after installing pauses (see :func:`pmform.kernels.cached`)."""
-    if not args.quiet and not kernels.cached():
-        print("pmform: compiling the simulation kernels, once after installing (about 10 s)",
-              file=sys.stderr)
-
-
 def _sweep(args) -> int:
-    _announce_compilation(args)
+    from .sweep import main as sweep_main
+
     try:
         return EXIT_OK if sweep_main(args) else EXIT_FAILED
     except KeyboardInterrupt:

@@ -16,6 +16,7 @@ against a brute-force oracle. The readable statement of the method stays in ``co
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -475,3 +476,11 @@ def cached(folder: Path | None = None) -> bool:
     if folder is None:
         folder = Path(switching_inputs._cache.cache_path)
     return any(Path(folder).glob(f"{__name__.rpartition('.')[2]}.*.nbi"))
+
+
+def announce_compilation() -> None:
+    """Say on stderr why the first run after installing pauses, when it will (see
+    :func:`cached`)."""
+    if not cached():
+        print("pmform: compiling the simulation kernels, once after installing (about 10 s)",
+              file=sys.stderr)

@@ -30,9 +30,9 @@ from pathlib import Path
 import numpy as np
 
 from . import folders
+from .contacts import CONTACT_KINDS, ContactEpisode
 from .errors import RunFolderError
 from .scenario import Scenario, load_scenario
-from .world import CONTACT_KINDS, ContactEpisode
 
 ARRAYS = ("t", "positions", "velocities", "modes", "formation_error", "clearance_obstacle",
           "clearance_agents")

@@ -525,6 +525,9 @@ def _as_file_error(exc: ScenarioError, source: str) -> ScenarioError:
     return type(exc)(source, exc.path, exc.value, exc.expected, exc.hint)
 
 
+PAPER_SCENARIO = Path(__file__).resolve().parent / "data" / "paper.toml"
+"""The report's case, shipped with the package (``pmform run`` with no scenario runs it)."""
+
 LIBRARY = Path(__file__).resolve().parents[1] / "scenarios"
 """The scenario library: the ``scenarios/`` folder next to the package in a source checkout."""
 

@@ -40,11 +40,11 @@ from typing import Any
 
 import numpy as np
 
+from .contacts import CONTACT_KINDS, ContactEpisode
 from .control import CUSTOM, limit_acceleration
 from .events import Event, rehearse
 from .formation import formation_error, reference
 from .scenario import ScenarioError
-from .world import CONTACT_KINDS, ContactEpisode
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:

@@ -67,6 +67,7 @@ import numpy as np
 import tomli_w
 from tqdm import tqdm
 
+from . import kernels
 from .executors import default_workers, open_executor
 from .folders import (
     MARKER,
@@ -825,42 +826,6 @@ def _heat_map(ax, x: _Axis, y: _Axis, values: np.ndarray, limits: tuple):
 
 # ----------------------------------------------------------------------------- command line
 
-def add_arguments(parser, default_scenario: Path) -> None:
-    """The arguments of ``pmform sweep``."""
-    parser.add_argument("spec", nargs="?", default=str(default_scenario), metavar="FILE",
-                        help="a sweep file, or the base scenario (.toml or .py) of a sweep "
-                             "given by the options (default: the bundled paper scenario)")
-    sweep_args = parser.add_argument_group("what to sweep (added to a sweep file's spec)")
-    for flag, meta, text in (
-            ("--grid", "KEY=V1,V2,...", "every combination of these values"),
-            ("--zip", "KEY=V1,V2,...", "lists of one length taken together row by row"),
-            ("--random", "KEY=LOW,HIGH", "a range of --samples seeded random points")):
-        sweep_args.add_argument(flag, action="append", default=[], metavar=meta,
-                                help=f"{text} (repeatable)")
-    sweep_args.add_argument("--samples", type=int, metavar="N",
-                            help="number of random points of the --random ranges")
-    sweep_args.add_argument("--sample-seed", type=int, metavar="S",
-                            help="seed of the random points (default 0)")
-    sweep_args.add_argument("--seeds", type=int, metavar="N",
-                            help="repeat every point with simulation.seed = 0..N-1 (changes "
-                                 "the random initial positions of agents.box scenarios)")
-    sweep_args.add_argument("--set", dest="overrides", action="append", default=[],
-                            metavar="KEY=VALUE", help="a fixed override of every run")
-    parser.add_argument("--out", help="output folder (default: the sweep file's out, or "
-                                      "runs/<name>)")
-    parser.add_argument("--workers", type=int, metavar="N",
-                        help="local worker processes, or workers of --dask local "
-                             "(default: the usable cores)")
-    parser.add_argument("--dask", metavar="ADDRESS",
-                        help='run on Dask: "local" for a local cluster, or a scheduler '
-                             "address such as tcp://host:8786")
-    parser.add_argument("--full", action="store_true",
-                        help="also write each run's arrays (result.npz) and plots")
-    parser.add_argument("--dry-run", action="store_true",
-                        help="list the runs (and which are already complete), run nothing")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
-
-
 def main(args) -> bool:
     """``pmform sweep``: plan, run and summarize. Returns whether every run succeeded (none
     diverged, stalled, raised or was lost); raises ScenarioError on bad input."""
@@ -882,6 +847,8 @@ def main(args) -> bool:
     if args.dry_run:
         print(_format_plan(runs, out))
         return True
+    if not args.quiet:
+        kernels.announce_compilation()
     rows, tally = execute(runs, spec, base, out, workers=args.workers, dask=args.dask,
                           full=args.full, progress=not args.quiet and sys.stderr.isatty())
     if not args.quiet:

@@ -38,8 +38,8 @@ import math
 
 import numpy as np
 
+from .contacts import AGENT_AGENT, AGENT_OBSTACLE, AGENT_WALL, CONTACT_KINDS, ContactEpisode
 from .potentials import wall_distance
-from .world import AGENT_AGENT, AGENT_OBSTACLE, AGENT_WALL, CONTACT_KINDS, ContactEpisode
 
 __all__ = ["assert_formation_holds", "assert_min_clearance", "assert_no_contacts",
            "assert_reaches_goal"]

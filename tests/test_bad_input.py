@@ -19,8 +19,8 @@ Each case's folder is ``<case>/cwd`` (the working folder) inside ``<case>/``, an
 covers ``<case>/``, so that ``--out ..`` is caught too. Every subprocess has a 60 s timeout
 and a 4 GiB address-space limit, so that an unguarded huge allocation (``agents.count =
 1000000000``) fails as a MemoryError instead of exhausting the machine. The command is
-``python -c "...; from pmform.cli import main; sys.exit(main())"``: ``python -m pmform.cli``
-prints runpy's RuntimeWarning (``pmform.cli`` is imported by the package first) on stderr.
+``python -c "...; from pmform.cli import main; sys.exit(main())"`` rather than ``python -m
+pmform``, so that it can set that limit first.
 
 ``--out /`` and ``--out ~`` (the real home folder) could delete far more than a test folder
 if ``pmform run`` replaced an existing folder, so they run only after the cases that give it

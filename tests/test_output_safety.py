@@ -255,3 +255,16 @@ def test_reproduce_paper_refuses_a_user_folder(tmp_path):
     assert done.returncode == 2 and "did not write" in done.stderr
     assert len(done.stderr.splitlines()) == 1
     assert snapshot(tmp_path) == before
+
+
+def test_refusing_bad_input_loads_neither_the_physics_nor_the_kernels():
+    """The CLI, the scenario and the output rules import no pymunk, Numba or Matplotlib, so
+    a refused input answers at once (and pure maths stays pure)."""
+    code = ("import sys, pmform, pmform.cli, pmform.scenario, pmform.potentials, pmform.result; "
+            "print(sorted(m for m in ('pymunk', 'numba', 'matplotlib') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60)
+    assert done.stdout.strip() == "[]", done.stderr
+    assert sorted(pmform.__all__) == sorted([*pmform._HOME, "testing"])
+    assert all(getattr(pmform, name) is not None for name in pmform.__all__)
+    assert callable(pmform.simulate) and callable(pmform.sweep)

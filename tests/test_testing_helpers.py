@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import pmform
+from pmform.contacts import ContactEpisode
 from pmform.testing import (
     assert_formation_holds,
     assert_min_clearance,
@@ -14,7 +15,6 @@ from pmform.testing import (
     assert_reaches_goal,
     describe_episode,
 )
-from pmform.world import ContactEpisode
 
 PAPER = pmform.load_scenario(pmform.PAPER_SCENARIO)
 
