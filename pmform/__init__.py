@@ -12,8 +12,9 @@ Importing ``pmform`` is cheap: each public name is loaded from its module on fir
 from __future__ import annotations
 
 import importlib
+import importlib.abc
+import importlib.util
 import sys
-import types
 from typing import TYPE_CHECKING
 
 __version__ = "0.1.0"
@@ -22,14 +23,47 @@ _HOME = {
     "PAPER_SCENARIO": "scenario", "Scenario": "scenario", "load_scenario": "scenario",
     "ScenarioError": "errors", "PmformError": "errors", "ScriptError": "errors",
     "OutputError": "errors", "RunFolderError": "errors",
-    "AddObstacle": "events", "Event": "events", "MoveObstacle": "events",
-    "RemoveObstacle": "events", "SetFormation": "events", "SetGains": "events",
-    "SetGoal": "events",
-    "Result": "result", "Controller": "script", "Script": "script", "View": "script",
-    "simulate": "simulate", "CheckReport": "stability", "check": "stability",
-    "SweepSpec": "sweep", "sweep": "sweep",
+    "AddObstacle": "sim.events", "Event": "sim.events", "MoveObstacle": "sim.events",
+    "RemoveObstacle": "sim.events", "SetFormation": "sim.events", "SetGains": "sim.events",
+    "SetGoal": "sim.events",
+    "Result": "output.result", "Controller": "sim.script", "Script": "sim.script",
+    "View": "sim.script", "simulate": "sim.loop", "CheckReport": "scenario.stability",
+    "check": "scenario.stability", "SweepSpec": "sweeps.sweep", "sweep": "sweeps.sweep",
 }
 """Every public name and the module it lives in."""
+
+_MODULES = {
+    "graph": "core.graph", "formation": "core.formation", "potentials": "core.potentials",
+    "motion": "core.motion", "theory": "core.theory", "modes": "core.modes",
+    "contacts": "core.contacts", "stability": "scenario.stability", "result": "output.result",
+    "metrics": "output.metrics", "render": "output.render", "folders": "output.folders",
+    "world": "sim.world", "kernels": "sim.kernels", "control": "sim.control",
+    "events": "sim.events", "script": "sim.script", "testing": "testing", "errors": "errors",
+}
+"""Short names of the modules: as attributes (``pmform.render.render_frames``, ``from pmform
+import graph``) and as the module paths of the flat layout before the subpackages
+(``from pmform.events import Event`` imports ``pmform.sim.events``)."""
+_MODULES.update({"planar": "core.planar", "proximity": "sim.proximity",
+                 "executors": "sweeps.executors"})
+
+
+class _ShortNames(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+    """Imports ``pmform.<short name>`` as the module it names in :data:`_MODULES`."""
+
+    def find_spec(self, fullname, path=None, target=None):
+        package, _, short = fullname.partition(".")
+        if package == __name__ and short in _MODULES:
+            return importlib.util.spec_from_loader(fullname, self)
+        return None
+
+    def create_module(self, spec):
+        return importlib.import_module(f".{_MODULES[spec.name.partition('.')[2]]}", __name__)
+
+    def exec_module(self, module):
+        """The module was executed under its own name already."""
+
+
+sys.meta_path.append(_ShortNames())
 
 __all__ = ["PAPER_SCENARIO", "AddObstacle", "CheckReport", "Controller", "Event", "MoveObstacle",
            "OutputError", "PmformError", "RemoveObstacle", "Result", "RunFolderError",
@@ -38,27 +72,15 @@ __all__ = ["PAPER_SCENARIO", "AddObstacle", "CheckReport", "Controller", "Event"
            "testing"]
 
 
-class _Package(types.ModuleType):
-    """``pmform.simulate`` and ``pmform.sweep`` name functions that live in modules of the
-    same names; importing those modules must not replace the functions by the modules."""
-
-    def __setattr__(self, name: str, value) -> None:
-        if name in ("simulate", "sweep") and isinstance(value, types.ModuleType):
-            value = getattr(value, name)
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package
-
-
 def __getattr__(name: str):
     if name in _HOME:
         value = getattr(importlib.import_module(f".{_HOME[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    if name == "testing":
-        return importlib.import_module(".testing", __name__)
-    raise AttributeError(f"module 'pmform' has no attribute {name!r}")
+    elif name in _MODULES:
+        value = importlib.import_module(f".{_MODULES[name]}", __name__)
+    else:
+        raise AttributeError(f"module 'pmform' has no attribute {name!r}")
+    globals()[name] = value
+    return value
 
 
 def __dir__() -> list[str]:
@@ -68,7 +90,10 @@ def __dir__() -> list[str]:
 if TYPE_CHECKING:  # what static checkers and IDEs see
     from . import testing
     from .errors import OutputError, PmformError, RunFolderError, ScenarioError, ScriptError
-    from .events import (
+    from .output.result import Result
+    from .scenario import PAPER_SCENARIO, Scenario, load_scenario
+    from .scenario.stability import CheckReport, check
+    from .sim.events import (
         AddObstacle,
         Event,
         MoveObstacle,
@@ -77,9 +102,6 @@ if TYPE_CHECKING:  # what static checkers and IDEs see
         SetGains,
         SetGoal,
     )
-    from .result import Result
-    from .scenario import PAPER_SCENARIO, Scenario, load_scenario
-    from .script import Controller, Script, View
-    from .simulate import simulate
-    from .stability import CheckReport, check
-    from .sweep import SweepSpec, sweep
+    from .sim.loop import simulate
+    from .sim.script import Controller, Script, View
+    from .sweeps.sweep import SweepSpec, sweep

@@ -20,7 +20,7 @@ code of a Python scenario raised (one line naming the file, the line and the exc
 ``--traceback`` shows the whole trace), 4 an error inside pmform itself (a bug: one line, and
 the trace with ``--traceback``).
 
-Output folders follow :mod:`pmform.folders`: pmform writes only new folders, empty ones and
+Output folders follow :mod:`pmform.output.folders`: pmform writes only new folders, empty ones and
 its own earlier output, and refuses anything else before simulating.
 """
 
@@ -34,7 +34,6 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from . import folders
 from .errors import (
     EXIT_BAD_INPUT,
     EXIT_FAILED,
@@ -43,6 +42,7 @@ from .errors import (
     ScenarioError,
     ScriptError,
 )
+from .output import folders
 from .scenario import (
     LIBRARY,
     PAPER_SCENARIO,
@@ -53,7 +53,7 @@ from .scenario import (
 )
 
 if TYPE_CHECKING:
-    from .result import Result
+    from .output.result import Result
 
 EXIT_INTERNAL = 4
 EXIT_INTERRUPTED = 130
@@ -130,7 +130,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _sweep_arguments(parser, default_scenario: Path) -> None:
-    """The arguments of ``pmform sweep`` (see :func:`pmform.sweep.main`)."""
+    """The arguments of ``pmform sweep`` (see :func:`pmform.sweeps.sweep.main`)."""
     parser.add_argument("spec", nargs="?", default=str(default_scenario), metavar="FILE",
                         help="a sweep file, or the base scenario (.toml or .py) of a sweep "
                              "given by the options (default: the bundled paper scenario)")
@@ -216,7 +216,7 @@ def _load(args):
 
 
 def _check(args) -> int:
-    from .stability import check
+    from .scenario.stability import check
 
     report = check(_load(args))
     print(report)
@@ -224,8 +224,8 @@ def _check(args) -> int:
 
 
 def _run(args) -> int:
-    from .simulate import simulate
-    from .stability import check
+    from .scenario.stability import check
+    from .sim.loop import simulate
 
     scenario = _load(args)
     failed = [] if args.allow_unstable else check(scenario).failures
@@ -237,7 +237,7 @@ def _run(args) -> int:
     out = _run_folder(args, scenario)
     progress = not args.quiet and sys.stderr.isatty()
     if not args.quiet:
-        from .kernels import announce_compilation
+        from .sim.kernels import announce_compilation
 
         announce_compilation()
     result = _user_code(scenario, lambda: simulate(scenario, progress=progress))
@@ -288,8 +288,8 @@ def _raised_in(exc: BaseException, source: str) -> bool:
 
 
 def _render(args) -> int:
-    from . import render
-    from .result import Result
+    from .output import render
+    from .output.result import Result
 
     problem = args.video and render.video_support(args.video)
     if problem:
@@ -313,7 +313,7 @@ def _render(args) -> int:
 
 
 def _sweep(args) -> int:
-    from .sweep import main as sweep_main
+    from .sweeps.sweep import main as sweep_main
 
     try:
         return EXIT_OK if sweep_main(args) else EXIT_FAILED

@@ -6,7 +6,7 @@
   value, a sweep file or on the command line; its message names the file, the field's dotted
   path, the bad value and what was expected.
 - :class:`OutputError` (exit code 2, a ``ScenarioError``): an output place pmform refuses to
-  write, such as a folder holding files pmform did not write (see :mod:`pmform.folders`).
+  write, such as a folder holding files pmform did not write (see :mod:`pmform.output.folders`).
 - :class:`RunFolderError` (exit code 2, a ``ScenarioError``): a run folder that cannot be read
   back (missing, truncated or corrupt files).
 - :class:`ScriptError` (exit code 3): code in a Python scenario file raised (at import, in

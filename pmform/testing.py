@@ -38,8 +38,8 @@ import math
 
 import numpy as np
 
-from .contacts import AGENT_AGENT, AGENT_OBSTACLE, AGENT_WALL, CONTACT_KINDS, ContactEpisode
-from .potentials import wall_distance
+from .core.contacts import AGENT_AGENT, AGENT_OBSTACLE, AGENT_WALL, CONTACT_KINDS, ContactEpisode
+from .core.potentials import wall_distance
 
 __all__ = ["assert_formation_holds", "assert_min_clearance", "assert_no_contacts",
            "assert_reaches_goal"]
@@ -130,7 +130,7 @@ def assert_formation_holds(result, after: float = 0.0, tol: float | None = None)
         Time (s) from which the formation must hold (give it time to form).
     tol : float, optional
         Largest allowed formation error (m; RMS distance from the slots, see
-        :func:`pmform.formation.formation_error`); default the scenario's
+        :func:`pmform.core.formation.formation_error`); default the scenario's
         ``goal.formation_tolerance``.
 
     Raises

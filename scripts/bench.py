@@ -17,7 +17,7 @@ frames per second of
 
     (p) a plain loop: a new pyplot figure per frame, one Circle patch per agent and obstacle,
         savefig;
-    (r) pmform.render.render_frames with every layer on (heat map, graph, trails, contacts,
+    (r) pmform.output.render.render_frames with every layer on (heat map, graph, trails, contacts,
         status), with one worker process (x1) and two (x2), start-up included;
 
 the ratios r2/p and r1/p, and the peak memory of a one-worker render of few and of many
@@ -55,8 +55,7 @@ import numpy as np
 import pymunk
 
 import pmform
-from pmform.control import FormationController
-from pmform.render import (
+from pmform.output.render import (
     MODE_COLORS,
     OBSTACLE_COLOR,
     FrameStyle,
@@ -64,8 +63,9 @@ from pmform.render import (
     frame_samples,
     render_frames,
 )
-from pmform.simulate import build_world
-from pmform.world import AGENT, OBSTACLE, WALL
+from pmform.sim.control import FormationController
+from pmform.sim.loop import build_world
+from pmform.sim.world import AGENT, OBSTACLE, WALL
 
 STEPS = 1000
 
@@ -92,7 +92,7 @@ def grid_scenario(n: int, steps: int = STEPS) -> pmform.Scenario:
 
 
 def time_pmform(sc: pmform.Scenario) -> float:
-    """(a) seconds per step of ``pmform.simulate``."""
+    """(a) seconds per step of ``pmform.sim.loop``."""
     res = pmform.simulate(sc)
     return res.metrics["wall_time"] / res.metrics["steps"]
 
@@ -266,7 +266,7 @@ def time_plain_frames(result: pmform.Result, samples, folder: Path) -> float:
 
 
 def time_pmform_frames(result: pmform.Result, every: int, folder: Path, workers: int) -> float:
-    """(r) seconds per frame of ``pmform.render.render_frames``, worker start-up included."""
+    """(r) seconds per frame of ``pmform.output.render.render_frames``, worker start-up included."""
     started = time.perf_counter()
     frames = render_frames(result, folder, every=every, workers=workers)
     return (time.perf_counter() - started) / len(frames)

@@ -20,7 +20,7 @@ plus ``sequence.png`` (all five on one sheet), ``instants.json`` (name, caption,
 time of each) and the run's output folder ``run/``. Exits with 1 and says which moment is
 missing when the run lacks one of them. OUTDIR must be new, empty, or an earlier OUTDIR of
 this script (which is then replaced): anything else is refused with exit code 2 before the
-simulation starts (see ``pmform.folders``).
+simulation starts (see ``pmform.output.folders``).
 """
 
 from __future__ import annotations
@@ -35,8 +35,8 @@ import numpy as np
 
 import pmform
 from pmform import folders
-from pmform.control import AVOIDING
-from pmform.render import FrameRenderer, contact_sheet
+from pmform.core.modes import AVOIDING
+from pmform.output.render import FrameRenderer, contact_sheet
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pmform import formation
-from pmform.formation import FORMATION_SHAPES, formation_error, offsets, slots
+from pmform.core.formation import FORMATION_SHAPES, formation_error, offsets, slots
 
 S2 = np.sqrt(2.0)
 

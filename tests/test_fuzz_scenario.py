@@ -45,8 +45,8 @@ from hypothesis import strategies as st
 
 import pmform
 from pmform import Scenario, ScenarioError
-from pmform.formation import FORMATION_SHAPES
-from pmform.graph import GRAPH_KINDS
+from pmform.core.formation import FORMATION_SHAPES
+from pmform.core.graph import GRAPH_KINDS
 from pmform.scenario import LISTS, SCHEMA
 
 try:

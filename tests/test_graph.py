@@ -9,7 +9,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from pmform import graph
-from pmform.graph import (
+from pmform.core.graph import (
     GRAPH_KINDS,
     adjacency_from_edges,
     as_adjacency,

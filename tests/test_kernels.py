@@ -12,7 +12,7 @@ import pytest
 import scipy.sparse
 
 from pmform import formation, kernels, potentials
-from pmform.proximity import AgentClearance
+from pmform.sim.proximity import AgentClearance
 
 
 def brute_gaps(x, radius):

@@ -151,7 +151,7 @@ def test_a_failed_save_leaves_the_earlier_run_and_no_temporary_folder(tmp_path, 
     def broken(*args, **kwargs):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr("pmform.render.plot_metrics", broken)
+    monkeypatch.setattr("pmform.output.render.plot_metrics", broken)
     with pytest.raises(RuntimeError, match="disk full"):
         short_result.save("out")
     assert snapshot(tmp_path) == before

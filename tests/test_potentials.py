@@ -8,10 +8,10 @@ import doctest
 import math
 
 import numpy as np
+import pmform.potentials as pot
 import pytest
 
-import pmform.potentials as pot
-from pmform.potentials import (
+from pmform.core.potentials import (
     PotentialParams,
     attraction,
     attraction_gradient,

@@ -10,8 +10,8 @@ from PIL import Image
 
 from pmform import Result, Scenario, render
 from pmform.cli import main
-from pmform.contacts import ContactEpisode
-from pmform.control import AVOIDING, FORMATION, LEADER
+from pmform.core.contacts import ContactEpisode
+from pmform.core.modes import AVOIDING, FORMATION, LEADER
 
 AGENT_AT, OBSTACLE_AT = (20.0, 50.0), (60.0, 50.0)
 EMPTY_AT = (35.0, 72.0)                       # inside the camera, away from everything drawn

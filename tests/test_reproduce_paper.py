@@ -10,7 +10,7 @@ import pytest
 from PIL import Image
 
 from pmform import Result
-from pmform.control import AVOIDING
+from pmform.core.modes import AVOIDING
 
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "reproduce_paper.py"
 NAMES = ["1_start", "2_formed", "3_avoiding", "4_reformed", "5_goal"]

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 import pmform
-from pmform.result import ARRAYS, OPTIONAL_ARRAYS
+from pmform.output.result import ARRAYS, OPTIONAL_ARRAYS
 from pmform.scenario import LIBRARY, library
 
 RECORDED = Path(__file__).parent / "data" / "result_digests.json"

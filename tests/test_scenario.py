@@ -130,7 +130,7 @@ def test_digest_of_a_scripted_scenario_ignores_how_its_path_is_spelled(monkeypat
     root = Path(__file__).parents[1]
     monkeypatch.chdir(root)
     plain = pmform.load_scenario("scenarios/corridor.py")
-    roundabout = pmform.load_scenario("./scenarios/../scenarios/corridor.py")
+    roundabout = pmform.load_scenario("./pmform/../scenarios/./corridor.py")
     assert plain.script is not None
     assert plain.digest() == roundabout.digest()
     assert plain.digest() != pmform.Scenario.from_dict(plain.data).digest()   # script counts

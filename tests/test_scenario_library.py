@@ -9,7 +9,7 @@ import pytest
 
 import pmform
 from pmform.cli import main
-from pmform.control import AVOIDING
+from pmform.core.modes import AVOIDING
 from pmform.scenario import LIBRARY, describe_file, library
 from pmform.testing import (
     assert_formation_holds,

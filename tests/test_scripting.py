@@ -10,17 +10,8 @@ import pytest
 
 import pmform
 from pmform import formation
-from pmform.control import AVOIDING, CUSTOM, LEADER
-from pmform.events import (
-    AddObstacle,
-    Event,
-    MoveObstacle,
-    RemoveObstacle,
-    SetFormation,
-    SetGains,
-    SetGoal,
-)
-from pmform.potentials import (
+from pmform.core.modes import AVOIDING, CUSTOM, LEADER
+from pmform.core.potentials import (
     PotentialParams,
     nearest_wall_points,
     obstacle_gradient,
@@ -30,7 +21,16 @@ from pmform.potentials import (
     wall_potential,
 )
 from pmform.scenario import ScenarioError
-from pmform.script import Controller, Script
+from pmform.sim.events import (
+    AddObstacle,
+    Event,
+    MoveObstacle,
+    RemoveObstacle,
+    SetFormation,
+    SetGains,
+    SetGoal,
+)
+from pmform.sim.script import Controller, Script
 
 # ----------------------------------------------------------------------------- wall potential
 
@@ -333,8 +333,8 @@ def test_walls_and_motion_are_validated_like_the_rest(tmp_path):
 
 def test_a_python_scenario_file_reports_errors_as_its_own(tmp_path):
     file = tmp_path / "mine.py"
-    file.write_text("import pmform\nfrom pmform.events import Event, RemoveObstacle\n"
-                    "from pmform.script import Script\n"
+    file.write_text("import pmform\nfrom pmform.sim.events import Event, RemoveObstacle\n"
+                    "from pmform.sim.script import Script\n"
                     "def scenario():\n"
                     "    return pmform.Scenario.from_dict({}, script=Script(events=[\n"
                     "        Event(at=1.0, do=RemoveObstacle(0))]))\n")
@@ -347,8 +347,8 @@ def test_a_python_scenario_file_reports_errors_as_its_own(tmp_path):
 def test_a_scripted_run_folder_holds_the_data_and_names_the_script(tmp_path):
     file = tmp_path / "crossing.py"
     file.write_text(
-        "import pmform\nfrom pmform.events import Event, SetGoal\n"
-        "from pmform.script import Script\n"
+        "import pmform\nfrom pmform.sim.events import Event, SetGoal\n"
+        "from pmform.sim.script import Script\n"
         "def scenario():\n"
         "    return pmform.Scenario.from_dict({'simulation': {'duration': 5.0},\n"
         "        'obstacles': [{'x': 40, 'y': 40, 'radius': 2, 'velocity': [0, -1]}]},\n"

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import pmform
-from pmform.control import AVOIDING
+from pmform.core.modes import AVOIDING
 
 PAPER = pmform.load_scenario(pmform.PAPER_SCENARIO)
 AVOIDANCE_OFF = {"paper": {"control.detection_radius": 0.0}, "blended": {"potential.w2": 0.0}}

@@ -20,10 +20,10 @@ from matplotlib.image import imread
 
 import pmform
 from pmform.cli import main
-from pmform.script import Script
-from pmform.sweep import SweepSpec, load_sweep
+from pmform.sim.script import Script
+from pmform.sweeps.sweep import SweepSpec, load_sweep
 
-sweep_module = importlib.import_module("pmform.sweep")
+sweep_module = importlib.import_module("pmform.sweeps.sweep")
 SWEEPS = Path(__file__).resolve().parents[1] / "sweeps"
 VOLATILE = {"wall_time"}
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import pmform
-from pmform.contacts import ContactEpisode
+from pmform.core.contacts import ContactEpisode
 from pmform.testing import (
     assert_formation_holds,
     assert_min_clearance,

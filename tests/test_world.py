@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pmform.world import AGENT_AGENT, AGENT_OBSTACLE, World
+from pmform.sim.world import AGENT_AGENT, AGENT_OBSTACLE, World
 
 
 def run_free(world: World, steps: int, dt: float = 0.01) -> None:

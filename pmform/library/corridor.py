@@ -18,8 +18,8 @@ behind the barrier, so the goal is not reached.
 """
 
 import pmform
-from pmform.events import Event, SetFormation
-from pmform.script import Script
+from pmform.sim.events import Event, SetFormation
+from pmform.sim.script import Script
 
 ENTRANCE, EXIT, HALF_WIDTH = 50.0, 80.0, 4.0
 RECTANGLE = {"shape": "rectangle", "size": [6.0, 10.0], "rotation": 180.0}

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from .potentials import EXP_MAX, EXP_MIN
+from ..core.potentials import EXP_MAX, EXP_MIN
 
 GAUSSIAN, CLASSICAL = 0, 1
 """Codes of the obstacle potentials for :func:`switching_inputs` (eq. 21, eq. 9)."""
@@ -108,7 +108,7 @@ def listed_gaps(x, agent, centers, obstacle, radius_sum):
 def listed_wall_gaps(x, agent, starts, ends, wall, radius_sum):
     """Surface gaps of listed agent-wall pairs: the distance from ``x[agent]`` to the
     nearest point of segment ``starts[wall]``-``ends[wall]`` (as
-    :func:`pmform.potentials.segment_offsets` finds it) minus ``radius_sum``."""
+    :func:`pmform.core.potentials.segment_offsets` finds it) minus ``radius_sum``."""
     m = agent.shape[0]
     gap = np.empty(m)
     for k in range(m):
@@ -124,7 +124,7 @@ def listed_wall_gaps(x, agent, starts, ends, wall, radius_sum):
 @njit(cache=True)
 def _segment_offset(ax, ay, ex, ey):
     """Offset of a point from the nearest point of a segment, as
-    :func:`pmform.potentials.segment_offsets` gives it: ``(ax, ay) = P - A``, ``(ex, ey) =
+    :func:`pmform.core.potentials.segment_offsets` gives it: ``(ax, ay) = P - A``, ``(ex, ey) =
     B - A``."""
     length2 = ex * ex + ey * ey
     t = min(max((ax * ex + ay * ey) / length2, 0.0), 1.0) if length2 > 0 else 0.0
@@ -322,7 +322,7 @@ def switching_inputs(u, modes, x, v, near, leader, goal, offsets, first, obstacl
       and for everyone when ``leader < 0``; of the K candidates ``x_i + step·headings[k]``
       the one of least ``U_a + U_ob`` wins (eq. 19, with eq. 20 and eq. 21, or eq. 9 for
       ``kind = CLASSICAL``; ties to the lowest k), exactly as
-      :func:`pmform.potentials.plan_headings` decides it. It tracks that heading at the speed
+      :func:`pmform.core.potentials.plan_headings` decides it. It tracks that heading at the speed
       ``min(max_speed, track_gain·|target - x_i|)`` (the leader at its cruise speed):
       ``u_i = track_gain·(speed·heading - v_i)``. Mode ``codes[1]``.
     * The leader when clear heads straight for the goal at the cruise speed,
@@ -334,7 +334,7 @@ def switching_inputs(u, modes, x, v, near, leader, goal, offsets, first, obstacl
     ``shared`` (rows of ``centers``, ``radii``), and the walls
     ``wall[wall_first[i]:wall_first[i+1]]`` (segments ``starts``-``ends`` of half-thickness
     ``wall_radii``, measured from their nearest point, as
-    :func:`pmform.potentials.wall_potential` does).
+    :func:`pmform.core.potentials.wall_potential` does).
 
     Parameters
     ----------
@@ -429,8 +429,8 @@ def formation_summary(x, h, leader, goal):
     ``e.mean(axis=0)``:
 
     * ``error = sqrt(((e - c)**2).sum() / N)``, the formation error of
-      :func:`pmform.formation.formation_error`;
-    * ``c``, the formation's reference point (:func:`pmform.formation.reference`);
+      :func:`pmform.core.formation.formation_error`;
+    * ``c``, the formation's reference point (:func:`pmform.core.formation.reference`);
     * ``spread = abs(x - goal).max()``, nan when the state is not finite;
     * ``leader_distance = |x[leader] - goal|`` (nan without a leader).
 

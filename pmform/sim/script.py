@@ -5,7 +5,7 @@ folder, repeatable from there. What cannot be data (a condition, a hook that wat
 a control law of your own) is a :class:`Script`, attached with ``Scenario.with_script`` or
 ``Scenario.from_dict(raw, script=...)``:
 
-- ``events``: :class:`pmform.events.Event` objects (move, add or remove obstacles, change the
+- ``events``: :class:`pmform.sim.events.Event` objects (move, add or remove obstacles, change the
   formation, the target or the gains at a time or when a condition first holds);
 - ``hooks``: functions ``on_step(view)`` (or objects with such a method) called after every
   physics step with a read-only :class:`View`; ``view.stop(reason)`` ends the run with status
@@ -40,11 +40,12 @@ from typing import Any
 
 import numpy as np
 
-from .contacts import CONTACT_KINDS, ContactEpisode
-from .control import CUSTOM, limit_acceleration
+from ..core.contacts import CONTACT_KINDS, ContactEpisode
+from ..core.formation import formation_error, reference
+from ..core.modes import CUSTOM
+from ..scenario import ScenarioError
+from .control import limit_acceleration
 from .events import Event, rehearse
-from .formation import formation_error, reference
-from .scenario import ScenarioError
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:
@@ -65,7 +66,7 @@ class View:
         Physics steps taken.
     positions, velocities : (N, 2) arrays
     modes : (N,) int8 array
-        Modes held since the last control tick (see :mod:`pmform.control`).
+        Modes held since the last control tick (see :mod:`pmform.sim.control`).
     accelerations : (N, 2) array
         In a custom controller: the built-in law's output (after earlier controllers); in a
         hook: the accelerations held since the last control tick.
@@ -228,7 +229,7 @@ def _controller(item, k: int, scenario) -> Controller:
 
 class ScriptedControl:
     """The built-in controller with a script's custom controllers applied after it:
-    ``control(x, v, t) -> (u, modes)`` like :class:`pmform.control.FormationController`.
+    ``control(x, v, t) -> (u, modes)`` like :class:`pmform.sim.control.FormationController`.
     """
 
     def __init__(self, builtin, controllers: Sequence[Controller], view: View):

@@ -30,9 +30,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .contacts import AGENT_AGENT, AGENT_OBSTACLE, AGENT_WALL
-from .control import AVOIDING
-from .formation import reference
+from ..core.contacts import AGENT_AGENT, AGENT_OBSTACLE, AGENT_WALL
+from ..core.formation import reference
+from ..core.modes import AVOIDING
 
 
 def summarize(result, *, status: str, reason: str, time_to_goal, steps: int,

@@ -9,7 +9,7 @@ An output folder holds::
     metrics.json    the summary metrics (see pmform.metrics); non-finite numbers as null
     trajectory.png  paths, obstacles and target
     metrics.png     formation error, clearance, speeds and modes against time
-    frames/         frame_00000.png... when asked for (see pmform.render.render_frames)
+    frames/         frame_00000.png... when asked for (see pmform.output.render.render_frames)
 
     .pmform.json    the marker listing what pmform wrote (see pmform.folders)
 
@@ -29,10 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.contacts import CONTACT_KINDS, ContactEpisode
+from ..errors import RunFolderError
+from ..scenario import Scenario, load_scenario
 from . import folders
-from .contacts import CONTACT_KINDS, ContactEpisode
-from .errors import RunFolderError
-from .scenario import Scenario, load_scenario
 
 ARRAYS = ("t", "positions", "velocities", "modes", "formation_error", "clearance_obstacle",
           "clearance_agents")
@@ -55,7 +55,7 @@ class Result:
     modes : (T, N) int8 array
         ``control.FORMATION``, ``control.AVOIDING`` or ``control.LEADER``.
     formation_error : (T,) array
-        RMS formation error (m), see :func:`pmform.formation.formation_error`.
+        RMS formation error (m), see :func:`pmform.core.formation.formation_error`.
     clearance_obstacle, clearance_agents : (T,) arrays
         Smallest surface distance over the physics steps since the previous sample (m).
     contacts : list of ContactEpisode
@@ -97,7 +97,7 @@ class Result:
 
         ``folder`` may be new, empty, or an earlier run folder pmform wrote (which is then
         replaced); anything else raises :class:`~pmform.errors.OutputError` before anything
-        is written (see :mod:`pmform.folders`). ``plots`` writes ``trajectory.png`` and
+        is written (see :mod:`pmform.output.folders`). ``plots`` writes ``trajectory.png`` and
         ``metrics.png``; ``frames_every = K`` also renders every K-th recorded sample into
         ``frames/`` (``progress``: a progress bar). ``arrays=False`` leaves out
         ``result.npz``, the bulk of the folder (as sweeps do by default); such a folder keeps

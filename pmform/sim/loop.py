@@ -28,12 +28,14 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from . import formation, kernels, metrics
+from ..core import formation
+from ..output import metrics
+from ..output.result import Result
+from ..scenario import Scenario
+from . import kernels
 from .control import FormationController, neighbour_horizon, scenario_obstacles
 from .events import OBSTACLE_ACTIONS, Plan, action_path
 from .proximity import AgentClearance, ObstacleNeighbours, Obstacles
-from .result import Result
-from .scenario import Scenario
 from .script import ScriptedControl, View
 from .world import World
 
@@ -105,7 +107,7 @@ class _StallWatch:
 
 class _Scene:
     """The obstacles during a run: keeps the pymunk world, the shared geometry the controller
-    and clearance read (:class:`~pmform.proximity.Obstacles`) and the recorded positions in
+    and clearance read (:class:`~pmform.sim.proximity.Obstacles`) and the recorded positions in
     step as obstacles move along their paths and events add, move or remove them.
 
     ``positions`` holds every obstacle the run can have (the scenario's, then those the
@@ -164,7 +166,7 @@ class _Scene:
 
 
 class _Events:
-    """The script's events waiting to fire, and the :class:`~pmform.events.Plan` they
+    """The script's events waiting to fire, and the :class:`~pmform.sim.events.Plan` they
     change."""
 
     def __init__(self, scenario: Scenario):
@@ -223,7 +225,7 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
     Parameters
     ----------
     scenario : Scenario
-        With or without a :class:`pmform.script.Script` attached.
+        With or without a :class:`pmform.sim.script.Script` attached.
     progress : bool
         Show a progress bar (simulated seconds) on stderr.
 

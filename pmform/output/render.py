@@ -51,9 +51,9 @@ from matplotlib.transforms import IdentityTransform
 from PIL import Image
 from tqdm import tqdm
 
-from .control import AVOIDING, CUSTOM, FORMATION, LEADER, MODE_NAMES
+from ..core.modes import AVOIDING, CUSTOM, FORMATION, LEADER, MODE_NAMES
+from ..core.potentials import total_potential
 from .folders import check_file, record_file, write_folder
-from .potentials import total_potential
 
 MODE_COLORS = {FORMATION: "#1f77b4", AVOIDING: "#ff7f0e", LEADER: "#d62728", CUSTOM: "#2ca02c"}
 """Face colour of an agent in each mode (formation blue, avoiding orange, leader red, custom
@@ -580,7 +580,7 @@ def render_frames(result, folder: str | Path, *, every: int = 1,
     result : Result
     folder : str or Path
         New, empty, or an earlier frames folder of pmform's, which is replaced (see
-        :mod:`pmform.folders`); written complete under a temporary name, then renamed.
+        :mod:`pmform.output.folders`); written complete under a temporary name, then renamed.
     every : int
         Frame f shows sample ``f * every`` (see :func:`frame_samples`).
     style : FrameStyle, optional
@@ -644,7 +644,7 @@ def write_video(frames: list[Path], path: str | Path, *, fps: float = 20.0,
     Frames are read one at a time; an MP4 is streamed to the encoder, a GIF is assembled by
     Pillow in memory (keep GIFs short). The video is written under a temporary name and
     renamed into place. An existing file at ``path`` is replaced only when it is the video
-    pmform wrote there from the run folder ``owner`` (see :func:`pmform.folders.check_file`);
+    pmform wrote there from the run folder ``owner`` (see :func:`pmform.output.folders.check_file`);
     the new one is recorded there.
 
     Raises

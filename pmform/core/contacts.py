@@ -1,4 +1,4 @@
-"""Contact episodes: what pymunk's collisions are recorded as (see :mod:`pmform.world`).
+"""Contact episodes: what pymunk's collisions are recorded as (see :mod:`pmform.sim.world`).
 
 Plain data, importable without pymunk, so results, metrics, scripts and ``pmform.testing``
 read contacts without loading the physics engine.

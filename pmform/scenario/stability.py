@@ -1,6 +1,6 @@
 """``pmform check``: whether a scenario's graph, gains and control period can work.
 
-:func:`check` applies the linear theory of :mod:`pmform.theory` to a scenario and returns a
+:func:`check` applies the linear theory of :mod:`pmform.core.theory` to a scenario and returns a
 :class:`CheckReport`: the graph's spanning-tree roots and Laplacian spectrum, the
 continuous-time second-order consensus condition of Yu, Chen & Cao (2010) for eq. 6 / 14, the
 sampled loop for the control period (§III.B) as the simulation runs it beside the exact
@@ -29,11 +29,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import formation, graph, theory
-from .scenario import Scenario
+from ..core import formation, graph, theory
+from .model import Scenario
 
 METHOD_LABELS = {"pymunk": "as simulated", "zoh": "exact ZOH", "euler": "Euler (report)"}
-"""How the report names the discretisations of :func:`pmform.theory.discretize`."""
+"""How the report names the discretisations of :func:`pmform.core.theory.discretize`."""
 _WIDTH = 96
 
 
@@ -61,7 +61,7 @@ class CheckReport:
     """What :func:`check` found; ``str(report)`` is the text ``pmform check`` prints.
 
     The spectral fields are None when the team is too large for the dense eigensolver
-    (:data:`pmform.graph.MAX_EIGEN_NODES`).
+    (:data:`pmform.core.graph.MAX_EIGEN_NODES`).
     """
 
     source: str
@@ -182,11 +182,11 @@ def check(scenario: Scenario) -> CheckReport:
 
     Conditions (all must hold for :attr:`CheckReport.ok`):
 
-    - the graph has a directed spanning tree (:func:`pmform.graph.spanning_tree_roots`);
+    - the graph has a directed spanning tree (:func:`pmform.core.graph.spanning_tree_roots`);
     - continuous time: ``alpha > 0`` and ``beta^2 / alpha > Im(mu)^2 / (Re(mu) |mu|^2)`` for
       every formation eigenvalue ``mu`` (Yu, Chen & Cao, Automatica 2010);
     - the sampled loop as the simulation runs it (control period ``T``, ``substeps`` pymunk
-      steps under a held input, :func:`pmform.theory.discretize` ``"pymunk"``) has spectral
+      steps under a held input, :func:`pmform.core.theory.discretize` ``"pymunk"``) has spectral
       radius below 1;
     - when a leader or avoiding agents track a velocity: ``|1 - track_gain T| < 1``.
 

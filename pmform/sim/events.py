@@ -2,7 +2,7 @@
 
 An :class:`Event` fires once, at the first control tick at or after ``at`` seconds, or at
 the first control tick at which ``when(view)`` is true (``view`` is the read-only
-:class:`pmform.script.View` of the run). It then performs its actions, in order, before the
+:class:`pmform.sim.script.View` of the run). It then performs its actions, in order, before the
 controller computes that tick's accelerations:
 
 =====================================  ================================================
@@ -26,7 +26,7 @@ through in list order against the scenario (:func:`rehearse`), and errors are
 
 Examples
 --------
->>> from pmform.events import Event, AddObstacle, SetFormation
+>>> from pmform.sim.events import Event, AddObstacle, SetFormation
 >>> Event(at=5.0, do=AddObstacle(60.0, 60.0, 3.0)).actions
 (AddObstacle(x=60.0, y=60.0, radius=3.0),)
 """
@@ -41,8 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from .control import ControlParams
-from .scenario import (
+from ..scenario import (
     OBSTACLE_KEYS,
     SCHEMA,
     ScenarioError,
@@ -51,6 +50,7 @@ from .scenario import (
     formation_offsets,
     potential_params,
 )
+from .control import ControlParams
 
 
 @dataclass
@@ -71,7 +71,7 @@ class Plan:
         The resolved ``formation``, ``goal``, ``control`` and ``potential`` tables.
     offsets, goal, control, potential
         What they derive to: offsets h (N, 2), the target (2,), :class:`ControlParams`,
-        :class:`~pmform.potentials.PotentialParams`.
+        :class:`~pmform.core.potentials.PotentialParams`.
     obstacles : dict of int to Obstacle
         The obstacles present, by number.
     changed : set of str
@@ -284,7 +284,7 @@ def rehearse(events, scenario) -> tuple[tuple[Event, ...], dict[int, float]]:
     for k, event in enumerate(events):
         where = f"script.events.{k}"
         if not isinstance(event, Event):
-            raise ScenarioError(source, where, event, "a pmform.events.Event")
+            raise ScenarioError(source, where, event, "a pmform.sim.events.Event")
         if (event.at is None) == (event.when is None):
             raise ScenarioError(source, where, event, "exactly one of at= or when=")
         if event.at is not None and not (isinstance(event.at, (int, float))

@@ -24,7 +24,7 @@ Reference: *Formation Control and Obstacle Avoidance in Second-Order Multi-agent
 
 Obstacles are circles (standing or moving) and walls (segments, whose potential is measured
 from their nearest point); both count for detection, the planner and the blended force. The
-controller reads them from a shared :class:`pmform.proximity.Obstacles`, kept current by the
+controller reads them from a shared :class:`pmform.sim.proximity.Obstacles`, kept current by the
 simulation loop, and :meth:`FormationController.update` takes the changes an event makes
 (formation, target, gains).
 
@@ -32,8 +32,8 @@ Accelerations are limited in magnitude per agent (``accel_limit``). Nothing here
 pymunk: the world turns ``u`` into ``force = mass * u``.
 
 The laws run at every control tick, so the sparse consensus product and the paper mode's
-planner, tracking and cruise run as compiled loops (:mod:`pmform.kernels`), which compute
-what :func:`consensus`, :func:`velocity_tracking` and :func:`pmform.potentials.plan_headings`
+planner, tracking and cruise run as compiled loops (:mod:`pmform.sim.kernels`), which compute
+what :func:`consensus`, :func:`velocity_tracking` and :func:`pmform.core.potentials.plan_headings`
 state.
 """
 
@@ -45,19 +45,11 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse
 
-from . import graph, kernels, potentials
-from .planar import norm, unit
+from ..core import graph, potentials
+from ..core.modes import AVOIDING, FORMATION, LEADER
+from ..core.planar import norm, unit
+from . import kernels
 from .proximity import ObstacleNeighbours, Obstacles
-
-FORMATION = 0
-"""Mode of a follower running the consensus law."""
-AVOIDING = 1
-"""Mode of an agent (follower or leader) inside the detection radius, running the planner."""
-LEADER = 2
-"""Mode of the leader cruising toward the target."""
-CUSTOM = 3
-"""Mode of an agent driven by a custom controller (see :mod:`pmform.script`)."""
-MODE_NAMES = ("formation", "avoiding", "leader", "custom")
 
 
 def consensus(laplacian, x: np.ndarray, v: np.ndarray, h: np.ndarray, alpha: float,
@@ -80,7 +72,7 @@ def consensus(laplacian, x: np.ndarray, v: np.ndarray, h: np.ndarray, alpha: flo
 
     Notes
     -----
-    A sparse L goes through the compiled :func:`pmform.kernels.laplacian_feedback`, which
+    A sparse L goes through the compiled :func:`pmform.sim.kernels.laplacian_feedback`, which
     makes the product in one pass over its rows.
     """
     if scipy.sparse.issparse(laplacian):
@@ -133,11 +125,11 @@ class FormationController:
     goal : (2,) array
     radius : (N,) array
         Agent radii.
-    obstacles : pmform.proximity.Obstacles
+    obstacles : pmform.sim.proximity.Obstacles
         The obstacles and walls, shared with the simulation loop, which keeps them current.
     params : ControlParams
     potential : potentials.PotentialParams
-    neighbours : pmform.proximity.ObstacleNeighbours, optional
+    neighbours : pmform.sim.proximity.ObstacleNeighbours, optional
         A neighbour list over ``obstacles``, shared with the loop's clearance measurement so
         the distances of a state are computed once: used for detection while its horizon
         covers the detection radius, and for the planner while it covers the potential's
@@ -233,7 +225,7 @@ class FormationController:
     def _paper(self, x, v, near, anyone):
         """§IV: consensus for the followers in the clear, the planner (eq. 19) toward the
         formation slot for the agents inside the detection radius, the cruise for the clear
-        leader; all but consensus in :func:`pmform.kernels.switching_inputs`."""
+        leader; all but consensus in :func:`pmform.sim.kernels.switching_inputs`."""
         p = self.params
         u = consensus(self.laplacian, x, v, self.offsets, p.alpha, p.beta)
         first, row, wall_first, wall = (self._influencing.by_agent(x) if anyone
@@ -268,7 +260,7 @@ class FormationController:
 def planner_reach(potential: potentials.PotentialParams, radius,
                   obstacles: Obstacles) -> float:
     """Surface distance within which an obstacle can change a planner decision: one heading
-    step plus the potential's :func:`pmform.potentials.influence_distance` for the largest
+    step plus the potential's :func:`pmform.core.potentials.influence_distance` for the largest
     agent and obstacle (the reach depends on the potential and on the obstacles present)."""
     return potential.step + potentials.influence_distance(potential, float(np.max(radius)),
                                                           obstacles.largest_radius)
@@ -276,7 +268,7 @@ def planner_reach(potential: potentials.PotentialParams, radius,
 
 def neighbour_horizon(detection_radius: float, potential: potentials.PotentialParams, radius,
                       obstacles: Obstacles) -> float:
-    """The horizon a shared :class:`pmform.proximity.ObstacleNeighbours` needs to serve a
+    """The horizon a shared :class:`pmform.sim.proximity.ObstacleNeighbours` needs to serve a
     controller both for detection and for the planner."""
     return max(detection_radius, planner_reach(potential, radius, obstacles))
 

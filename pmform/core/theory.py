@@ -30,7 +30,7 @@ A sampled controller (period ``T``, zero-order hold, §III.B) sees the double in
 
 - ``"zoh"``: the exact hold, ``Ad = e^{AT}``, from ``expm`` of the input-augmented matrix;
 - ``"euler"``: the report's choice, ``Ad = I + T A``, ``Bd = T B``;
-- ``"pymunk"``: what :func:`pmform.simulate` does. The controller holds ``u`` for ``m =
+- ``"pymunk"``: what :func:`pmform.sim.loop` does. The controller holds ``u`` for ``m =
   substeps`` physics steps of ``dt = T / m``, and each pymunk step first moves the position
   with the current velocity, then changes the velocity by the force: ``x += dt v; v += dt u``.
   Over one period that gives ``Ad = [[1, T], [0, 1]]`` (exact) and ``Bd = [[T^2 (m-1) /
@@ -87,7 +87,7 @@ def source_components(adjacency) -> list[list[int]]:
     Parameters
     ----------
     adjacency : array_like or scipy.sparse array
-        Validated by :func:`pmform.graph.as_adjacency`.
+        Validated by :func:`pmform.core.graph.as_adjacency`.
 
     Returns
     -------
@@ -118,7 +118,7 @@ def formation_eigenvalues(eigenvalues) -> np.ndarray:
     Parameters
     ----------
     eigenvalues : array_like
-        All eigenvalues of ``L`` (:func:`pmform.graph.laplacian_eigenvalues`).
+        All eigenvalues of ``L`` (:func:`pmform.core.graph.laplacian_eigenvalues`).
 
     Returns
     -------

@@ -45,7 +45,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from .errors import OutputError
+from ..errors import OutputError
 
 MARKER = ".pmform.json"
 """The marker file of every folder pmform writes: JSON with ``kind``, ``files`` (the entries
@@ -97,7 +97,7 @@ def write_marker(folder: Path, kind: str, **info: Any) -> None:
 
 def marker_bytes(kind: str, files, **info: Any) -> bytes:
     """The content of a marker of ``kind`` listing ``files``."""
-    from . import __version__
+    from .. import __version__
 
     marker = {"kind": kind, "version": __version__, "files": sorted(files), **info}
     return (json.dumps(marker, indent=1) + "\n").encode()

@@ -24,7 +24,7 @@ from collections.abc import Iterator
 from concurrent.futures import Executor, ProcessPoolExecutor
 from contextlib import contextmanager
 
-from .scenario import ScenarioError
+from ..scenario import ScenarioError
 
 
 def default_workers() -> int:

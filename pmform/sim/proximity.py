@@ -10,7 +10,7 @@ moved more than ``skin / 2`` since the last build. Between rebuilds, every pair 
 distance is below ``horizon`` is in the list, so the distances reported below ``horizon`` are
 exact. The closest agent pairs are kept the same way, in a list rebuilt on a grid of cells
 (:class:`AgentClearance`); the measurements themselves are compiled loops in
-:mod:`pmform.kernels`.
+:mod:`pmform.sim.kernels`.
 
 Verlet lists assume the obstacles stand still. :class:`Obstacles` holds the obstacles as they
 are now: the standing ones and the walls go into the lists (rebuilt when an event adds, moves
@@ -24,8 +24,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..core.potentials import wall_distance
 from . import kernels
-from .potentials import wall_distance
 
 
 class Obstacles:
@@ -42,7 +42,7 @@ class Obstacles:
         Their numbers in the scenario (default ``0..M-1``): rows are positions in these
         arrays, ids are what contacts and recordings call the obstacles.
     walls : tuple of (starts, ends, radii), optional
-        Wall segments, as :func:`pmform.potentials.wall_potential` takes them.
+        Wall segments, as :func:`pmform.core.potentials.wall_potential` takes them.
 
     Attributes
     ----------
@@ -257,7 +257,7 @@ class AgentClearance:
     exactly by a Verlet list of the closest pairs.
 
     The list holds every pair whose gap was below ``limit = min(smallest gap, horizon) +
-    skin`` when it was built (:func:`pmform.kernels.close_pairs`). A pair outside it had a
+    skin`` when it was built (:func:`pmform.sim.kernels.close_pairs`). A pair outside it had a
     gap of at least ``limit`` then; once the agents have moved by at most ``D`` relative to
     one another (the team's common motion taken out), its gap is at least ``limit - 2D``.
     So while the list's smallest gap is below that bound it is the answer, and otherwise

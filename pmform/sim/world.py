@@ -28,8 +28,8 @@ import numpy as np
 import pymunk
 import pymunk.batch
 
+from ..core.contacts import AGENT_AGENT, AGENT_OBSTACLE, AGENT_WALL, ContactEpisode
 from . import kernels
-from .contacts import AGENT_AGENT, AGENT_OBSTACLE, AGENT_WALL, ContactEpisode
 
 AGENT = 1
 """Collision type of agent shapes."""

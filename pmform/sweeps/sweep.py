@@ -19,7 +19,7 @@ temporary name renamed into place when complete. The output folder holds::
                    metrics.png with full=True; + error.txt when the run raised)
 
 The output folder must be new, empty, or a sweep folder pmform wrote (which is resumed); it
-and its ``runs/`` carry pmform's marker (see :mod:`pmform.folders`), and anything else there
+and its ``runs/`` carry pmform's marker (see :mod:`pmform.output.folders`), and anything else there
 is refused before any run starts.
 
 ``results.csv`` is rebuilt from the run folders at the end of every sweep, so it can never
@@ -67,9 +67,7 @@ import numpy as np
 import tomli_w
 from tqdm import tqdm
 
-from . import kernels
-from .executors import default_workers, open_executor
-from .folders import (
+from ..output.folders import (
     MARKER,
     check_target,
     free_folder,
@@ -77,7 +75,7 @@ from .folders import (
     marker_bytes,
     write_file_atomic,
 )
-from .scenario import (
+from ..scenario import (
     SCHEMA,
     Scenario,
     ScenarioError,
@@ -85,7 +83,9 @@ from .scenario import (
     load_scenario,
     parse_override,
 )
-from .simulate import simulate
+from ..sim import kernels
+from ..sim.loop import simulate
+from .executors import default_workers, open_executor
 
 SEED = "simulation.seed"
 FAILED_STATUSES = ("diverged", "stalled", "error")  # as pmform run: exit code 1
@@ -484,7 +484,7 @@ def sweep(base: Scenario | str | Path, spec: SweepSpec | None = None, *,
     executor : concurrent.futures.Executor, optional
         Where runs execute, e.g. ``dask.distributed.Client(...).get_executor()``; left
         running. Default: a pool opened with ``workers`` and ``dask``
-        (:func:`pmform.executors.open_executor`) and shut down at the end.
+        (:func:`pmform.sweeps.executors.open_executor`) and shut down at the end.
     full : bool
         Also write the arrays (``result.npz``) and plots of every run.
     progress : bool
@@ -564,7 +564,7 @@ def execute(runs: list[Run], spec: SweepSpec, base: Scenario, out: Path, *,
 def _load_kernels(base: Scenario) -> None:
     """Simulate two control periods of the base scenario's data (without its script) here.
 
-    Loading the compiled kernels of :mod:`pmform.kernels` costs a process about 0.3 s.
+    Loading the compiled kernels of :mod:`pmform.sim.kernels` costs a process about 0.3 s.
     Local worker processes are forked from this one when the first run is submitted, so
     after this they start with the kernels loaded instead of each loading them."""
     data = copy.deepcopy(base.data)

@@ -1,0 +1,289 @@
+"""From a resolved scenario table to the arrays a run uses: per-agent radii and masses,
+start positions (given, or drawn at random), the adjacency (§II.A), formation offsets
+(§III.A), obstacles, walls and potentials, with every cross-field check (sizes before
+allocation, starts clear of obstacles, walls and one another, a reachable goal).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..core import formation, graph
+from ..core.motion import Paths
+from ..core.potentials import PotentialParams, wall_distance
+from ..errors import ScenarioError
+from .schema import MAX_DENSE_GRAPH, MAX_RECORDING_BYTES, MAX_STEPS
+
+
+def _per_agent(values, n: int, path: str, source: str) -> np.ndarray:
+    if isinstance(values, list) and len(values) != n:
+        raise ScenarioError(source, path, values, f"one value or a list of {n} (agents.count)")
+    return np.broadcast_to(np.asarray(values, dtype=float), (n,)).copy()
+
+
+def derive(data: dict, source: str) -> dict:
+    """Compute the arrays the simulation needs and check the cross-field constraints."""
+    sim, agents, ctl = data["simulation"], data["agents"], data["control"]
+    n = agents["count"]
+    _check_sizes(data, source)
+    radius = _per_agent(agents["radius"], n, "agents.radius", source)
+    mass = _per_agent(agents["mass"], n, "agents.mass", source)
+
+    leader = None if agents["leader"] == "none" else agents["leader"]
+    if leader is not None and leader >= n:
+        raise ScenarioError(source, "agents.leader", leader,
+                            f'an agent index 0..{n - 1} or "none"')
+
+    centers = np.array([[o["x"], o["y"]] for o in data["obstacles"]], dtype=float).reshape(-1, 2)
+    radii = np.array([o["radius"] for o in data["obstacles"]], dtype=float)
+    moving, paths = _motion(data["obstacles"], source)
+    walls = _walls(data["walls"], source)
+
+    if agents["positions"] is not None:
+        positions = np.asarray(agents["positions"], dtype=float)
+        if len(positions) != n:
+            raise ScenarioError(source, "agents.positions", agents["positions"],
+                                f"{n} [x, y] pairs (agents.count)")
+    else:
+        _check_room(radius, agents["box"], source)
+        positions = _random_positions(n, radius, agents["box"], centers, radii, walls,
+                                      sim["seed"], source)
+    _check_start(positions, radius, centers, radii, walls, source)
+    _check_goal(data, positions, radius, centers[~moving], radii[~moving], walls, source)
+
+    velocities = np.zeros((n, 2))
+    if agents["velocities"] is not None:
+        velocities = np.asarray(agents["velocities"], dtype=float)
+        if len(velocities) != n:
+            raise ScenarioError(source, "agents.velocities", agents["velocities"],
+                                f"{n} [vx, vy] pairs (agents.count)")
+
+    ratio = sim["control_period"] / sim["dt"]
+    substeps = round(ratio)
+    if substeps < 1 or abs(ratio - substeps) > 1e-9 * ratio:
+        raise ScenarioError(source, "simulation.control_period", sim["control_period"],
+                            f"a positive whole multiple of simulation.dt = {sim['dt']}")
+    check_control(ctl, source)
+
+    return dict(
+        positions=positions, velocities=velocities, radius=radius, mass=mass, leader=leader,
+        adjacency=_adjacency(data["graph"], n, positions, leader, source),
+        offsets=formation_offsets(data["formation"], n, leader, source),
+        obstacle_centers=centers, obstacle_radii=radii,
+        goal=np.array([data["goal"]["x"], data["goal"]["y"]]),
+        potential=potential_params(data["potential"], source), substeps=substeps,
+        obstacle_moving=moving, obstacle_paths=paths, wall_starts=walls[0], wall_ends=walls[1],
+        wall_radii=walls[2],
+    )
+
+
+def check_control(ctl: dict, source: str, prefix: str = "control") -> None:
+    """The cross-field constraint of a resolved ``[control]`` table."""
+    if ctl["max_speed"] < ctl["cruise_speed"]:
+        raise ScenarioError(source, f"{prefix}.max_speed", ctl["max_speed"],
+                            f"at least control.cruise_speed = {ctl['cruise_speed']}")
+
+
+def _motion(obstacles: list[dict], source: str) -> tuple[np.ndarray, Paths | None]:
+    """Which obstacles move, and their :class:`~pmform.motion.Paths` (None if none moves)."""
+    for j, o in enumerate(obstacles):
+        if o["velocity"] is not None and o["path"] is not None:
+            raise ScenarioError(source, f"obstacles.{j}.path", o["path"],
+                                f"no path when obstacles.{j}.velocity is given (one or the "
+                                "other)")
+    moving = np.array([o["velocity"] is not None or o["path"] is not None for o in obstacles],
+                      dtype=bool)
+    if not moving.any():
+        return moving, None
+    chosen = [o for o, m in zip(obstacles, moving, strict=True) if m]
+    return moving, Paths([[o["x"], o["y"]] for o in chosen],
+                         [o["path"] or [] for o in chosen],
+                         [o["velocity"] or [0.0, 0.0] for o in chosen])
+
+
+def _walls(walls: list[dict], source: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Wall end points (W, 2) twice and half-thicknesses (W,)."""
+    for j, w in enumerate(walls):
+        if w["a"] == w["b"]:
+            raise ScenarioError(source, f"walls.{j}.b", w["b"], f"a point other than "
+                                f"walls.{j}.a = {w['a']} (a wall needs a length)")
+    starts = np.array([w["a"] for w in walls], dtype=float).reshape(-1, 2)
+    ends = np.array([w["b"] for w in walls], dtype=float).reshape(-1, 2)
+    return starts, ends, np.array([w["radius"] for w in walls], dtype=float)
+
+
+def _adjacency(spec: dict, n: int, positions: np.ndarray, leader, source: str):
+    kind = spec["kind"]
+    if kind == "star" and spec["center"] >= n:
+        raise ScenarioError(source, "graph.center", spec["center"], f"an agent index 0..{n - 1}")
+    if kind == "knn" and spec["k"] >= n:
+        raise ScenarioError(source, "graph.k", spec["k"], f"an integer in [1, {n - 1}] "
+                            f"(agents.count - 1)")
+    try:
+        if kind == "adjacency":
+            if spec["adjacency"] is None:
+                raise ValueError("graph.kind = 'adjacency' needs graph.adjacency")
+            matrix = graph.as_adjacency(spec["adjacency"])
+            if matrix.shape != (n, n):
+                raise ValueError(f"an {n} x {n} matrix (agents.count)")
+            return matrix if leader is None else graph.with_leader(matrix, leader)
+        if kind == "edges":
+            if spec["edges"] is None:
+                raise ValueError("graph.kind = 'edges' needs graph.edges")
+            matrix = graph.adjacency_from_edges(spec["edges"], n)
+            return matrix if leader is None else graph.with_leader(matrix, leader)
+        return graph.build(kind, n, positions=positions, k=spec["k"] if kind == "knn" else None,
+                           directed=spec["directed"], leader=leader, center=spec["center"])
+    except ValueError as exc:
+        field_name = kind if kind in ("adjacency", "edges") else "kind"
+        raise ScenarioError(source, f"graph.{field_name}", spec[field_name], str(exc)) from None
+
+
+def formation_offsets(spec: dict, n: int, leader, source: str,
+                      prefix: str = "formation") -> np.ndarray:
+    """Offsets h of a resolved ``[formation]`` table; errors name ``prefix.<key>``."""
+    if spec["shape"] == "offsets" and spec["offsets"] is None:
+        raise ScenarioError(source, f"{prefix}.offsets", None,
+                            f'{n} [x, y] pairs when {prefix}.shape = "offsets"')
+    if spec["offsets"] is not None and len(spec["offsets"]) != n:
+        raise ScenarioError(source, f"{prefix}.offsets", spec["offsets"],
+                            f"{n} [x, y] pairs (agents.count)")
+    size = spec["size"]
+    try:
+        return formation.offsets(
+            spec["shape"], n, size=tuple(size) if isinstance(size, list) else size,
+            spacing=spec["spacing"], rotation=math.radians(spec["rotation"]), leader=leader,
+            points=spec["offsets"])
+    except ValueError as exc:
+        raise ScenarioError(source, f"{prefix}.shape", spec["shape"], str(exc)) from None
+
+
+def potential_params(spec: dict, source: str, prefix: str = "potential") -> PotentialParams:
+    """The :class:`~pmform.potentials.PotentialParams` of a resolved ``[potential]`` table."""
+    try:
+        return PotentialParams(**spec)
+    except ValueError as exc:
+        raise ScenarioError(source, prefix, spec, str(exc)) from None
+
+
+def _check_sizes(data: dict, source: str) -> None:
+    """What the team size and the duration would cost, checked before anything is
+    allocated: lists of N, the step count, the recording, dense graphs."""
+    sim, agents = data["simulation"], data["agents"]
+    n = agents["count"]
+    for path, value in (("agents.positions", agents["positions"]),
+                        ("agents.velocities", agents["velocities"])):
+        if value is not None and len(value) != n:
+            raise ScenarioError(source, path, value, f"{n} [x, y] pairs (agents.count)")
+    steps = math.ceil(sim["duration"] / sim["dt"] - 1e-9)
+    if steps > MAX_STEPS:
+        raise ScenarioError(source, "simulation.duration", sim["duration"],
+                            f"at most {MAX_STEPS:.0e} physics steps of simulation.dt = "
+                            f"{sim['dt']} s (that is {MAX_STEPS * sim['dt']:.3g} s)")
+    recording = (steps // sim["record_every"] + 2) * n * 41
+    if recording > MAX_RECORDING_BYTES:
+        raise ScenarioError(source, "simulation.record_every", sim["record_every"],
+                            f"a recording of at most {MAX_RECORDING_BYTES / 2**30:.0f} GiB "
+                            f"(this one: {recording / 2**30:.3g} GiB for {n} agents over "
+                            f"{steps} steps); record less often or shorten the duration")
+    kind = data["graph"]["kind"]
+    if kind in ("complete", "cycle", "path", "star") and n > MAX_DENSE_GRAPH:
+        raise ScenarioError(source, "graph.kind", kind,
+                            f'"knn" or "edges" for more than {MAX_DENSE_GRAPH} agents (a {kind} '
+                            f"graph of {n} agents is a dense matrix of {8 * n * n / 2**30:.3g} "
+                            "GiB)")
+
+
+def _check_room(radius: np.ndarray, box: list, source: str) -> None:
+    """Random starts need room: discs dropped at random jam near 55 % coverage, so more than
+    half the box covered by agents is refused at once."""
+    covered = math.pi * float(np.sum(radius ** 2))
+    area = (box[2] - box[0]) * (box[3] - box[1])
+    if covered > 0.5 * area:
+        raise ScenarioError(source, "agents.box", box,
+                            f"room for {len(radius)} non-overlapping agents: they cover "
+                            f"{covered:.4g} m^2, more than half of the box's {area:.4g} m^2")
+
+
+def _check_goal(data: dict, positions, radius, centers, radii, walls, source: str) -> None:
+    """The target lies outside every standing obstacle and wall, and within
+    ``simulation.runaway_distance`` of every start (else the run would end as diverged at
+    once)."""
+    goal = np.array([data["goal"]["x"], data["goal"]["y"]])
+    inside = np.flatnonzero(np.linalg.norm(centers - goal, axis=1) < radii)
+    if inside.size:
+        j = inside[0]
+        raise ScenarioError(source, "goal", goal.tolist(),
+                            f"a target outside the obstacles (it lies inside one at "
+                            f"{centers[j].tolist()}, radius {radii[j]})")
+    gap = wall_distance(goal[None], *walls, np.zeros(1))
+    if gap.size and gap.min() < 0:
+        j = int(np.argmin(gap))
+        raise ScenarioError(source, "goal", goal.tolist(),
+                            f"a target outside the walls (it lies inside wall {j})")
+    far = np.linalg.norm(positions - goal, axis=1)
+    runaway = data["simulation"]["runaway_distance"]
+    if far.max() >= runaway:
+        i = int(np.argmax(far))
+        raise ScenarioError(source, "goal", goal.tolist(),
+                            f"a target within simulation.runaway_distance = {runaway} m of "
+                            f"every start (agent {i} starts {far[i]:.4g} m away)")
+
+
+def _check_start(positions, radius, centers, radii, walls, source: str) -> None:
+    """No agent starts inside an obstacle, a wall or another agent; O(N log N) through a
+    k-d tree of the starts."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(positions)
+    reach = float(radius.max())
+    for j, (center, r) in enumerate(zip(centers, radii, strict=True)):
+        near = tree.query_ball_point(center, r + reach)
+        gap = np.linalg.norm(positions[near] - center, axis=1) - radius[near] - r
+        if gap.size and gap.min() < 0:
+            i = near[int(np.argmin(gap))]
+            raise ScenarioError(source, f"agents.positions.{i}", positions[i].tolist(),
+                                f"a start outside obstacle {j} (centre {center.tolist()}, "
+                                f"radius {r}) for an agent of radius {radius[i]}")
+    if len(walls[2]):
+        gap = wall_distance(positions, *walls, radius)
+        if gap.min() < 0:
+            i, j = np.unravel_index(np.argmin(gap), gap.shape)
+            raise ScenarioError(source, f"agents.positions.{i}", positions[i].tolist(),
+                                f"a start clear of wall {j} (from {walls[0][j].tolist()} to "
+                                f"{walls[1][j].tolist()}, radius {walls[2][j]}) for an agent "
+                                f"of radius {radius[i]}")
+    pairs = tree.query_pairs(2 * reach, output_type="ndarray")
+    if len(pairs):
+        i, k = pairs[:, 0], pairs[:, 1]
+        gap = np.linalg.norm(positions[i] - positions[k], axis=1) - radius[i] - radius[k]
+        if gap.min() < 0:
+            worst = int(np.argmin(gap))
+            a, b = sorted((int(i[worst]), int(k[worst])))
+            raise ScenarioError(source, f"agents.positions.{a}", positions[a].tolist(),
+                                f"a start that does not overlap agent {b} at "
+                                f"{positions[b].tolist()}")
+
+
+def _random_positions(n, radius, box, centers, radii, walls, seed, source) -> np.ndarray:
+    """Seeded uniform positions inside ``box`` that overlap no obstacle, no wall and no other
+    agent."""
+    rng = np.random.default_rng(seed)
+    low, high = np.array(box[:2]), np.array(box[2:])
+    placed = np.empty((n, 2))
+    for i in range(n):
+        for _ in range(1000):
+            p = rng.uniform(low, high)
+            clear_obstacles = np.all(np.linalg.norm(centers - p, axis=1) > radii + radius[i])
+            clear_agents = np.all(np.linalg.norm(placed[:i] - p, axis=1) > radius[:i] + radius[i])
+            clear_walls = np.all(wall_distance(p, *walls, radius[i]) > 0)
+            if clear_obstacles and clear_agents and clear_walls:
+                placed[i] = p
+                break
+        else:
+            raise ScenarioError(source, "agents.box", box,
+                                f"room for {n} non-overlapping agents clear of the obstacles "
+                                "and walls")
+    return placed

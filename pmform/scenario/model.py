@@ -1,0 +1,184 @@
+"""Scenarios: the data that describes one run, validated once, with clear errors.
+
+A scenario is a nested table with the sections of :data:`SCHEMA` (``simulation``, ``agents``,
+``graph``, ``formation``, ``control``, ``potential``, ``goal``) plus two lists, ``obstacles``
+(circles, standing still or moving, :data:`OBSTACLE_KEYS`) and ``walls`` (line segments,
+:data:`WALL_KEYS`). :data:`SCHEMA` and those two are the single place where every key, its
+type, its default and its meaning are written down; ``pmform keys`` prints them and
+``docs/scenarios.md`` describes the file format.
+
+Scenarios come from TOML files (read with the standard library's ``tomllib``, data only), from
+Python files defining ``scenario()``, or from a dict. All three go through
+:meth:`Scenario.from_dict`, and overrides (``Scenario.with_overrides`` and the CLI's
+``--set key=value``) change the raw table and validate it again, so every path gives the same
+errors. Agents, obstacles and walls are numbered from 0.
+
+A scenario may carry a :class:`pmform.sim.script.Script` (events, hooks, custom controllers:
+code, not data), attached with :meth:`Scenario.with_script`. The data part is all that
+``to_toml`` writes; its first line then names the file the script came from.
+
+Examples
+--------
+>>> sc = Scenario.from_dict({"agents": {"count": 3, "leader": "none",
+...                                      "positions": [[0, 0], [3, 0], [0, 3]]},
+...                          "graph": {"kind": "complete"}, "formation": {"shape": "line"}})
+>>> sc.positions.shape, sc.leader
+((3, 2), None)
+>>> sc.with_overrides({"control.beta": 3.0}).data["control"]["beta"]
+3.0
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomli_w
+
+from ..core.motion import Paths
+from ..core.potentials import PotentialParams
+from ..errors import ScenarioError
+from .derive import derive
+from .schema import LISTS, SCHEMA, check_depth, did_you_mean, resolve
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A validated scenario. Build it with :meth:`from_dict`, :func:`load_scenario` or
+    :meth:`with_overrides`; ``data`` is the resolved table (every default filled in).
+
+    The derived arrays (``positions``, ``adjacency``, ``offsets``, ...) are computed once
+    during validation and are what the simulation uses. ``obstacle_moving`` marks the
+    obstacles with a ``velocity`` or a ``path``, whose motion is ``obstacle_paths`` (in index
+    order; None when nothing moves). ``script`` is the attached
+    :class:`pmform.sim.script.Script`, or None.
+    """
+
+    data: dict
+    source: str = "<scenario>"
+    positions: np.ndarray = field(repr=False, default=None)
+    velocities: np.ndarray = field(repr=False, default=None)
+    radius: np.ndarray = field(repr=False, default=None)
+    mass: np.ndarray = field(repr=False, default=None)
+    leader: int | None = None
+    adjacency: Any = field(repr=False, default=None)
+    offsets: np.ndarray = field(repr=False, default=None)
+    obstacle_centers: np.ndarray = field(repr=False, default=None)
+    obstacle_radii: np.ndarray = field(repr=False, default=None)
+    goal: np.ndarray = field(repr=False, default=None)
+    potential: PotentialParams = field(repr=False, default=None)
+    substeps: int = 1
+    obstacle_moving: np.ndarray = field(repr=False, default=None)
+    obstacle_paths: Paths | None = field(repr=False, default=None)
+    wall_starts: np.ndarray = field(repr=False, default=None)
+    wall_ends: np.ndarray = field(repr=False, default=None)
+    wall_radii: np.ndarray = field(repr=False, default=None)
+    script: Any = field(repr=False, default=None)
+
+    @property
+    def n_agents(self) -> int:
+        return len(self.positions)
+
+    @property
+    def walls(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """``(starts, ends, radii)`` of the walls, as the wall potentials take them, or None
+        when there are none."""
+        if len(self.wall_radii) == 0:
+            return None
+        return self.wall_starts, self.wall_ends, self.wall_radii
+
+    @classmethod
+    def from_dict(cls, raw: dict, source: str = "<scenario>", *, script=None) -> Scenario:
+        """Validate a raw scenario table and fill in every default; attach ``script`` (a
+        :class:`pmform.sim.script.Script`) if given.
+
+        Raises
+        ------
+        ScenarioError
+            On an unknown key, a wrong type, or an impossible value (in the script too).
+        """
+        if not isinstance(raw, dict):
+            raise ScenarioError(source, "(top level)", raw, "a table of sections")
+        check_depth(raw, source)
+        data = resolve(raw, source)
+        made = cls(data=data, source=source, **derive(data, source))
+        return made if script is None else made.with_script(script)
+
+    def with_overrides(self, overrides: dict[str, Any]) -> Scenario:
+        """A copy with values replaced by dotted path, e.g. ``{"control.beta": 2.0}`` or
+        ``{"obstacles.0.radius": 3}``; validated like a file. The script stays attached."""
+        raw = copy.deepcopy(self.data)
+        for path, value in overrides.items():
+            _set_dotted(raw, path, value, self.source)
+        return Scenario.from_dict(raw, self.source, script=self.script)
+
+    def with_script(self, script) -> Scenario:
+        """A copy carrying ``script`` (a :class:`pmform.sim.script.Script`, or None to drop it),
+        checked against this scenario: event actions, obstacle indices and controlled agents
+        are validated now, with errors naming ``script.<field>``."""
+        return dataclasses.replace(self, script=None if script is None else script.checked(self))
+
+    def to_toml(self) -> str:
+        """The resolved scenario as TOML (written as ``scenario.toml`` into every run).
+
+        For a scenario with a script, a first comment line names the script's file: the TOML
+        holds the data only, and running it alone runs without the script."""
+        text = tomli_w.dumps(_without_none(self.data))
+        if self.script is None:
+            return text
+        return (f"# Data part of the scripted scenario {self.source} ({self.script.summary()});"
+                f"\n# this file alone runs without the script.\n{text}")
+
+    def digest(self) -> str:
+        """A short hash of the resolved scenario, identical for identical runs. A script is
+        identified by its file's resolved path and summary, however the path was typed."""
+        text = tomli_w.dumps(_without_none(self.data))
+        if self.script is not None:
+            source = Path(self.source)
+            where = str(source.resolve()) if source.is_file() else self.source
+            text += f"\n# script {where} ({self.script.summary()})"
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _without_none(value):
+    """TOML has no null: keys left unset are simply absent from the file."""
+    if isinstance(value, dict):
+        return {k: _without_none(v) for k, v in value.items() if v is not None}
+    if isinstance(value, list):
+        return [_without_none(v) for v in value]
+    return value
+
+
+def _set_dotted(raw: dict, path: str, value: Any, source: str) -> None:
+    check_depth(value, source, path)
+    parts = path.split(".")
+    where: Any = raw
+    for depth, part in enumerate(parts):
+        last = depth == len(parts) - 1
+        if isinstance(where, list):
+            if not part.isdigit() or int(part) >= len(where):
+                raise ScenarioError(source, path, value,
+                                    f"an index 0..{len(where) - 1} at '{part}'"
+                                    if where else f"an existing item at '{part}' (the list "
+                                    "is empty)")
+            part = int(part)
+        elif not isinstance(where, dict) or (part not in where and not _known(parts[:depth + 1])):
+            choices = ([*SCHEMA, *LISTS] if depth == 0 else
+                       [*SCHEMA.get(parts[0], LISTS.get(parts[0], {}))])
+            raise ScenarioError(source, path, value, "a known dotted key (see pmform keys)",
+                                did_you_mean(part, choices))
+        if last:
+            where[part] = value
+        else:
+            where = where[part]
+
+
+def _known(parts: list[str]) -> bool:
+    if len(parts) == 1:
+        return parts[0] in SCHEMA or parts[0] in LISTS
+    return len(parts) == 2 and parts[1] in SCHEMA.get(parts[0], {})

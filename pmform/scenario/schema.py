@@ -1,0 +1,446 @@
+"""The scenario schema: every key, its default, its accepted values and its meaning, in one
+place (:data:`SCHEMA`, :data:`OBSTACLE_KEYS`, :data:`WALL_KEYS`), the limits that hold across
+keys, and the check of a raw table against it (``pmform keys`` prints it).
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from ..core import formation, graph
+from ..errors import ScenarioError
+from ..errors import short as _short
+
+_MISSING = object()
+
+
+MAX_AGENTS = 1_000_000
+"""Largest ``agents.count``."""
+
+
+MAX_DENSE_GRAPH = 10_000
+"""Largest team for the graph kinds built as a dense N x N matrix (complete, cycle, path,
+star: 800 MB at this size); larger teams use ``knn``, ``edges`` or a sparse adjacency."""
+
+
+MAX_HEADINGS = 3600
+"""Largest ``potential.headings``."""
+
+
+MAX_LENGTH = 1.0e6
+"""Largest coordinate, size or distance (m) anywhere in a scenario: 1000 km."""
+
+
+MAX_SPEED = 1.0e4
+"""Largest speed (m/s)."""
+
+
+MAX_GAIN = 1.0e6
+"""Largest gain or rate (alpha, beta, track_gain, obstacle_gain)."""
+
+
+MAX_WEIGHT = 1.0e9
+"""Largest potential weight (w_a, w_2, eta)."""
+
+
+MASS_RANGE = (1.0e-6, 1.0e6)
+"""Smallest and largest agent mass (kg)."""
+
+
+DT_RANGE = (1.0e-6, 1.0)
+"""Smallest and largest physics step (s)."""
+
+
+MAX_DURATION = 1.0e6
+"""Longest simulated time (s): about 11.6 days."""
+
+
+MAX_STEPS = 10**9
+"""Most physics steps of one run (duration / dt)."""
+
+
+MAX_RECORDING_BYTES = 4 * 2**30
+"""Largest recording a run may preallocate (4 GiB): samples x agents x 41 bytes."""
+
+
+MAX_DEPTH = 16
+"""Deepest nesting of arrays and tables anywhere in a scenario."""
+
+
+MAX_ITEMS = 100_000
+"""Most ``[[obstacles]]`` and most ``[[walls]]``."""
+
+
+@dataclass(frozen=True)
+class Key:
+    """One scenario key: its default, what it is (shown in errors), a checker, and docs."""
+
+    default: Any
+    expected: str
+    check: Callable[[Any], bool]
+    doc: str
+
+
+def _is_number(v) -> bool:
+    return (isinstance(v, (int, float)) and not isinstance(v, bool)
+            and (isinstance(v, int) or not math.isnan(v)))
+
+
+def _within(low: float, high: float, *, open_low: bool = False):
+    """A number in [low, high] (or (low, high] with ``open_low``)."""
+    def check(v) -> bool:
+        return _is_number(v) and (low < v if open_low else low <= v) and v <= high
+    return check
+
+
+def _positive_up_to(high: float):
+    return _within(0, high, open_low=True)
+
+
+def _finite(v) -> bool:
+    return _within(-MAX_LENGTH, MAX_LENGTH)(v)
+
+
+def _length(v) -> bool:
+    return _positive_up_to(MAX_LENGTH)(v)
+
+
+def _int_in(low: int, high: int):
+    return lambda v: isinstance(v, int) and not isinstance(v, bool) and low <= v <= high
+
+
+def _one_of(*choices):
+    return lambda v: isinstance(v, str) and v in choices
+
+
+def _points(v) -> bool:
+    return (isinstance(v, list) and len(v) > 0
+            and all(isinstance(p, list) and len(p) == 2 and all(map(_finite, p)) for p in v))
+
+
+def _per_agent_number(check):
+    """One number, or a list of N of them (N is checked against agents.count later)."""
+    return lambda v: check(v) or (isinstance(v, list) and 0 < len(v) <= MAX_AGENTS
+                                  and all(map(check, v)))
+
+
+def _box(v) -> bool:
+    return (isinstance(v, list) and len(v) == 4 and all(map(_finite, v))
+            and v[0] < v[2] and v[1] < v[3])
+
+
+def _size(v) -> bool:
+    return _length(v) or (isinstance(v, list) and len(v) == 2 and all(map(_length, v)))
+
+
+def _matrix(v) -> bool:
+    weight = _within(0, MAX_WEIGHT)
+    return isinstance(v, list) and 0 < len(v) <= MAX_DENSE_GRAPH and all(
+        isinstance(row, list) and all(map(weight, row)) for row in v)
+
+
+def _edges(v) -> bool:
+    weight = _within(-MAX_WEIGHT, MAX_WEIGHT)
+    return isinstance(v, list) and all(
+        isinstance(e, list) and len(e) in (2, 3) and all(map(weight, e)) for e in v)
+
+
+def _leader(v) -> bool:
+    return v == "none" or _int_in(0, MAX_AGENTS - 1)(v)
+
+
+def _point(v) -> bool:
+    return isinstance(v, list) and len(v) == 2 and all(map(_finite, v))
+
+
+def _velocity(v) -> bool:
+    return isinstance(v, list) and len(v) == 2 and all(map(_within(-MAX_SPEED, MAX_SPEED), v))
+
+
+def _velocities(v) -> bool:
+    return isinstance(v, list) and len(v) > 0 and all(map(_velocity, v))
+
+
+def _waypoints(v) -> bool:
+    return (isinstance(v, list) and len(v) > 0
+            and all(isinstance(w, list) and len(w) == 3 and all(map(_finite, w)) for w in v)
+            and v[0][0] > 0 and all(a[0] < b[0] for a, b in zip(v, v[1:], strict=False)))
+
+
+_LENGTH = "a positive distance up to 1e6 m"
+
+
+_GAIN = "a number in [0, 1e6]"
+
+
+_WEIGHT = "a number in [0, 1e9]"
+
+
+_SPEED = "a positive speed up to 1e4 m/s"
+
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "simulation": {
+        "dt": Key(0.01, "a number of seconds in [1e-6, 1]", _within(*DT_RANGE),
+                  "physics step (s)"),
+        "control_period": Key(0.05, "a positive multiple of simulation.dt, at most 10 s",
+                              _positive_up_to(10.0),
+                              "controller sampling period T, zero-order hold (s), §III.B"),
+        "duration": Key(150.0, "a positive number of seconds up to 1e6",
+                        _positive_up_to(MAX_DURATION),
+                        "longest simulated time (s); the run stops earlier at the goal"),
+        "seed": Key(0, "an integer in [0, 2**63 - 1]", _int_in(0, 2**63 - 1),
+                    "seed of the random initial positions (agents.box)"),
+        "record_every": Key(1, "an integer in [1, 1e9]", _int_in(1, MAX_STEPS),
+                            "record the state every this many physics steps"),
+        "elasticity": Key(0.5, "a number in [0, 1]", _within(0, 1),
+                          "contact elasticity of all shapes"),
+        "friction": Key(0.0, "a number in [0, 100]", _within(0, 100),
+                        "contact friction of all shapes"),
+        "batch": Key(True, "true or false", lambda v: isinstance(v, bool),
+                     "read state and write forces through pymunk.batch (else per body)"),
+        "stall_time": Key(30.0, "a number of seconds in [0, 1e6] (0: never give up)",
+                          _within(0, MAX_DURATION),
+                          "stop as stalled when the leader gets no closer for this long"),
+        "clearance_horizon": Key(5.0, _LENGTH, _length,
+                                 "clearances are measured exactly up to this distance"),
+        "runaway_distance": Key(1.0e4, "a positive number of metres (inf: never)",
+                                _positive_up_to(math.inf),
+                                "stop as diverged when an agent gets this far from the goal"),
+    },
+    "agents": {
+        "count": Key(4, f"an integer in [1, {MAX_AGENTS}]", _int_in(1, MAX_AGENTS),
+                     "number of agents N"),
+        "radius": Key(1.0, "a positive number up to 1e6 m, or a list of N of them",
+                      _per_agent_number(_length), "agent radius R (m), eq. 21"),
+        "mass": Key(1.0, "a mass in [1e-6, 1e6] kg, or a list of N of them",
+                    _per_agent_number(_within(*MASS_RANGE)),
+                    "agent mass (kg); force = mass * acceleration"),
+        "positions": Key(None, "a list of N [x, y] pairs, each in [-1e6, 1e6] m", _points,
+                         "initial positions; when absent, drawn at random inside agents.box"),
+        "velocities": Key(None, "a list of N [vx, vy] pairs, each in [-1e4, 1e4] m/s",
+                          _velocities, "initial velocities (m/s); zero when absent"),
+        "box": Key([0.0, 0.0, 10.0, 10.0], "[xmin, ymin, xmax, ymax] in [-1e6, 1e6] m with "
+                   "xmin < xmax and ymin < ymax", _box, "box of the random initial positions"),
+        "leader": Key(3, 'an agent index or "none"', _leader,
+                      "index of the leader (all-zero Laplacian row), §IV"),
+    },
+    "graph": {
+        "kind": Key("paper", "one of " + ", ".join(graph.GRAPH_KINDS + ("adjacency", "edges")),
+                    _one_of(*graph.GRAPH_KINDS, "adjacency", "edges"),
+                    "communication graph builder, §II.A"),
+        "adjacency": Key(None, f"an N x N matrix of weights in [0, 1e9], N <= "
+                         f"{MAX_DENSE_GRAPH}", _matrix,
+                         "A[i][j] > 0: agent i receives from agent j"),
+        "edges": Key(None, "a list of [i, j] or [i, j, weight]", _edges,
+                     "edge [i, j, w]: agent i receives from agent j with weight w"),
+        "k": Key(3, "an integer >= 1", _int_in(1, MAX_AGENTS), "neighbours of the knn graph"),
+        "directed": Key(None, "true or false", lambda v: isinstance(v, bool),
+                        "cycle or path directed? (default: directed cycle, undirected path)"),
+        "center": Key(0, "an agent index", _int_in(0, MAX_AGENTS - 1),
+                      "centre of the star graph"),
+    },
+    "formation": {
+        "shape": Key("rectangle", "one of " + ", ".join(formation.FORMATION_SHAPES),
+                     _one_of(*formation.FORMATION_SHAPES), "formation shape, §III.A"),
+        "size": Key(None, "a positive number or [width, height], up to 1e6 m", _size,
+                    "rectangle [width, height] or polygon circumradius (m); default: spacing"),
+        "spacing": Key(4.0, _LENGTH, _length,
+                       "distance between neighbours in line, wedge and grid formations"),
+        "rotation": Key(0.0, "a number of degrees in [-1e6, 1e6]", _finite,
+                        "rotation of the formation, counter-clockwise (degrees)"),
+        "offsets": Key(None, "a list of N [x, y] pairs, each in [-1e6, 1e6] m", _points,
+                       'explicit offsets h for shape = "offsets"'),
+    },
+    "control": {
+        "mode": Key("paper", '"paper" or "blended"', _one_of("paper", "blended"),
+                    "paper: switching planner (§IV); blended: consensus + potential force"),
+        "alpha": Key(1.0, _GAIN, _within(0, MAX_GAIN), "position gain alpha, eq. 6"),
+        "beta": Key(2.0, _GAIN, _within(0, MAX_GAIN), "velocity gain beta, eq. 6"),
+        "detection_radius": Key(10.0, "a distance in [0, 1e6] m (0 switches avoidance off)",
+                                _within(0, MAX_LENGTH),
+                                "surface distance below which an agent avoids (m), §IV"),
+        "cruise_speed": Key(2.0, _SPEED, _positive_up_to(MAX_SPEED), "leader cruise speed"),
+        "max_speed": Key(4.0, _SPEED, _positive_up_to(MAX_SPEED),
+                         "top speed of an avoiding follower heading to its slot"),
+        "track_gain": Key(2.0, "a positive rate up to 1e6 (1/s)", _positive_up_to(MAX_GAIN),
+                          "velocity-tracking gain k_v: u = k_v (v_desired - v)"),
+        "slow_radius": Key(10.0, _LENGTH, _length,
+                           "the leader slows down linearly inside this distance of the goal"),
+        "accel_limit": Key(math.inf, "a positive number (inf for no limit)",
+                           lambda v: _is_number(v) and v > 0,
+                           "largest acceleration magnitude of any agent (m/s^2)"),
+        "obstacle_gain": Key(1.0, _GAIN, _within(0, MAX_GAIN),
+                             "blended mode: weight of the potential force -grad U_ob"),
+    },
+    "potential": {
+        "kind": Key("gaussian", '"gaussian" or "classical"', _one_of("gaussian", "classical"),
+                    "obstacle potential: Gaussian eq. 21 or classical eq. 9"),
+        "w_a": Key(0.05, _WEIGHT, _within(0, MAX_WEIGHT), "attraction weight w_a, eq. 20"),
+        "w2": Key(100.0, _WEIGHT, _within(0, MAX_WEIGHT), "Gaussian weight w_2, eq. 21"),
+        "sigma": Key(4.0, _LENGTH, _length, "Gaussian width sigma, eq. 21"),
+        "eta": Key(50.0, _WEIGHT, _within(0, MAX_WEIGHT), "classical gain eta, eq. 9"),
+        "rho0": Key(8.0, _LENGTH, _length, "classical influence distance rho_0, eq. 9"),
+        "headings": Key(9, f"an integer in [2, {MAX_HEADINGS}]", _int_in(2, MAX_HEADINGS),
+                        "planner headings K, 360/K degrees apart, eq. 19"),
+        "step": Key(1.0, _LENGTH, _length, "planner look-ahead lambda"),
+    },
+    "goal": {
+        "x": Key(100.0, "a number in [-1e6, 1e6]", _finite, "target x (m)"),
+        "y": Key(100.0, "a number in [-1e6, 1e6]", _finite, "target y (m)"),
+        "tolerance": Key(1.0, _LENGTH, _length,
+                         "the formation reference must come this close to the target"),
+        "formation_tolerance": Key(0.5, _LENGTH, _length,
+                                   "formation error below which the formation holds"),
+    },
+}
+
+
+OBSTACLE_KEYS: dict[str, Key] = {
+    "x": Key(_MISSING, "a number in [-1e6, 1e6]", _finite,
+             "centre x (m) (at t = 0 if it moves)"),
+    "y": Key(_MISSING, "a number in [-1e6, 1e6]", _finite,
+             "centre y (m) (at t = 0 if it moves)"),
+    "radius": Key(_MISSING, _LENGTH, _length, "radius r (m), eq. 21"),
+    "velocity": Key(None, "[vx, vy], two numbers in [-1e4, 1e4]", _velocity,
+                    "moves on at this velocity from (x, y) (m/s); a kinematic body"),
+    "path": Key(None, "a list of [t, x, y] with times > 0 strictly increasing", _waypoints,
+                "moves in straight lines through these timed waypoints, then rests"),
+}
+
+
+WALL_KEYS: dict[str, Key] = {
+    "a": Key(_MISSING, "[x, y], two numbers in [-1e6, 1e6]", _point, "one end of the wall (m)"),
+    "b": Key(_MISSING, "[x, y], two numbers in [-1e6, 1e6]", _point, "the other end (m)"),
+    "radius": Key(0.25, _LENGTH, _length,
+                  "half-thickness (m): the wall is every point this close to the segment"),
+}
+
+
+LISTS = {"obstacles": OBSTACLE_KEYS, "walls": WALL_KEYS}
+"""The list sections: ``[[obstacles]]`` and ``[[walls]]`` tables."""
+
+
+def describe_keys() -> str:
+    """Every scenario key with its default, meaning and accepted values, one per line
+    (``pmform keys``), after the limits that hold across keys."""
+    lines = [f"# limits: agents.count <= {MAX_AGENTS}; complete, cycle, path and star graphs "
+             f"for at most {MAX_DENSE_GRAPH} agents (dense matrices; knn beyond); "
+             f"at most {MAX_ITEMS} obstacles and {MAX_ITEMS} walls; "
+             f"duration / dt <= {MAX_STEPS:.0e} steps; a recording of at most "
+             f"{MAX_RECORDING_BYTES / 2**30:.0f} GiB; nesting at most {MAX_DEPTH} levels deep"]
+    for section, keys in SCHEMA.items():
+        lines.append(f"[{section}]")
+        for name, key in keys.items():
+            default = "(none)" if key.default is None else _short(key.default)
+            lines.append(f"  {name:<20} {default:<22} {key.doc}; {key.expected}")
+    for section, keys in LISTS.items():
+        lines.append(f"[[{section}]]   (a list of tables)")
+        for name, key in keys.items():
+            default = "(required)" if key.default is _MISSING else (
+                "(none)" if key.default is None else _short(key.default))
+            lines.append(f"  {name:<20} {default:<22} {key.doc}; {key.expected}")
+    return "\n".join(lines)
+
+
+def resolve(raw: dict, source: str) -> dict:
+    data: dict[str, Any] = {}
+    for section in raw:
+        if section not in SCHEMA and section not in LISTS:
+            raise ScenarioError(source, section, raw[section],
+                                "one of the sections " + ", ".join([*SCHEMA, *LISTS]),
+                                did_you_mean(section, [*SCHEMA, *LISTS]))
+    _check_lengths(raw, source)
+    for section, keys in SCHEMA.items():
+        given = raw.get(section, {})
+        if not isinstance(given, dict):
+            raise ScenarioError(source, section, given, "a table")
+        data[section] = check_table(given, keys, section, source)
+    for section, keys in LISTS.items():
+        items = raw.get(section, [])
+        if not isinstance(items, list):
+            raise ScenarioError(source, section, items, f"a list of [[{section}]] tables")
+        data[section] = []
+        for j, item in enumerate(items):
+            if not isinstance(item, dict):
+                raise ScenarioError(source, f"{section}.{j}", item,
+                                    "a table with " + ", ".join(keys))
+            data[section].append(check_table(item, keys, f"{section}.{j}", source))
+    if data["graph"]["kind"] in ("adjacency", "edges") or "kind" not in raw.get("graph", {}):
+        for kind in ("adjacency", "edges"):
+            if data["graph"][kind] is not None:
+                data["graph"]["kind"] = kind
+    return data
+
+
+def _check_lengths(raw: dict, source: str) -> None:
+    """Per-agent lists whose length differs from ``agents.count``, and lists longer than
+    pmform takes, refused before their items are checked one by one."""
+    agents = raw.get("agents")
+    if isinstance(agents, dict):
+        count = agents.get("count", SCHEMA["agents"]["count"].default)
+        n = count if _int_in(1, MAX_AGENTS)(count) else None
+        for name in ("positions", "velocities", "radius", "mass"):
+            value = agents.get(name)
+            if isinstance(value, list) and n is not None and len(value) != n:
+                raise ScenarioError(source, f"agents.{name}", value,
+                                    f"a list of {n} (agents.count)")
+    for section in LISTS:
+        items = raw.get(section)
+        if isinstance(items, list) and len(items) > MAX_ITEMS:
+            raise ScenarioError(source, section, f"({len(items)} items)",
+                                f"at most {MAX_ITEMS} [[{section}]] tables")
+
+
+def check_table(given: dict, keys: dict[str, Key], prefix: str, source: str) -> dict:
+    """``given`` checked against ``keys`` (unknown keys, types, values) with every default
+    filled in; errors name ``prefix.<key>``."""
+    for name in given:
+        if name not in keys:
+            raise ScenarioError(source, f"{prefix}.{name}", given[name],
+                                "one of the keys " + ", ".join(keys), did_you_mean(name, keys))
+    table = {}
+    for name, key in keys.items():
+        value = given.get(name, key.default)
+        if value is _MISSING:
+            raise ScenarioError(source, f"{prefix}.{name}", "(missing)", key.expected)
+        if value is None and key.default is not None:
+            raise ScenarioError(source, f"{prefix}.{name}", None, key.expected,
+                                "leave the key out for its default")
+        if value is not None and not key.check(value):
+            raise ScenarioError(source, f"{prefix}.{name}", value, key.expected)
+        table[name] = _as_float(value) if isinstance(key.default, float) else value
+    return table
+
+
+def _as_float(value):
+    """Numbers of a float-typed key as floats (one value or a per-agent list)."""
+    if isinstance(value, list):
+        return [float(v) for v in value]
+    return None if value is None else float(value)
+
+
+def did_you_mean(name: str, choices) -> str:
+    """``"did you mean 'x'?"`` for the choice closest to a misspelled ``name``, or ``""``."""
+    close = difflib.get_close_matches(str(name), [str(c) for c in choices], n=1, cutoff=0.6)
+    return f"did you mean {close[0]!r}?" if close else ""
+
+
+def check_depth(value: Any, source: str, path: str = "(top level)",
+                limit: int = MAX_DEPTH) -> None:
+    """Refuse arrays and tables nested deeper than ``limit`` (without recursing)."""
+    stack = [(value, path, 0)]
+    while stack:
+        item, where, depth = stack.pop()
+        if depth > limit:
+            raise ScenarioError(source, where, "(nested too deep)",
+                                f"arrays and tables nested at most {limit} levels deep")
+        if isinstance(item, dict):
+            stack.extend((v, f"{k}" if where == "(top level)" else f"{where}.{k}", depth + 1)
+                         for k, v in item.items())
+        elif isinstance(item, (list, tuple)):
+            stack.extend((v, f"{where}.{j}", depth + 1) for j, v in enumerate(item))
