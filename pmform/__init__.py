@@ -17,7 +17,7 @@ import importlib.util
 import sys
 from typing import TYPE_CHECKING
 
-__version__ = "0.1.0"
+from .version import __version__ as __version__
 
 _HOME = {
     "PAPER_SCENARIO": "scenario", "Scenario": "scenario", "load_scenario": "scenario",

@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import OutputError
+from ..version import __version__
 
 MARKER = ".pmform.json"
 """The marker file of every folder pmform writes: JSON with ``kind``, ``files`` (the entries
@@ -97,8 +98,6 @@ def write_marker(folder: Path, kind: str, **info: Any) -> None:
 
 def marker_bytes(kind: str, files, **info: Any) -> bytes:
     """The content of a marker of ``kind`` listing ``files``."""
-    from .. import __version__
-
     marker = {"kind": kind, "version": __version__, "files": sorted(files), **info}
     return (json.dumps(marker, indent=1) + "\n").encode()
 

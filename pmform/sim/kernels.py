@@ -470,12 +470,21 @@ def formation_summary(x, h, leader, goal):
 
 
 def cached(folder: Path | None = None) -> bool:
-    """Whether Numba's cache on disk (``folder``, default where Numba keeps this module's)
-    holds compiled kernels of this module; if not, the first call of each compiles it,
-    several seconds in all, once after installing."""
-    if folder is None:
-        folder = Path(switching_inputs._cache.cache_path)
-    return any(Path(folder).glob(f"{__name__.rpartition('.')[2]}.*.nbi"))
+    """Whether Numba's cache on disk holds compiled kernels of this module; if not, the first
+    call of each compiles it, several seconds in all, once after installing.
+
+    Numba keeps the cache in ``__pycache__`` beside this file, or under ``NUMBA_CACHE_DIR``
+    (``numba.config.CACHE_DIR``) when that is set or the package folder is read-only;
+    ``folder`` names another place to look.
+    """
+    import numba
+
+    places = [Path(folder)] if folder is not None else [Path(__file__).parent / "__pycache__"]
+    if folder is None and numba.config.CACHE_DIR:
+        places.append(Path(numba.config.CACHE_DIR))
+    pattern = f"{Path(__file__).stem}.*.nbi"
+    return any(next(place.rglob(pattern), None) is not None for place in places
+               if place.is_dir())
 
 
 def announce_compilation() -> None:
