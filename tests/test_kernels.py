@@ -283,3 +283,10 @@ def test_cached_finds_the_compiled_kernels(tmp_path):
     kernels.moved_beyond(np.zeros((1, 2)), np.zeros((1, 2)), 1.0)      # compiled or loaded
     assert kernels.cached()
     assert not kernels.cached(tmp_path)                                 # an empty cache
+
+
+def test_every_potential_kind_has_a_kernel_code_and_no_other():
+    from pmform.core.potentials import KINDS
+
+    assert sorted(kernels.KIND_CODES) == sorted(KINDS)
+    assert len(set(kernels.KIND_CODES.values())) == len(KINDS)

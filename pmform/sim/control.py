@@ -190,7 +190,7 @@ class FormationController:
             self._influencing = ObstacleNeighbours(self.obstacles, self.radius, reach)
         pot, p = self.potential, self.params
         self._potential_row = np.array([
-            kernels.GAUSSIAN if pot.kind == "gaussian" else kernels.CLASSICAL, pot.step,
+            kernels.KIND_CODES[pot.kind], pot.step,
             pot.w_a, pot.w2, pot.sigma, pot.eta, pot.rho0, pot.rho_floor])
         self._gains = np.array([p.track_gain, p.max_speed, p.cruise_speed, p.slow_radius])
 

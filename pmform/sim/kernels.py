@@ -26,6 +26,9 @@ from ..core.potentials import EXP_MAX, EXP_MIN
 
 GAUSSIAN, CLASSICAL = 0, 1
 """Codes of the obstacle potentials for :func:`switching_inputs` (eq. 21, eq. 9)."""
+KIND_CODES = {"gaussian": GAUSSIAN, "classical": CLASSICAL}
+"""The code of each kind of :data:`pmform.core.potentials.KINDS`; a kind without one is a
+KeyError, never a silent fallback to another kind (a test keeps the two in step)."""
 
 
 @njit(cache=True)
