@@ -23,6 +23,7 @@ _HOME = {
     "PAPER_SCENARIO": "scenario", "Scenario": "scenario", "load_scenario": "scenario",
     "ScenarioError": "errors", "PmformError": "errors", "ScriptError": "errors",
     "OutputError": "errors", "RunFolderError": "errors",
+    "SweepError": "errors",
     "AddObstacle": "sim.events", "Event": "sim.events", "MoveObstacle": "sim.events",
     "RemoveObstacle": "sim.events", "SetFormation": "sim.events", "SetGains": "sim.events",
     "SetGoal": "sim.events",
@@ -68,8 +69,8 @@ sys.meta_path.append(_ShortNames())
 __all__ = ["PAPER_SCENARIO", "AddObstacle", "CheckReport", "Controller", "Event", "MoveObstacle",
            "OutputError", "PmformError", "RemoveObstacle", "Result", "RunFolderError",
            "Scenario", "ScenarioError", "ScriptError", "Script", "SetFormation", "SetGains",
-           "SetGoal", "SweepSpec", "View", "check", "load_scenario", "simulate", "sweep",
-           "testing"]
+           "SetGoal", "SweepError", "SweepSpec", "View", "check", "load_scenario", "simulate",
+           "sweep", "testing"]
 
 
 def __getattr__(name: str):
@@ -89,7 +90,14 @@ def __dir__() -> list[str]:
 
 if TYPE_CHECKING:  # what static checkers and IDEs see
     from . import testing
-    from .errors import OutputError, PmformError, RunFolderError, ScenarioError, ScriptError
+    from .errors import (
+        OutputError,
+        PmformError,
+        RunFolderError,
+        ScenarioError,
+        ScriptError,
+        SweepError,
+    )
     from .output.result import Result
     from .scenario import PAPER_SCENARIO, Scenario, load_scenario
     from .scenario.stability import CheckReport, check

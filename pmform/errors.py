@@ -2,13 +2,17 @@
 
 ``PmformError`` is the root. Below it:
 
-- :class:`ScenarioError` (exit code 2): bad input, in a scenario file, a dict, a ``--set``
-  value, a sweep file or on the command line; its message names the file, the field's dotted
-  path, the bad value and what was expected.
+- :class:`ScenarioError` (exit code 2): bad scenario input, in a scenario file, a dict, a
+  ``--set`` value or a swept value; its message names the file, the field's dotted path, the
+  bad value and what was expected.
 - :class:`OutputError` (exit code 2, a ``ScenarioError``): an output place pmform refuses to
   write, such as a folder holding files pmform did not write (see :mod:`pmform.output.folders`).
 - :class:`RunFolderError` (exit code 2, a ``ScenarioError``): a run folder that cannot be read
   back (missing, truncated or corrupt files).
+- :class:`SweepError` (exit code 2): bad input to a sweep that is not a scenario's: its spec
+  (a sweep file, ``--grid``, ``--zip``, ``--random``, ``--seeds``), its options
+  (``--workers``, ``--dask``), an output folder another sweep is writing, or attached code
+  that worker processes cannot receive; its message has the same shape.
 - :class:`ScriptError` (exit code 3): code in a Python scenario file raised (at import, in
   ``scenario()``, or in one of its hooks, events or controllers during the run); its message
   names the file, the line and the exception.
@@ -68,6 +72,51 @@ class OutputError(ScenarioError):
 
 class RunFolderError(ScenarioError):
     """A run folder that cannot be read back."""
+
+
+class SweepError(PmformError):
+    """Bad input to a sweep, other than a scenario's own: one line naming what and why, in
+    the shape of a :class:`ScenarioError`'s, ``"source: what = value: expected ..."``, e.g.
+    ``"command line: --workers = 0: expected an integer >= 1"``.
+
+    A value a sweep gives a scenario key (``--grid control.beta=-1``) is scenario input and
+    raises :class:`ScenarioError`; this is for the sweep's own input: its spec (empty lists,
+    zipped lists of different lengths, bad ranges, samples or seeds, a path swept twice, a
+    malformed sweep file), its options (``--workers``, ``--dask``), an output folder that
+    another sweep is writing to, or a scenario whose attached code cannot be sent to worker
+    processes.
+
+    Parameters
+    ----------
+    source : str
+        Where the input came from: the sweep file, ``"command line"``, the output folder, the
+        scenario file.
+    what : str
+        The field or option: ``"[grid] control.alpha"``, ``"--workers"``, ``"--out"``,
+        ``"(attached code)"``.
+    value : object
+        The bad value (shown shortened).
+    expected : str
+        What would have been accepted, with the reason when it is not obvious.
+    hint : str, optional
+        A guess at what was meant, shown in parentheses.
+    """
+
+    exit_code = EXIT_BAD_INPUT
+
+    def __init__(self, source: str, what: str, value: Any, expected: str, hint: str = ""):
+        self.source, self.what, self.value, self.expected = source, what, value, expected
+        self.hint = hint
+        super().__init__(f"{source}: {what} = {short(value)}: expected {expected}"
+                         + (f" ({hint})" if hint else ""))
+
+    @property
+    def path(self) -> str:
+        """``what``, under the name a :class:`ScenarioError` gives it."""
+        return self.what
+
+    def __reduce__(self):  # keeps the error picklable across worker processes
+        return type(self), (self.source, self.what, self.value, self.expected, self.hint)
 
 
 class ScriptError(PmformError):

@@ -361,7 +361,7 @@ def bench_sweep(runs: int, repeats: int) -> None:
           f"table, plot)", flush=True)
     try:
         t_dask, _, dask_rows = time_sweep(base, runs, workers=2, dask="local")
-    except pmform.ScenarioError as exc:
+    except pmform.PmformError as exc:
         print(f"  dask: skipped ({exc})")
     else:
         same = [_without_wall_time(r) for r in dask_rows] == [

@@ -224,9 +224,11 @@ def test_a_scripted_base_runs_with_its_script(tmp_path):
     assert str(tmp_path / "base.toml") in record    # the source, not the data-only copy
 
     unpicklable = base.with_script(Script(hooks=[lambda view: None]))
-    with pytest.raises(pmform.ScenarioError, match="pickle"):
+    with pytest.raises(pmform.SweepError, match=r"\(attached code\) = .*pickle") as info:
         pmform.sweep(unpicklable, grid={"control.beta": [1.0, 2.0]}, out=tmp_path / "no",
                      workers=2)
+    assert not isinstance(info.value, pmform.ScenarioError)  # the scenario itself is fine
+    assert info.value.exit_code == 2
     assert not (tmp_path / "no").exists()
 
 

@@ -17,6 +17,10 @@ A scenario may carry a :class:`pmform.sim.script.Script` (events, hooks, custom 
 code, not data), attached with :meth:`Scenario.with_script`. The data part is all that
 ``to_toml`` writes; its first line then names the file the script came from.
 
+:meth:`Scenario.digest` is a run's identity (sweeps name their run folders by it): the data,
+the version of pmform, and for a scenario from a Python file the code of that file and of
+the modules it imports from its own folder.
+
 Examples
 --------
 >>> sc = Scenario.from_dict({"agents": {"count": 3, "leader": "none",
@@ -30,8 +34,10 @@ Examples
 
 from __future__ import annotations
 
+import ast
 import copy
 import dataclasses
+import functools
 import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +46,7 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from .. import version
 from ..core.motion import Paths
 from ..core.potentials import PotentialParams
 from ..errors import ScenarioError
@@ -135,14 +142,151 @@ class Scenario:
                 f"\n# this file alone runs without the script.\n{text}")
 
     def digest(self) -> str:
-        """A short hash of the resolved scenario, identical for identical runs. A script is
-        identified by its file's resolved path and summary, however the path was typed."""
-        text = tomli_w.dumps(_without_none(self.data))
+        """A short hash of what makes the run: identical for identical runs, different when
+        the data, pmform or the scenario's code changes. Sweeps name their run folders by it.
+
+        It covers:
+
+        - the resolved data (``to_toml`` without the comment lines);
+        - the version of pmform (:data:`pmform.version.__version__`);
+        - for a scenario whose ``source`` is a ``.py`` file, the bytes of that file and of
+          every module it imports from its own folder, recursively (found by reading the
+          import statements with :mod:`ast`, never by running anything; see
+          :func:`local_modules`), each named relative to that folder;
+        - for a scenario with a script, the script file's resolved path and the script's
+          summary.
+
+        Paths are resolved, so the same file typed differently (``./a/../x.py``) gives the
+        same digest. The code is read when the digest is taken (a sweep takes it while
+        planning, right after loading the scenario), not when the scenario was loaded.
+
+        Returns
+        -------
+        str
+            The first 16 hexadecimal digits of a SHA-256.
+        """
+        text = tomli_w.dumps(_without_none(self.data)) + f"\n# pmform {version.__version__}"
+        source = Path(self.source)
+        is_file = _is_file(source)
         if self.script is not None:
-            source = Path(self.source)
-            where = str(source.resolve()) if source.is_file() else self.source
+            where = str(source.resolve()) if is_file else self.source
             text += f"\n# script {where} ({self.script.summary()})"
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
+        digest = hashlib.sha256(text.encode())
+        if is_file and source.suffix == ".py":
+            file = source.resolve()
+            for path in local_modules(file):
+                code = _read(path)
+                name = path.relative_to(file.parent).as_posix()
+                digest.update(f"\n# code {name} {len(code)}\n".encode())
+                digest.update(code)
+        return digest.hexdigest()[:16]
+
+
+def local_modules(file: str | Path) -> list[Path]:
+    """A Python file and the modules it imports from its own folder, recursively, without
+    running any of them.
+
+    Every ``import x`` and ``from x import y`` in the file (at any depth: also inside
+    functions) is resolved against the file's folder as Python's path finder would: ``x`` is
+    a package when ``x/__init__.py`` exists beside the file, a module when ``x.py`` does, and
+    a namespace folder when only ``x/`` does; ``import x.y`` also takes ``x/y.py`` (or
+    ``x/y/__init__.py``), ``from x import y`` takes ``x/y.py`` when ``y`` is a submodule, and
+    relative imports (``from . import y`` in ``x/__init__.py``) resolve inside the package.
+    The modules found are read the same way. Names with nothing beside the file (``numpy``,
+    ``pmform``, ``math``) are left out.
+
+    Parameters
+    ----------
+    file : str or Path
+        The Python file.
+
+    Returns
+    -------
+    list of Path
+        ``file`` first, then the modules found, by path; each at most once, also when the
+        imports go round in a cycle. A file that cannot be read or parsed as Python imports
+        nothing.
+    """
+    file = Path(file)
+    root = file.parent
+    found: dict[Path, None] = {}
+    todo = [file]
+    while todo:
+        path = todo.pop()
+        if path in found:
+            continue
+        found[path] = None
+        package = path.relative_to(root).parts[:-1]
+        for level, module, names in _imports(_read(path)):
+            if level > len(package) + 1:
+                continue  # beyond the folder: not one of its modules
+            within = package[:len(package) - level + 1] if level else ()
+            base = tuple(part for part in (*within, *module.split(".")) if part)
+            for parts in [base, *((*base, name) for name in names if name != "*")]:
+                todo.extend(_module_files(root, parts))
+    first, *rest = found
+    return [first, *sorted(rest)]
+
+
+def _module_files(root: Path, parts: tuple[str, ...]) -> list[Path]:
+    """The files under ``root`` that importing the dotted name ``parts`` executes (its
+    packages' ``__init__.py`` and the module itself); empty when it is not under ``root``."""
+    files, folder = [], root
+    for part in parts:
+        if not part.isidentifier():
+            break
+        init, module = folder / part / "__init__.py", folder / f"{part}.py"
+        if _is_file(init):
+            files.append(init)
+        elif _is_file(module):
+            files.append(module)
+            break
+        elif not _is_dir(folder / part):
+            break
+        folder = folder / part
+    return files
+
+
+@functools.lru_cache(maxsize=256)
+def _imports(code: bytes) -> tuple[tuple[int, str, tuple[str, ...]], ...]:
+    """``(level, module, names)`` of every import statement of ``code``: ``import a.b`` is
+    ``(0, "a.b", ())``, ``from ..m import x, y`` is ``(2, "m", ("x", "y"))``; nothing when
+    ``code`` is not Python. Cached by the code itself, so a sweep parses each file once."""
+    try:
+        tree = ast.parse(code)
+    except (SyntaxError, ValueError, RecursionError, MemoryError):
+        return ()
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found += [(0, alias.name, ()) for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            found.append((node.level, node.module or "",
+                          tuple(alias.name for alias in node.names)))
+    return tuple(found)
+
+
+def _read(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except OSError:
+        return b""
+
+
+def _is_file(path: Path) -> bool:
+    """``path.is_file()``, False also for names the system refuses (too long, say)."""
+    try:
+        return path.is_file()
+    except (OSError, ValueError):
+        return False
+
+
+def _is_dir(path: Path) -> bool:
+    """``path.is_dir()``, False also for names the system refuses."""
+    try:
+        return path.is_dir()
+    except (OSError, ValueError):
+        return False
 
 
 def _without_none(value):

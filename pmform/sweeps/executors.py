@@ -24,7 +24,7 @@ from collections.abc import Iterator
 from concurrent.futures import Executor, ProcessPoolExecutor
 from contextlib import contextmanager
 
-from ..scenario import ScenarioError
+from ..errors import SweepError
 
 
 def default_workers() -> int:
@@ -61,7 +61,7 @@ def open_executor(workers: int | None = None, dask: str | None = None) -> Iterat
 
     Raises
     ------
-    ScenarioError
+    SweepError
         When Dask is asked for but not installed, or the scheduler cannot be reached.
     """
     workers = workers or default_workers()
@@ -73,8 +73,8 @@ def open_executor(workers: int | None = None, dask: str | None = None) -> Iterat
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:
-        raise ScenarioError("command line", "--dask", dask,
-                            'the dask extra installed: pip install "pmform[dask]"') from None
+        raise SweepError("command line", "--dask", dask,
+                         'the dask extra installed: pip install "pmform[dask]"') from None
     if dask == "local":
         with (LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                            dashboard_address=None) as cluster, Client(cluster) as client):
@@ -83,8 +83,8 @@ def open_executor(workers: int | None = None, dask: str | None = None) -> Iterat
     try:
         client = Client(dask, timeout=10)
     except OSError as exc:
-        raise ScenarioError("command line", "--dask", dask,
-                            f'"local" or the address of a reachable Dask scheduler ({exc})'
-                            ) from None
+        raise SweepError("command line", "--dask", dask,
+                         f'"local" or the address of a reachable Dask scheduler ({exc})'
+                         ) from None
     with client:
         yield client.get_executor()

@@ -8,8 +8,10 @@ blocks present::
     grid (every combination) x zip (one row at a time) x random samples x seeds
 
 Each run is named by its id, the digest of its resolved scenario
-(:meth:`pmform.Scenario.digest`), and written to its own folder by the sweep process under a
-temporary name renamed into place when complete. The output folder holds::
+(:meth:`pmform.Scenario.digest`: the data, pmform's version and, for a Python scenario, the
+code of its file and of the modules it imports from its folder), and written to its own
+folder by the sweep process under a temporary name renamed into place when complete. The
+output folder holds::
 
     sweep.toml     the spec, rerunnable: pmform sweep OUT/sweep.toml
     base.toml      the resolved base scenario the spec applies to
@@ -23,10 +25,17 @@ and its ``runs/`` carry pmform's marker (see :mod:`pmform.output.folders`), and 
 is refused before any run starts.
 
 ``results.csv`` is rebuilt from the run folders at the end of every sweep, so it can never
-disagree with them. Running the same sweep again skips every run whose folder exists; a
-killed sweep loses nothing that finished and leaves no half-written run folder. A run that
-raises is recorded with status ``"error"`` and its error text, a diverged one with status
+disagree with them. Running the same sweep again skips every run whose folder exists (a
+changed script or helper module changes the ids, so those runs run again); a killed sweep
+loses nothing that finished and leaves no half-written run folder. A run that raises is
+recorded with status ``"error"`` and its error text, a diverged one with status
 ``"diverged"``; the sweep goes on and reports them at the end.
+
+Bad input stops a sweep before any run, in one line: a bad spec, sweep file or option
+(``--workers``, ``--dask``), an output folder another sweep is writing to, or attached code
+that worker processes cannot receive is a :class:`~pmform.errors.SweepError`; a swept or
+fixed value that the scenario refuses (an unknown key, ``control.beta = -1``) is a
+:class:`~pmform.errors.ScenarioError` naming the spec's source.
 
 Examples
 --------
@@ -67,6 +76,7 @@ import numpy as np
 import tomli_w
 from tqdm import tqdm
 
+from ..errors import SweepError
 from ..output.folders import (
     MARKER,
     check_target,
@@ -145,7 +155,7 @@ class SweepSpec:
 
     Raises
     ------
-    ScenarioError
+    SweepError
         On an empty list, zipped lists of different lengths, a malformed range, a path swept
         twice, or a bad ``samples`` / ``seeds``.
     """
@@ -163,31 +173,31 @@ class SweepSpec:
         for table, values in (("grid", self.grid), ("zip", self.zipped)):
             for path, options in values.items():
                 if not isinstance(options, list) or not options:
-                    raise ScenarioError(self.source, f"[{table}] {path}", options,
-                                        "a non-empty list of values")
+                    raise SweepError(self.source, f"[{table}] {path}", options,
+                                     "a non-empty list of values")
         lengths = {len(v) for v in self.zipped.values()}
         if len(lengths) > 1:
-            raise ScenarioError(self.source, "[zip]", {k: len(v) for k, v in
-                                                       self.zipped.items()},
-                                "lists of one length")
+            raise SweepError(self.source, "[zip]", {k: len(v) for k, v in
+                                                    self.zipped.items()},
+                             "lists of one length")
         for path, bounds in self.ranges.items():
             _check_range(path, bounds, self.source)
         if not _is_int(self.samples) or self.samples < 0 or (self.samples > 0) != bool(
                 self.ranges):
-            raise ScenarioError(self.source, "[random] samples", self.samples,
-                                "an integer >= 1 together with ranges (and only then)")
+            raise SweepError(self.source, "[random] samples", self.samples,
+                             "an integer >= 1 together with ranges (and only then)")
         if not _is_int(self.sample_seed) or self.sample_seed < 0:
-            raise ScenarioError(self.source, "[random] seed", self.sample_seed,
-                                "an integer >= 0")
+            raise SweepError(self.source, "[random] seed", self.sample_seed,
+                             "an integer >= 0")
         seeds = self.seed_values
         if seeds is not None and (not seeds or not all(_is_int(s) and s >= 0 for s in seeds)):
-            raise ScenarioError(self.source, "seeds", self.seeds,
-                                "an integer >= 1 or a non-empty list of integers >= 0")
+            raise SweepError(self.source, "seeds", self.seeds,
+                             "an integer >= 1 or a non-empty list of integers >= 0")
         swept = self.paths + list(self.overrides)
         twice = sorted({p for p in swept if swept.count(p) > 1})
         if twice:
-            raise ScenarioError(self.source, twice[0], "(several places)",
-                                "a path in only one of grid, zip, random, seeds and set")
+            raise SweepError(self.source, twice[0], "(several places)",
+                             "a path in only one of grid, zip, random, seeds and set")
 
     @property
     def seed_values(self) -> list[int] | None:
@@ -234,7 +244,8 @@ class SweepSpec:
         Raises
         ------
         ScenarioError
-            Naming this spec's source, when a path is unknown or a value is invalid.
+            Naming this spec's source, when a path is unknown or a value is invalid (this is
+            scenario input: the value the spec gives a scenario key).
         """
         try:
             fixed = base.with_overrides(self.overrides) if self.overrides else base
@@ -244,7 +255,8 @@ class SweepSpec:
                 run_id = scenario.digest()
                 runs.setdefault(run_id, Run(run_id, point, scenario))
         except ScenarioError as exc:
-            raise ScenarioError(self.source, exc.path, exc.value, exc.expected) from None
+            raise ScenarioError(self.source, exc.path, exc.value, exc.expected,
+                                exc.hint) from None
         return list(runs.values())
 
     def to_toml(self, scenario: str, out: str | None = None) -> str:
@@ -278,11 +290,11 @@ def _check_range(path: str, bounds, source: str) -> None:
                and all(isinstance(b, int | float) and not isinstance(b, bool)
                        and math.isfinite(b) for b in bounds))
     if not numbers or bounds[0] >= bounds[1]:
-        raise ScenarioError(source, f"[random] {path}", bounds,
-                            "[low, high], two finite numbers with low < high")
+        raise SweepError(source, f"[random] {path}", bounds,
+                         "[low, high], two finite numbers with low < high")
     if _integer_key(path) and not all(map(_is_int, bounds)):
-        raise ScenarioError(source, f"[random] {path}", bounds,
-                            "[low, high] integers (the key takes integers)")
+        raise SweepError(source, f"[random] {path}", bounds,
+                         "[low, high] integers (the key takes integers)")
 
 
 # ----------------------------------------------------------------------------- sweep files
@@ -329,29 +341,38 @@ def load_sweep(path: str | Path) -> tuple[SweepSpec, Path, Path | None]:
         The base scenario file.
     out : Path or None
         The output folder, when the file names one.
+
+    Raises
+    ------
+    SweepError
+        When the file cannot be read, is not TOML, is nested too deeply, has an unknown key,
+        a table that is not one, no ``scenario`` path, or a spec :class:`SweepSpec` refuses.
     """
     path = Path(path)
     source = str(path)
     try:
         doc = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:  # also TOMLDecodeError, UnicodeDecodeError
-        raise ScenarioError(source, "(file)", path.name, f"a readable TOML file ({exc})"
-                            ) from None
+        raise SweepError(source, "(file)", path.name, f"a readable TOML file ({exc})"
+                         ) from None
     except RecursionError:
-        raise ScenarioError(source, "(file)", path.name, "TOML nested less deeply") from None
-    check_depth(doc, source)
+        raise SweepError(source, "(file)", path.name, "TOML nested less deeply") from None
+    try:
+        check_depth(doc, source)
+    except ScenarioError as exc:
+        raise SweepError(source, exc.path, exc.value, exc.expected) from None
     for key in doc:
         if key not in _FILE_KEYS:
-            raise ScenarioError(source, key, doc[key], "one of " + ", ".join(_FILE_KEYS))
+            raise SweepError(source, key, doc[key], "one of " + ", ".join(_FILE_KEYS))
     for key in ("grid", "zip", "random", "set"):
         if not isinstance(doc.get(key, {}), dict):
-            raise ScenarioError(source, key, doc[key], "a table")
+            raise SweepError(source, key, doc[key], "a table")
     if not isinstance(doc.get("scenario"), str):
-        raise ScenarioError(source, "scenario", doc.get("scenario", "(missing)"),
-                            "the path of the base scenario, relative to the sweep file")
+        raise SweepError(source, "scenario", doc.get("scenario", "(missing)"),
+                         "the path of the base scenario, relative to the sweep file")
     if not isinstance(doc.get("out", ""), str):
-        raise ScenarioError(source, "out", doc["out"],
-                            "the path of the output folder, relative to the sweep file")
+        raise SweepError(source, "out", doc["out"],
+                         "the path of the output folder, relative to the sweep file")
     random = dict(doc.get("random", {}))
     reserved = {k: random.pop(k) for k in _RESERVED_RANDOM if k in random}
     spec = SweepSpec(grid=_flatten(doc.get("grid", {})), zipped=_flatten(doc.get("zip", {})),
@@ -396,7 +417,7 @@ def run_one(scenario: Scenario, full: bool = False) -> dict[str, bytes]:
     Parameters
     ----------
     scenario : Scenario
-        The run's resolved scenario; the digest of its ``to_toml()`` is the run id.
+        The run's resolved scenario; its :meth:`~pmform.Scenario.digest` is the run id.
     full : bool
         Also write ``result.npz`` and the plots (else scenario, contacts and metrics only).
 
@@ -528,6 +549,14 @@ def execute(runs: list[Run], spec: SweepSpec, base: Scenario, out: Path, *,
         Counts of this execution; ``tally.lost`` lists ``(run, error text)`` of runs the
         executor lost (a worker died, the cluster went away): they have no folder and run
         again next time.
+
+    Raises
+    ------
+    OutputError
+        When ``out`` is a place pmform refuses to write.
+    SweepError
+        When another sweep is writing to ``out``, local worker processes cannot receive the
+        scenario's attached code, or Dask is asked for and not installed or not reachable.
     """
     folder = out / "runs"
     check_target(out, "sweep", source="sweep")
@@ -607,14 +636,16 @@ def _base_reference(base: Scenario) -> str:
 
 def _check_picklable(scenario: Scenario) -> None:
     """Worker processes receive scenarios through pickle: a scenario whose attached code
-    (a script's lambdas, say) cannot be pickled is bad input, not a lost run."""
+    (a script's lambdas, say) cannot be pickled is bad input to the sweep (a
+    :class:`~pmform.errors.SweepError`: the scenario itself runs with ``pmform run``), not a
+    lost run."""
     try:
         pickle.dumps(scenario)
     except (pickle.PicklingError, AttributeError, TypeError) as exc:
-        raise ScenarioError(scenario.source, "(attached code)", type(exc).__name__,
-                            "code that worker processes can receive through pickle "
-                            f"(module-level functions, no lambdas), or --dask ({exc})"
-                            ) from None
+        raise SweepError(scenario.source, "(attached code)", type(exc).__name__,
+                         "code that worker processes can receive through pickle "
+                         f"(module-level functions, no lambdas), or --dask ({exc})"
+                         ) from None
 
 
 def _incomplete(runs: list[Run], folder: Path) -> list[Run]:
@@ -626,7 +657,8 @@ def _incomplete(runs: list[Run], folder: Path) -> list[Run]:
 @contextmanager
 def _exclusive(out: Path) -> Iterator[None]:
     """Hold a lock on ``out`` so that two sweeps never write one folder at once (the lock
-    goes with the process, also when it is killed)."""
+    goes with the process, also when it is killed); a :class:`~pmform.errors.SweepError`
+    when another sweep holds it."""
     try:
         import fcntl
     except ImportError:  # not POSIX: no lock
@@ -636,8 +668,8 @@ def _exclusive(out: Path) -> Iterator[None]:
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            raise ScenarioError(str(out), "--out", str(out),
-                                "a folder no other sweep is writing to") from None
+            raise SweepError(str(out), "--out", str(out),
+                             "a folder no other sweep is writing to") from None
         yield
 
 
@@ -828,9 +860,10 @@ def _heat_map(ax, x: _Axis, y: _Axis, values: np.ndarray, limits: tuple):
 
 def main(args) -> bool:
     """``pmform sweep``: plan, run and summarize. Returns whether every run succeeded (none
-    diverged, stalled, raised or was lost); raises ScenarioError on bad input."""
+    diverged, stalled, raised or was lost); raises SweepError on bad sweep input, and
+    ScenarioError on bad scenario input."""
     if args.workers is not None and args.workers < 1:
-        raise ScenarioError("command line", "--workers", args.workers, "an integer >= 1")
+        raise SweepError("command line", "--workers", args.workers, "an integer >= 1")
     spec, base_path, out = _spec_from_args(args)
     base = load_scenario(base_path)
     runs = spec.plan(base)
