@@ -92,7 +92,7 @@ def grid_scenario(n: int, steps: int = STEPS) -> pmform.Scenario:
 
 
 def time_pmform(sc: pmform.Scenario) -> float:
-    """(a) seconds per step of ``pmform.sim.loop``."""
+    """(a) seconds per step of ``pmform.simulate``."""
     res = pmform.simulate(sc)
     return res.metrics["wall_time"] / res.metrics["steps"]
 

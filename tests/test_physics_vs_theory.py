@@ -2,7 +2,7 @@
 
 Every oracle here is computed in the test itself (Kronecker matrices built with ``np.kron``,
 ``scipy.linalg.expm``, the closed-form hold of the substep scheme) and compared with positions
-from :func:`pmform.sim.loop`; :mod:`pmform.core.theory` is checked against the same oracles. No
+from :func:`pmform.simulate`; :mod:`pmform.core.theory` is checked against the same oracles. No
 obstacles, small agents far apart, a far goal and a large runaway distance keep the runs
 inside the linear theory, and every run asserts that no contact happened.
 """
