@@ -35,11 +35,15 @@ The messages look like this (times in seconds, distances in metres)::
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .core.contacts import AGENT_AGENT, AGENT_OBSTACLE, AGENT_WALL, CONTACT_KINDS, ContactEpisode
 from .core.potentials import wall_distance
+
+if TYPE_CHECKING:
+    from .output.result import Result
 
 __all__ = ["assert_formation_holds", "assert_min_clearance", "assert_no_contacts",
            "assert_reaches_goal"]
@@ -67,7 +71,7 @@ def describe_episode(c: ContactEpisode) -> str:
             f"at ({c.x:.2f}, {c.y:.2f})")
 
 
-def assert_no_contacts(result, kind: str | None = None, *, show: int = 5) -> None:
+def assert_no_contacts(result: Result, kind: str | None = None, *, show: int = 5) -> None:
     """Fail if the run has any contact episode (of ``kind``, or of any kind).
 
     Parameters
@@ -97,7 +101,7 @@ def assert_no_contacts(result, kind: str | None = None, *, show: int = 5) -> Non
     raise AssertionError("\n".join(lines))
 
 
-def assert_reaches_goal(result, within: float | None = None) -> None:
+def assert_reaches_goal(result: Result, within: float | None = None) -> None:
     """Fail unless the run reached its goal in formation (status ``"goal_reached"``), and,
     with ``within``, no later than ``within`` seconds.
 
@@ -120,7 +124,7 @@ def assert_reaches_goal(result, within: float | None = None) -> None:
                              f"within = {within:g} s")
 
 
-def assert_formation_holds(result, after: float = 0.0, tol: float | None = None) -> None:
+def assert_formation_holds(result: Result, after: float = 0.0, tol: float | None = None) -> None:
     """Fail if the formation error exceeds ``tol`` at any recorded sample with ``t >= after``.
 
     Parameters
@@ -155,7 +159,8 @@ def assert_formation_holds(result, after: float = 0.0, tol: float | None = None)
             "above tol)")
 
 
-def assert_min_clearance(result, at_least: float = 0.0, *, kind: str | None = None) -> None:
+def assert_min_clearance(result: Result, at_least: float = 0.0, *,
+                         kind: str | None = None) -> None:
     """Fail if some surface-to-surface distance fell below ``at_least`` metres.
 
     The clearance is checked after every physics step during the run (the recorded
@@ -198,7 +203,7 @@ def assert_min_clearance(result, at_least: float = 0.0, *, kind: str | None = No
             f"{_closest_pair(result, worst_sample, worst_kind)}")
 
 
-def _closest_pair(result, k: int, kind: str) -> str:
+def _closest_pair(result: Result, k: int, kind: str) -> str:
     """The pair of ``kind`` with the smallest surface distance at recorded sample ``k``."""
     sc, x = result.scenario, result.positions[k]
     radius = sc.radius

@@ -11,19 +11,22 @@ is then ``c + h_i``. Offsets are ``(N, 2)`` arrays; only their differences matte
 with a leader, by putting the leader's offset at the origin.
 """
 
+from __future__ import annotations
+
 from numbers import Integral, Real
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 FORMATION_SHAPES = ("rectangle", "line", "wedge", "polygon", "grid", "offsets")
 
 
-def _show(value):
+def _show(value: object) -> str:
     """``repr`` for messages, with numpy scalars shown as plain Python numbers."""
     return repr(value.item() if isinstance(value, np.generic) else value)
 
 
-def _positive(value, name):
+def _positive(value: object, name: str) -> float:
     """Validate a finite number > 0."""
     if (
         isinstance(value, bool)
@@ -35,7 +38,7 @@ def _positive(value, name):
     return float(value)
 
 
-def _agent(value, n, name):
+def _agent(value: object, n: int, name: str) -> int:
     """Validate that ``value`` is the index of one of the ``n`` agents."""
     if isinstance(value, bool) or not isinstance(value, Integral) or not 0 <= value < n:
         raise ValueError(
@@ -44,7 +47,8 @@ def _agent(value, n, name):
     return int(value)
 
 
-def _rectangle_size(size, spacing):
+def _rectangle_size(size: float | tuple[float, float] | None,
+                    spacing: float) -> tuple[float, float]:
     """``(width, height)`` from ``size``: None (square of side ``spacing``), a number or a pair."""
     if size is None:
         return spacing, spacing
@@ -55,7 +59,7 @@ def _rectangle_size(size, spacing):
     return _positive(size[0], "rectangle width"), _positive(size[1], "rectangle height")
 
 
-def _rectangle(n, width, height):
+def _rectangle(n: int, width: float, height: float) -> np.ndarray:
     """Corners (0,0), (w,0), (w,h), (0,h) for n = 4; else n points evenly along the perimeter."""
     corners = np.array([[0.0, 0.0], [width, 0.0], [width, height], [0.0, height]])
     if n == 4:
@@ -66,7 +70,7 @@ def _rectangle(n, width, height):
     return np.column_stack([np.interp(s, arc, closed[:, 0]), np.interp(s, arc, closed[:, 1])])
 
 
-def _wedge(n, spacing):
+def _wedge(n: int, spacing: float) -> np.ndarray:
     """Apex at the origin, then agents alternately on the left and right arm, 45° behind."""
     i = np.arange(n)
     rank = (i + 1) // 2  # distance from the apex, in spacings
@@ -74,20 +78,22 @@ def _wedge(n, spacing):
     return spacing * rank[:, None] * np.column_stack([-np.ones(n), side]) / np.sqrt(2.0)
 
 
-def _polygon(n, radius):
+def _polygon(n: int, radius: float) -> np.ndarray:
     """Regular n-gon of circumradius ``radius``, vertex i at angle 2πi/n."""
     angle = 2.0 * np.pi * np.arange(n) / n
     return radius * np.column_stack([np.cos(angle), np.sin(angle)])
 
 
-def _grid(n, spacing):
+def _grid(n: int, spacing: float) -> np.ndarray:
     """ceil(sqrt(n)) columns, filled row by row (x along a row, rows going +y)."""
     columns = int(np.ceil(np.sqrt(n)))
     i = np.arange(n)
     return spacing * np.column_stack([i % columns, i // columns]).astype(float)
 
 
-def offsets(shape, n, *, size=None, spacing=1.0, rotation=0.0, leader=None, points=None):
+def offsets(shape: str, n: int, *, size: float | tuple[float, float] | None = None,
+            spacing: float = 1.0, rotation: float = 0.0, leader: int | None = None,
+            points: ArrayLike | None = None) -> np.ndarray:
     """Formation offset vectors ``h_i`` (§III.A, definition 2).
 
     Parameters
@@ -182,7 +188,8 @@ def offsets(shape, n, *, size=None, spacing=1.0, rotation=0.0, leader=None, poin
     return h - reference
 
 
-def _reference(positions, h, leader):
+def _reference(positions: ArrayLike, h: ArrayLike,
+               leader: int | None) -> tuple[np.ndarray, np.ndarray]:
     """Validate shapes and return ``e = x - h`` and the formation's reference point ``c``."""
     x = np.asarray(positions, dtype=float)
     h = np.asarray(h, dtype=float)
@@ -199,7 +206,7 @@ def _reference(positions, h, leader):
     return e, e[..., leader : leader + 1, :]
 
 
-def reference(positions, h, leader=None):
+def reference(positions: ArrayLike, h: ArrayLike, leader: int | None = None) -> np.ndarray:
     """The formation's reference point ``c`` (see :func:`formation_error`): where the
     formation is placed, ``x_leader - h_leader`` with a leader, else ``mean_i (x_i - h_i)``.
 
@@ -216,7 +223,8 @@ def reference(positions, h, leader=None):
     return _reference(positions, h, leader)[1][..., 0, :]
 
 
-def formation_error(positions, h, leader=None):
+def formation_error(positions: ArrayLike, h: ArrayLike,
+                    leader: int | None = None) -> float | np.ndarray:
     """Deviation from formation ``h`` (§III.A, definition 2).
 
     With ``e_i = x_i - h_i`` and the reference point ``c = e_leader`` (with a leader) or
@@ -254,7 +262,7 @@ def formation_error(positions, h, leader=None):
     return float(error) if error.ndim == 0 else error
 
 
-def slots(positions, h, leader=None):
+def slots(positions: ArrayLike, h: ArrayLike, leader: int | None = None) -> np.ndarray:
     """Formation slot ``c + h_i`` of every agent, with ``c`` as in :func:`formation_error`.
 
     Parameters

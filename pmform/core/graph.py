@@ -16,10 +16,14 @@ Adjacencies are dense ``(n, n)`` float arrays, or ``scipy.sparse.csr_array`` for
 (:func:`knn`); every function here accepts both.
 """
 
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
 from numbers import Integral, Real
 
 import numpy as np
 import scipy.sparse as sp
+from numpy.typing import ArrayLike
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
@@ -29,19 +33,19 @@ GRAPH_KINDS = ("complete", "cycle", "path", "star", "paper", "knn")
 MAX_EIGEN_NODES = 2000
 
 
-def _show(value):
+def _show(value: object) -> str:
     """``repr`` for messages, with numpy scalars shown as plain Python numbers."""
     return repr(value.item() if isinstance(value, np.generic) else value)
 
 
-def _count(n, name="n", minimum=1):
+def _count(n: object, name: str = "n", minimum: int = 1) -> int:
     """Validate a node count: an integer ``n >= minimum``."""
     if isinstance(n, bool) or not isinstance(n, Integral) or n < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {_show(n)}")
     return int(n)
 
 
-def _node(value, n, name):
+def _node(value: object, n: int, name: str) -> int:
     """Validate that ``value`` names one of the ``n`` nodes."""
     if isinstance(value, bool) or not isinstance(value, Integral) or not 0 <= value < n:
         raise ValueError(
@@ -50,14 +54,14 @@ def _node(value, n, name):
     return int(value)
 
 
-def _flag(value, name):
+def _flag(value: object, name: str) -> bool:
     """Validate a yes/no option."""
     if value not in (True, False):
         raise ValueError(f"{name} must be True or False, got {_show(value)}")
     return bool(value)
 
 
-def adjacency_from_edges(edges, n):
+def adjacency_from_edges(edges: Iterable[Sequence[float] | np.ndarray], n: int) -> np.ndarray:
     """Adjacency matrix of ``n`` nodes from a list of weighted edges (§II.A).
 
     Parameters
@@ -117,7 +121,7 @@ def adjacency_from_edges(edges, n):
     return A
 
 
-def as_adjacency(matrix):
+def as_adjacency(matrix: ArrayLike | sp.sparray | sp.spmatrix) -> np.ndarray | sp.csr_array:
     """Validate a user-given adjacency matrix (§II.A).
 
     Parameters
@@ -169,7 +173,7 @@ def as_adjacency(matrix):
     return A
 
 
-def laplacian(adjacency):
+def laplacian(adjacency: ArrayLike | sp.sparray | sp.spmatrix) -> np.ndarray | sp.csr_array:
     """Graph Laplacian ``L = D - A`` with ``D = diag(row sums of A)`` (§II.A).
 
     Parameters
@@ -195,13 +199,13 @@ def laplacian(adjacency):
     return np.diag(degree) - A
 
 
-def complete(n):
+def complete(n: int) -> np.ndarray:
     """Complete graph: every agent receives from every other with weight 1."""
     n = _count(n)
     return np.ones((n, n)) - np.eye(n)
 
 
-def cycle(n, directed=True):
+def cycle(n: int, directed: bool = True) -> np.ndarray:
     """Cycle on ``n >= 2`` nodes.
 
     Directed: agent ``i`` receives from ``i - 1 (mod n)``, so information flows
@@ -216,7 +220,7 @@ def cycle(n, directed=True):
     return A
 
 
-def path(n, directed=False):
+def path(n: int, directed: bool = False) -> np.ndarray:
     """Path ``0 - 1 - ... - n-1``.
 
     Directed: agent ``i`` receives from ``i - 1``; node 0 is the root. Undirected: ``i``
@@ -231,7 +235,7 @@ def path(n, directed=False):
     return A
 
 
-def star(n, center=0):
+def star(n: int, center: int = 0) -> np.ndarray:
     """Star: every agent receives from ``center``; ``center`` receives from no one."""
     n = _count(n)
     center = _node(center, n, "center")
@@ -241,7 +245,7 @@ def star(n, center=0):
     return A
 
 
-def paper():
+def paper() -> np.ndarray:
     """The report's 4-agent leader graph (§II.A).
 
     Agents 0, 1, 2 each receive from the three others with weight 1; agent 3 is the leader
@@ -254,7 +258,7 @@ def paper():
     return A
 
 
-def knn(positions, k):
+def knn(positions: ArrayLike, k: int) -> sp.csr_array:
     """Undirected k-nearest-neighbour graph of points in the plane.
 
     Node ``i`` first receives from its ``k`` nearest other nodes by Euclidean distance, with
@@ -312,7 +316,8 @@ def knn(positions, k):
     return sp.csr_array(A.maximum(A.T))
 
 
-def with_leader(adjacency, leader):
+def with_leader(adjacency: ArrayLike | sp.sparray | sp.spmatrix,
+                leader: int) -> np.ndarray | sp.csr_array:
     """Copy of ``adjacency`` in which ``leader`` listens to no one (its row is zeroed, §II.A).
 
     Works for dense and sparse adjacencies; the result has the same kind as the input.
@@ -329,7 +334,7 @@ def with_leader(adjacency, leader):
     return A
 
 
-def spanning_tree_roots(adjacency):
+def spanning_tree_roots(adjacency: ArrayLike | sp.sparray | sp.spmatrix) -> list[int]:
     """Nodes from which every node is reached along the information flow (§II.A).
 
     The flow has an edge ``j -> i`` whenever ``A[i, j] > 0``. The graph has a directed
@@ -370,7 +375,7 @@ def spanning_tree_roots(adjacency):
     return np.flatnonzero(component == sources[0]).tolist()
 
 
-def laplacian_eigenvalues(laplacian):
+def laplacian_eigenvalues(laplacian: ArrayLike | sp.sparray | sp.spmatrix) -> np.ndarray:
     """All eigenvalues of a Laplacian, sorted by (real part, imaginary part) ascending.
 
     With a directed spanning tree, 0 is a simple eigenvalue and every other eigenvalue has a
@@ -414,7 +419,9 @@ def laplacian_eigenvalues(laplacian):
     return eigenvalues[np.lexsort((eigenvalues.imag, eigenvalues.real))]
 
 
-def build(kind, n, *, positions=None, k=None, directed=None, leader=None, center=0):
+def build(kind: str, n: int, *, positions: ArrayLike | None = None, k: int | None = None,
+          directed: bool | None = None, leader: int | None = None,
+          center: int = 0) -> np.ndarray | sp.csr_array:
     """Build the adjacency of a named graph kind; used by the scenario loader.
 
     Parameters

@@ -21,7 +21,10 @@ Examples
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 class Paths:
@@ -37,7 +40,8 @@ class Paths:
         Velocity after the last waypoint (after the start when there is none).
     """
 
-    def __init__(self, starts, waypoints, velocities):
+    def __init__(self, starts: ArrayLike, waypoints: Sequence[Sequence[Sequence[float]]],
+                 velocities: ArrayLike) -> None:
         starts = np.asarray(starts, dtype=float).reshape(-1, 2)
         k = len(starts)
         longest = max((len(w) for w in waypoints), default=0)

@@ -52,6 +52,7 @@ import numbers
 from dataclasses import dataclass, fields
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = [
     "EXP_MAX",
@@ -150,7 +151,7 @@ class PotentialParams:
     step: float = 1.0
     rho_floor: float = 1e-3
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.kind not in KINDS:
             expected = ", ".join(repr(k) for k in KINDS)
             raise ValueError(f"potential.kind = {self.kind!r}: expected one of {expected}")
@@ -181,7 +182,7 @@ class PotentialParams:
 # --------------------------------------------------------------------------------------
 
 
-def _points(p):
+def _points(p: ArrayLike) -> np.ndarray:
     """``p`` as a float array of shape ``(..., 2)``."""
     p = np.asarray(p, dtype=float)
     if p.ndim == 0 or p.shape[-1] != 2:
@@ -189,7 +190,7 @@ def _points(p):
     return p
 
 
-def _obstacles(centers, radii):
+def _obstacles(centers: ArrayLike, radii: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Obstacle centres ``(M, 2)`` and radii ``(M,)`` as float arrays (M may be 0)."""
     c = np.asarray(centers, dtype=float)
     if c.size == 0:
@@ -202,7 +203,8 @@ def _obstacles(centers, radii):
     return c, np.broadcast_to(r, c.shape[:1])
 
 
-def _per_agent(value, batch_ndim, name, point=False):
+def _per_agent(value: ArrayLike, batch_ndim: int, name: str,
+               point: bool = False) -> np.ndarray:
     """Align a per-agent array with the leading axes of points of ``batch_ndim`` axes.
 
     A radius of shape ``(N,)`` used with points ``(N, K, 2)`` becomes ``(N, 1)``; a goal of
@@ -218,12 +220,13 @@ def _per_agent(value, batch_ndim, name, point=False):
     return a.reshape(lead + pad + ((2,) if point else ()))
 
 
-def _offsets(p, c):
+def _offsets(p: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Components ``(dx, dy)`` of ``P - c_m``, each of shape ``(..., M)``."""
     return p[..., 0, None] - c[:, 0], p[..., 1, None] - c[:, 1]
 
 
-def _geometry(p, centers, radii, agent_radius):
+def _geometry(p: ArrayLike, centers: ArrayLike, radii: ArrayLike,
+              agent_radius: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(dx, dy, R, r)``: offsets ``P - c_m`` (each ``(..., M)``), the agent radius aligned
     with them (``(..., 1)``) and the obstacle radii ``(M,)``: what every obstacle term needs."""
     p = _points(p)
@@ -233,7 +236,8 @@ def _geometry(p, centers, radii, agent_radius):
     return dx, dy, R, r
 
 
-def surface_distance(p, centers, radii, agent_radius):
+def surface_distance(p: ArrayLike, centers: ArrayLike, radii: ArrayLike,
+                     agent_radius: ArrayLike) -> np.ndarray:
     """Distance between the agent's and each obstacle's surface, ``ρ = d - R - r``.
 
     Parameters
@@ -266,7 +270,7 @@ def surface_distance(p, centers, radii, agent_radius):
 # --------------------------------------------------------------------------------------
 
 
-def attraction(p, goal, w_a):
+def attraction(p: ArrayLike, goal: ArrayLike, w_a: float) -> np.ndarray:
     """Attractive potential of eq. 20, ``U_a = w_a·|P_g - P|²``.
 
     Parameters
@@ -292,7 +296,7 @@ def attraction(p, goal, w_a):
     return w_a * np.einsum("...j,...j->...", e, e)
 
 
-def attraction_gradient(p, goal, w_a):
+def attraction_gradient(p: ArrayLike, goal: ArrayLike, w_a: float) -> np.ndarray:
     """Gradient of eq. 20 with respect to ``P``, ``∇U_a = -2·w_a·(P_g - P)``.
 
     Parameters
@@ -319,26 +323,28 @@ def attraction_gradient(p, goal, w_a):
 # --------------------------------------------------------------------------------------
 
 
-def _clipped_exp(a):
+def _clipped_exp(a: np.ndarray) -> np.ndarray:
     """``exp(a)`` in place, with ``a`` first clipped to ``[EXP_MIN, EXP_MAX]``."""
     np.clip(a, EXP_MIN, EXP_MAX, out=a)
     return np.exp(a, out=a)
 
 
-def _gaussian_terms(d2, rr2, sigma):
+def _gaussian_terms(d2: np.ndarray, rr2: np.ndarray, sigma: float) -> np.ndarray:
     """Per-pair eq. 21 terms without the weight, ``exp(-(d² - R² - r²)/σ²)``."""
     a = rr2 - d2
     a *= 1.0 / sigma**2
     return _clipped_exp(a)
 
 
-def _gaussian_sum(dx, dy, R, r, w2, sigma):
+def _gaussian_sum(dx: np.ndarray, dy: np.ndarray, R: np.ndarray, r: np.ndarray, w2: float,
+                  sigma: float) -> np.ndarray:
     """eq. 21 summed over the last axis, from the offsets ``(dx, dy)`` of ``P`` from each
     obstacle's nearest centre point."""
     return w2 * _gaussian_terms(dx * dx + dy * dy, R * R + r * r, sigma).sum(axis=-1)
 
 
-def _gaussian_sum_gradient(dx, dy, R, r, w2, sigma):
+def _gaussian_sum_gradient(dx: np.ndarray, dy: np.ndarray, R: np.ndarray, r: np.ndarray,
+                           w2: float, sigma: float) -> np.ndarray:
     """Gradient of :func:`_gaussian_sum`, ``Σ -(2/σ²)·U_m·(dx, dy)``."""
     terms = _gaussian_terms(dx * dx + dy * dy, R * R + r * r, sigma)
     scale = -2.0 * w2 / sigma**2
@@ -347,7 +353,8 @@ def _gaussian_sum_gradient(dx, dy, R, r, w2, sigma):
     return scale * np.stack([gx, gy], axis=-1)
 
 
-def gaussian_obstacle(p, centers, radii, agent_radius, w2, sigma):
+def gaussian_obstacle(p: ArrayLike, centers: ArrayLike, radii: ArrayLike,
+                      agent_radius: ArrayLike, w2: float, sigma: float) -> np.ndarray:
     """Gaussian obstacle potential of eq. 21, summed over the obstacles.
 
     ``U_ob = Σ_m w_2·exp(-(d_m² - R² - r_m²)/σ²)``, with ``d_m = |P - c_m|``.
@@ -383,7 +390,9 @@ def gaussian_obstacle(p, centers, radii, agent_radius, w2, sigma):
     return _gaussian_sum(*_geometry(p, centers, radii, agent_radius), w2, sigma)
 
 
-def gaussian_obstacle_gradient(p, centers, radii, agent_radius, w2, sigma):
+def gaussian_obstacle_gradient(p: ArrayLike, centers: ArrayLike, radii: ArrayLike,
+                               agent_radius: ArrayLike, w2: float,
+                               sigma: float) -> np.ndarray:
     """Gradient of eq. 21 with respect to ``P``.
 
     ``∇U_ob = Σ_m -(2/σ²)·U_m·(P - c_m)``, with ``U_m`` the term of obstacle m. It points
@@ -414,7 +423,8 @@ def gaussian_obstacle_gradient(p, centers, radii, agent_radius, w2, sigma):
 # --------------------------------------------------------------------------------------
 
 
-def _classical_factor(d, rsum, rho0, rho_floor, out=None):
+def _classical_factor(d: np.ndarray, rsum: np.ndarray, rho0: float, rho_floor: float,
+                      out: np.ndarray | None = None) -> np.ndarray:
     """``(1/ρ - 1/ρ₀)⁺`` with ``ρ = max(d - R - r, ρ_floor)``, from the centre distance.
 
     Clipping the difference at zero switches the repulsion off beyond ``ρ₀``. Where the
@@ -427,14 +437,16 @@ def _classical_factor(d, rsum, rho0, rho_floor, out=None):
     return np.maximum(f, 0.0, out=f)
 
 
-def _classical_sum(dx, dy, R, r, eta, rho0, rho_floor):
+def _classical_sum(dx: np.ndarray, dy: np.ndarray, R: np.ndarray, r: np.ndarray, eta: float,
+                   rho0: float, rho_floor: float) -> np.ndarray:
     """eq. 9 summed over the last axis, from the offsets ``(dx, dy)`` of ``P`` from each
     obstacle's nearest centre point."""
     f = _classical_factor(np.sqrt(dx * dx + dy * dy), R + r, rho0, rho_floor)
     return 0.5 * eta * np.einsum("...m,...m->...", f, f)
 
 
-def _classical_sum_gradient(dx, dy, R, r, eta, rho0, rho_floor):
+def _classical_sum_gradient(dx: np.ndarray, dy: np.ndarray, R: np.ndarray, r: np.ndarray,
+                            eta: float, rho0: float, rho_floor: float) -> np.ndarray:
     """Gradient of :func:`_classical_sum`."""
     d = np.sqrt(dx * dx + dy * dy)
     f = _classical_factor(d, R + r, rho0, rho_floor)
@@ -447,7 +459,9 @@ def _classical_sum_gradient(dx, dy, R, r, eta, rho0, rho_floor):
     return np.stack([gx, gy], axis=-1)
 
 
-def classical_repulsion(p, centers, radii, agent_radius, eta, rho0, *, rho_floor=1e-3):
+def classical_repulsion(p: ArrayLike, centers: ArrayLike, radii: ArrayLike,
+                        agent_radius: ArrayLike, eta: float, rho0: float, *,
+                        rho_floor: float = 1e-3) -> np.ndarray:
     """Classical repulsive potential of eq. 9, summed over the obstacles.
 
     ``U_rep = Σ_m ½·η·(1/ρ_m - 1/ρ₀)²`` where ``ρ_m = d_m - R - r_m <= ρ₀``, else 0.
@@ -486,8 +500,9 @@ def classical_repulsion(p, centers, radii, agent_radius, eta, rho0, *, rho_floor
     return _classical_sum(*_geometry(p, centers, radii, agent_radius), eta, rho0, rho_floor)
 
 
-def classical_repulsion_gradient(p, centers, radii, agent_radius, eta, rho0, *,
-                                 rho_floor=1e-3):
+def classical_repulsion_gradient(p: ArrayLike, centers: ArrayLike, radii: ArrayLike,
+                                 agent_radius: ArrayLike, eta: float, rho0: float, *,
+                                 rho_floor: float = 1e-3) -> np.ndarray:
     """Gradient of eq. 9 with respect to ``P``.
 
     ``∇U_rep = Σ_m -η·(1/ρ_m - 1/ρ₀)·(1/ρ_m²)·(P - c_m)/d_m`` inside ``ρ₀``, else 0.
@@ -521,7 +536,8 @@ def classical_repulsion_gradient(p, centers, radii, agent_radius, eta, rho0, *,
 # --------------------------------------------------------------------------------------
 
 
-def obstacle_potential(p, centers, radii, agent_radius, params):
+def obstacle_potential(p: ArrayLike, centers: ArrayLike, radii: ArrayLike,
+                       agent_radius: ArrayLike, params: PotentialParams) -> np.ndarray:
     """Obstacle potential chosen by ``params.kind``: eq. 21 or eq. 9.
 
     Parameters
@@ -537,7 +553,8 @@ def obstacle_potential(p, centers, radii, agent_radius, params):
     return _kind_sum(_geometry(p, centers, radii, agent_radius), params)
 
 
-def obstacle_gradient(p, centers, radii, agent_radius, params):
+def obstacle_gradient(p: ArrayLike, centers: ArrayLike, radii: ArrayLike,
+                      agent_radius: ArrayLike, params: PotentialParams) -> np.ndarray:
     """Gradient of :func:`obstacle_potential` with respect to ``P``.
 
     Parameters
@@ -553,14 +570,16 @@ def obstacle_gradient(p, centers, radii, agent_radius, params):
     return _kind_sum_gradient(_geometry(p, centers, radii, agent_radius), params)
 
 
-def _kind_sum(geometry, params):
+def _kind_sum(geometry: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+              params: PotentialParams) -> np.ndarray:
     """eq. 21 or eq. 9 (by ``params.kind``) from ``(dx, dy, R, r)``."""
     if params.kind == "gaussian":
         return _gaussian_sum(*geometry, params.w2, params.sigma)
     return _classical_sum(*geometry, params.eta, params.rho0, params.rho_floor)
 
 
-def _kind_sum_gradient(geometry, params):
+def _kind_sum_gradient(geometry: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+                       params: PotentialParams) -> np.ndarray:
     """Gradient of :func:`_kind_sum`."""
     if params.kind == "gaussian":
         return _gaussian_sum_gradient(*geometry, params.w2, params.sigma)
@@ -572,7 +591,8 @@ def _kind_sum_gradient(geometry, params):
 # --------------------------------------------------------------------------------------
 
 
-def _walls(starts, ends, radii):
+def _walls(starts: ArrayLike, ends: ArrayLike,
+           radii: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Wall end points ``(W, 2)`` twice and half-thicknesses ``(W,)`` as float arrays."""
     a, r = _obstacles(starts, radii)
     b, _ = _obstacles(ends, r)
@@ -581,7 +601,8 @@ def _walls(starts, ends, radii):
     return a, b, r
 
 
-def segment_offsets(ax, ay, ex, ey):
+def segment_offsets(ax: np.ndarray | float, ay: np.ndarray | float, ex: np.ndarray | float,
+                    ey: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
     """Offset ``(dx, dy) = P - q`` of a point from the nearest point ``q`` of a segment.
 
     The segment runs from ``A`` to ``A + E``; ``(ax, ay) = P - A`` and ``(ex, ey) = E`` are
@@ -606,7 +627,9 @@ def segment_offsets(ax, ay, ex, ey):
     return ax - t * ex, ay - t * ey
 
 
-def _segment_geometry(p, starts, ends, radii, agent_radius):
+def _segment_geometry(
+    p: ArrayLike, starts: ArrayLike, ends: ArrayLike, radii: ArrayLike, agent_radius: ArrayLike,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(dx, dy, R, r)`` as :func:`_geometry`, with ``(dx, dy) = P - q_w`` the offset of
     ``P`` from the nearest point ``q_w`` of each wall's centre line (see
     :func:`segment_offsets`)."""
@@ -618,7 +641,7 @@ def _segment_geometry(p, starts, ends, radii, agent_radius):
     return *segment_offsets(ax, ay, ex, ey), R, r
 
 
-def nearest_wall_points(p, starts, ends):
+def nearest_wall_points(p: ArrayLike, starts: ArrayLike, ends: ArrayLike) -> np.ndarray:
     """The nearest point of each segment ``[a_w, b_w]`` to each point ``P``.
 
     Parameters
@@ -641,7 +664,8 @@ def nearest_wall_points(p, starts, ends):
     return np.stack([p[..., 0, None] - dx, p[..., 1, None] - dy], axis=-1)
 
 
-def wall_distance(p, starts, ends, radii, agent_radius):
+def wall_distance(p: ArrayLike, starts: ArrayLike, ends: ArrayLike, radii: ArrayLike,
+                  agent_radius: ArrayLike) -> np.ndarray:
     """Distance between the agent's surface and each wall's, ``ρ = d - R - r``.
 
     ``d`` is the distance from ``P`` to the nearest point of the wall's centre line and
@@ -671,7 +695,8 @@ def wall_distance(p, starts, ends, radii, agent_radius):
     return np.sqrt(dx * dx + dy * dy) - R - r
 
 
-def wall_potential(p, starts, ends, radii, agent_radius, params):
+def wall_potential(p: ArrayLike, starts: ArrayLike, ends: ArrayLike, radii: ArrayLike,
+                   agent_radius: ArrayLike, params: PotentialParams) -> np.ndarray:
     """Obstacle potential of walls: eq. 21 or eq. 9 (by ``params.kind``) with ``d`` the
     distance from ``P`` to the nearest point of each wall, summed over the walls.
 
@@ -708,7 +733,8 @@ def wall_potential(p, starts, ends, radii, agent_radius, params):
     return _kind_sum(_segment_geometry(p, starts, ends, radii, agent_radius), params)
 
 
-def wall_gradient(p, starts, ends, radii, agent_radius, params):
+def wall_gradient(p: ArrayLike, starts: ArrayLike, ends: ArrayLike, radii: ArrayLike,
+                  agent_radius: ArrayLike, params: PotentialParams) -> np.ndarray:
     """Gradient of :func:`wall_potential` with respect to ``P``.
 
     The distance to a segment has gradient ``(P - q_w)/d_w`` (the nearest point moves along
@@ -731,7 +757,8 @@ NEGLIGIBLE_EXPONENT = 30.0
 """Beyond :func:`influence_distance` an obstacle's Gaussian term is below ``w2·e^-30``."""
 
 
-def influence_distance(params, agent_radius, obstacle_radius):
+def influence_distance(params: PotentialParams, agent_radius: float,
+                       obstacle_radius: float) -> float:
     """Surface distance ``d - R - r`` beyond which an obstacle's potential is negligible.
 
     For the classical repulsion (eq. 9) the potential is exactly zero beyond ``ρ₀``. For the
@@ -759,7 +786,9 @@ def influence_distance(params, agent_radius, obstacle_radius):
                          + NEGLIGIBLE_EXPONENT * params.sigma**2))
 
 
-def total_potential(p, goal, centers, radii, agent_radius, params, *, walls=None):
+def total_potential(p: ArrayLike, goal: ArrayLike, centers: ArrayLike, radii: ArrayLike,
+                    agent_radius: ArrayLike, params: PotentialParams, *,
+                    walls: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None) -> np.ndarray:
     """Total potential of the planner, ``U = U_a + U_ob`` (eq. 20 + eq. 21 or eq. 9), plus
     :func:`wall_potential` when there are walls.
 
@@ -798,7 +827,7 @@ def total_potential(p, goal, centers, radii, agent_radius, params, *, walls=None
 
 
 @functools.lru_cache(maxsize=16)
-def heading_directions(k):
+def heading_directions(k: int) -> np.ndarray:
     """The K unit headings ``(cos θ_k, sin θ_k)``, ``θ_k = 2πk/K``, k = 0..K-1 (§III.C).
 
     The array is computed once per K and returned read-only.
@@ -833,7 +862,9 @@ def heading_directions(k):
     return u
 
 
-def candidate_potentials(p, goal, centers, radii, agent_radius, params, *, walls=None):
+def candidate_potentials(p: ArrayLike, goal: ArrayLike, centers: ArrayLike, radii: ArrayLike,
+                         agent_radius: ArrayLike, params: PotentialParams, *,
+                         walls: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None) -> np.ndarray:
     """Total potential at the K candidate points ``P + λ·u_k`` of eq. 19.
 
     Equal (to rounding) to ``total_potential(p[..., None, :] + λ·u, ...)``, but the
@@ -893,7 +924,9 @@ def candidate_potentials(p, goal, centers, radii, agent_radius, params, *, walls
     return U_a + U_ob
 
 
-def plan_headings(p, goal, centers, radii, agent_radius, params, *, walls=None):
+def plan_headings(p: ArrayLike, goal: ArrayLike, centers: ArrayLike, radii: ArrayLike,
+                  agent_radius: ArrayLike, params: PotentialParams, *,
+                  walls: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None) -> np.ndarray:
     """Heading of least total potential for each agent: the planner of §III.C, eq. 19.
 
     Of the K candidates ``P + λ·(cos θ_k, sin θ_k)``, ``θ_k = 2πk/K``, the one with the

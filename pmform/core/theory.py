@@ -55,6 +55,7 @@ import math
 
 import numpy as np
 import scipy.sparse as sp
+from numpy.typing import ArrayLike
 from scipy.linalg import expm
 from scipy.optimize import brentq
 from scipy.sparse.csgraph import connected_components
@@ -76,7 +77,7 @@ _PERIOD_GROWTH = 1.05
 _LONGEST_PERIOD_SEARCH = 1e6
 
 
-def source_components(adjacency) -> list[list[int]]:
+def source_components(adjacency: ArrayLike | sp.sparray | sp.spmatrix) -> list[list[int]]:
     """Groups of agents that hear no one outside their group (§II.A).
 
     These are the strongly connected components without incoming edge in the condensation of
@@ -108,7 +109,7 @@ def source_components(adjacency) -> list[list[int]]:
     return sorted(groups)
 
 
-def formation_eigenvalues(eigenvalues) -> np.ndarray:
+def formation_eigenvalues(eigenvalues: ArrayLike) -> np.ndarray:
     """The Laplacian eigenvalues that govern the formation error: all but one zero.
 
     One eigenvalue 0 is the team's common motion (with a leader: the leader's mode, run by its
@@ -131,7 +132,8 @@ def formation_eigenvalues(eigenvalues) -> np.ndarray:
     return np.delete(mu, np.argmin(np.abs(mu)))
 
 
-def closed_loop_matrix(laplacian, alpha: float, beta: float) -> np.ndarray:
+def closed_loop_matrix(laplacian: ArrayLike | sp.sparray | sp.spmatrix, alpha: float,
+                       beta: float) -> np.ndarray:
     """Continuous closed loop ``A ⊗ I - B K ⊗ L`` of eq. 6 / 14 for ``xi = [x - h; v]``.
 
     Parameters
@@ -150,7 +152,8 @@ def closed_loop_matrix(laplacian, alpha: float, beta: float) -> np.ndarray:
                                       B_DOUBLE_INTEGRATOR)
 
 
-def sampled_closed_loop_matrix(laplacian, alpha: float, beta: float, Ad, Bd) -> np.ndarray:
+def sampled_closed_loop_matrix(laplacian: ArrayLike | sp.sparray | sp.spmatrix, alpha: float,
+                               beta: float, Ad: ArrayLike, Bd: ArrayLike) -> np.ndarray:
     """Closed loop ``Ad ⊗ I - Bd K ⊗ L`` of a discretised double integrator (§III.B).
 
     With ``(Ad, Bd) = (A, B)`` this is the continuous :func:`closed_loop_matrix`; with the
@@ -166,7 +169,7 @@ def sampled_closed_loop_matrix(laplacian, alpha: float, beta: float, Ad, Bd) -> 
     return np.kron(Ad, np.eye(len(L))) - np.kron(gain, L)
 
 
-def modal_matrices(mu, alpha: float, beta: float) -> np.ndarray:
+def modal_matrices(mu: ArrayLike, alpha: float, beta: float) -> np.ndarray:
     """The 2x2 blocks ``A - mu B K = [[0, 1], [-alpha mu, -beta mu]]``, one per eigenvalue.
 
     Their eigenvalues are the roots of ``s^2 + beta mu s + alpha mu`` and together make up the
@@ -180,7 +183,8 @@ def modal_matrices(mu, alpha: float, beta: float) -> np.ndarray:
     return sampled_modal_matrices(mu, alpha, beta, A_DOUBLE_INTEGRATOR, B_DOUBLE_INTEGRATOR)
 
 
-def sampled_modal_matrices(mu, alpha: float, beta: float, Ad, Bd) -> np.ndarray:
+def sampled_modal_matrices(mu: ArrayLike, alpha: float, beta: float, Ad: ArrayLike,
+                           Bd: ArrayLike) -> np.ndarray:
     """The 2x2 blocks ``Ad - mu Bd K`` of the sampled closed loop, one per eigenvalue (§III.B).
 
     Returns
@@ -194,7 +198,7 @@ def sampled_modal_matrices(mu, alpha: float, beta: float, Ad, Bd) -> np.ndarray:
     return np.asarray(Ad, dtype=complex) - mu * gain
 
 
-def closed_loop_poles(mu, alpha: float, beta: float) -> np.ndarray:
+def closed_loop_poles(mu: ArrayLike, alpha: float, beta: float) -> np.ndarray:
     """Roots of ``s^2 + beta mu s + alpha mu`` for every eigenvalue ``mu``.
 
     Returns
@@ -205,7 +209,7 @@ def closed_loop_poles(mu, alpha: float, beta: float) -> np.ndarray:
     return np.linalg.eigvals(modal_matrices(mu, alpha, beta)).reshape(-1, 2)
 
 
-def consensus_bound(mu) -> np.ndarray:
+def consensus_bound(mu: ArrayLike) -> np.ndarray:
     """``Im(mu)^2 / (Re(mu) |mu|^2)`` per eigenvalue: the value ``beta^2 / alpha`` must exceed.
 
     Yu, Chen & Cao (2010): with a directed spanning tree, ``x'' = -alpha L x - beta L x'``
@@ -224,7 +228,7 @@ def consensus_bound(mu) -> np.ndarray:
     return np.where(mu.real > 0, bound, np.inf)
 
 
-def critical_beta(mu, alpha: float) -> float:
+def critical_beta(mu: ArrayLike, alpha: float) -> float:
     """Smallest ``beta`` for the Yu-Chen-Cao condition: ``sqrt(alpha max consensus_bound)``.
 
     The condition is strict: consensus needs ``beta >`` this value (and ``beta > 0``, so the
@@ -238,7 +242,7 @@ def critical_beta(mu, alpha: float) -> float:
     return math.inf if math.isinf(worst) else math.sqrt(alpha * worst)
 
 
-def second_order_consensus(mu, alpha: float, beta: float) -> bool:
+def second_order_consensus(mu: ArrayLike, alpha: float, beta: float) -> bool:
     """Whether ``alpha > 0`` and ``beta^2 / alpha > consensus_bound(mu)`` for all ``mu``.
 
     The necessary and sufficient condition of Yu, Chen & Cao (2010) for the formation
@@ -248,7 +252,8 @@ def second_order_consensus(mu, alpha: float, beta: float) -> bool:
     return alpha > 0 and bool(np.all(beta**2 / alpha > bound))
 
 
-def discretize(period: float, method: str = "zoh", substeps: int = 1):
+def discretize(period: float, method: str = "zoh",
+               substeps: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Discretise the double integrator for a zero-order hold of period ``T`` (§III.B).
 
     The hold augments the state with the input, ``[x; v; u]`` with ``u' = 0``, so that
@@ -293,7 +298,7 @@ def discretize(period: float, method: str = "zoh", substeps: int = 1):
     return E[:2, :2], E[:2, 2:]
 
 
-def spectral_radius(matrices) -> float:
+def spectral_radius(matrices: ArrayLike) -> float:
     """Largest eigenvalue magnitude over a stack of square matrices (0 for an empty stack)."""
     matrices = np.asarray(matrices)
     if matrices.size == 0:
@@ -301,7 +306,7 @@ def spectral_radius(matrices) -> float:
     return float(np.abs(np.linalg.eigvals(matrices)).max())
 
 
-def sampled_spectral_radius(mu, alpha: float, beta: float, period: float, method: str,
+def sampled_spectral_radius(mu: ArrayLike, alpha: float, beta: float, period: float, method: str,
                             substeps: int = 1) -> float:
     """Spectral radius of the sampled closed loop over the eigenvalues ``mu`` (§III.B).
 
@@ -311,7 +316,7 @@ def sampled_spectral_radius(mu, alpha: float, beta: float, period: float, method
     return spectral_radius(sampled_modal_matrices(mu, alpha, beta, Ad, Bd))
 
 
-def largest_stable_period(mu, alpha: float, beta: float, method: str = "zoh",
+def largest_stable_period(mu: ArrayLike, alpha: float, beta: float, method: str = "zoh",
                           dt: float | None = None) -> float:
     """Longest control period ``T`` such that every period up to it gives a stable loop.
 
@@ -344,11 +349,11 @@ def largest_stable_period(mu, alpha: float, beta: float, method: str = "zoh",
             raise ValueError("method 'pymunk' needs the physics step dt")
         return _largest_stable_substeps(mu, alpha, beta, dt) * dt
 
-    def margin(period):
+    def margin(period: float) -> float:
         return sampled_spectral_radius(mu, alpha, beta, period, method) - (
             1.0 - STABILITY_TOLERANCE)
 
-    def stable(period):
+    def stable(period: float) -> bool:
         return margin(period) < 0
 
     fastest = float(np.abs(closed_loop_poles(mu, alpha, beta)).max())
@@ -363,11 +368,11 @@ def largest_stable_period(mu, alpha: float, beta: float, method: str = "zoh",
     return brentq(margin, period, longer, xtol=1e-12 * longer)
 
 
-def _largest_stable_substeps(mu, alpha: float, beta: float, dt: float) -> int | float:
+def _largest_stable_substeps(mu: np.ndarray, alpha: float, beta: float, dt: float) -> int | float:
     """Largest ``m`` such that ``1..m`` pymunk steps of ``dt`` per period all give a stable
     loop: a geometric search over ``m``, then bisection over whole numbers."""
 
-    def stable(m):
+    def stable(m: int) -> bool:
         radius = sampled_spectral_radius(mu, alpha, beta, m * dt, "pymunk", m)
         return radius < 1.0 - STABILITY_TOLERANCE
 
@@ -385,7 +390,7 @@ def _largest_stable_substeps(mu, alpha: float, beta: float, dt: float) -> int | 
     return previous
 
 
-def convergence_rate(poles) -> float:
+def convergence_rate(poles: ArrayLike) -> float:
     """Decay rate of the slowest mode, ``-max Re(s)`` (1/s); negative means growth.
 
     ``inf`` for no poles (nothing to converge).

@@ -41,7 +41,7 @@ import os
 import re
 import tempfile
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -96,7 +96,7 @@ def write_marker(folder: Path, kind: str, **info: Any) -> None:
     write_file_atomic(folder / MARKER, marker_bytes(kind, files, **info))
 
 
-def marker_bytes(kind: str, files, **info: Any) -> bytes:
+def marker_bytes(kind: str, files: Iterable[str], **info: Any) -> bytes:
     """The content of a marker of ``kind`` listing ``files``."""
     marker = {"kind": kind, "version": __version__, "files": sorted(files), **info}
     return (json.dumps(marker, indent=1) + "\n").encode()

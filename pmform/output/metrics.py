@@ -28,15 +28,22 @@ The summary metrics (``Result.metrics``) are::
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..core.contacts import AGENT_AGENT, AGENT_OBSTACLE, AGENT_WALL
 from ..core.formation import reference
 from ..core.modes import AVOIDING
 
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
-def summarize(result, *, status: str, reason: str, time_to_goal, steps: int,
-              wall_time: float, goal=None) -> dict:
+    from .result import Result
+
+
+def summarize(result: Result, *, status: str, reason: str, time_to_goal: float | None,
+              steps: int, wall_time: float, goal: ArrayLike | None = None) -> dict:
     """The metrics dict of a finished run (see the module docstring); ``goal`` is the target
     at the end of the run when a script event moved it (default: the scenario's)."""
     sc = result.scenario

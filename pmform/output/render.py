@@ -24,9 +24,11 @@ import math
 import os
 import struct
 import zlib
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -54,6 +56,13 @@ from tqdm import tqdm
 from ..core.modes import AVOIDING, CUSTOM, FORMATION, LEADER, MODE_NAMES
 from ..core.potentials import total_potential
 from .folders import check_file, record_file, write_folder
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from numpy.typing import ArrayLike
+
+    from ..scenario import Scenario
+    from .result import Result
 
 MODE_COLORS = {FORMATION: "#1f77b4", AVOIDING: "#ff7f0e", LEADER: "#d62728", CUSTOM: "#2ca02c"}
 """Face colour of an agent in each mode (formation blue, avoiding orange, leader red, custom
@@ -108,7 +117,7 @@ class FrameStyle:
 
 # ----------------------------------------------------------------------------- the scene
 
-def camera(result, margin: float = 0.05) -> tuple[float, float, float, float]:
+def camera(result: Result, margin: float = 0.05) -> tuple[float, float, float, float]:
     """A box ``(xmin, xmax, ymin, ymax)`` that holds the whole run: every agent at every
     sample (with its radius), every obstacle (where it starts) with its detection radius,
     every wall, and the target with its tolerance, plus ``margin`` of the larger side all
@@ -133,7 +142,8 @@ def camera(result, margin: float = 0.05) -> tuple[float, float, float, float]:
     return low[0] - pad, high[0] + pad, low[1] - pad, high[1] + pad
 
 
-def _fit_aspect(box, width: float, height: float) -> tuple[float, float, float, float]:
+def _fit_aspect(box: tuple[float, float, float, float], width: float,
+                height: float) -> tuple[float, float, float, float]:
     """Grow ``box`` along one axis so that one metre is as wide as it is high in an axes of
     ``width`` x ``height`` pixels."""
     xmin, xmax, ymin, ymax = box
@@ -145,12 +155,12 @@ def _fit_aspect(box, width: float, height: float) -> tuple[float, float, float, 
     return xmin, xmax, ymin - grow, ymax + grow
 
 
-def _modes_shown(result) -> list[int]:
+def _modes_shown(result: Result) -> list[int]:
     """The modes a legend lists: the built-in three, and custom when some agent had it."""
     return [m for m in MODE_COLORS if m != CUSTOM or bool((result.modes == CUSTOM).any())]
 
 
-def _draw_obstacles_and_target(ax, scenario, circles: bool = True) -> None:
+def _draw_obstacles_and_target(ax: Axes, scenario: Scenario, circles: bool = True) -> None:
     """The static scene: walls and obstacles filled at their true size, the detection radius
     dashed around the obstacles, the target as a star inside its tolerance circle.
     ``circles=False`` leaves the obstacles out (a run whose obstacles move draws them
@@ -178,13 +188,14 @@ def _draw_obstacles_and_target(ax, scenario, circles: bool = True) -> None:
                label="target")
 
 
-def clearance_horizon(scenario) -> float:
+def clearance_horizon(scenario: Scenario) -> float:
     """Distance up to which clearances are measured (``simulation.clearance_horizon``; the
     recorded clearance never exceeds it), ``inf`` when the scenario has no such key."""
     return float(scenario.data["simulation"].get("clearance_horizon", math.inf))
 
 
-def _potential_image(result, box, pixels: int = 128) -> np.ndarray:
+def _potential_image(result: Result, box: tuple[float, float, float, float],
+                     pixels: int = 128) -> np.ndarray:
     """``log(1 + U)`` of the total potential on a ``pixels`` x ``pixels`` grid over ``box``
     (rows from ``ymin`` up), for an agent of the median radius."""
     sc = result.scenario
@@ -198,7 +209,8 @@ def _potential_image(result, box, pixels: int = 128) -> np.ndarray:
     return np.log1p(np.maximum(u, 0.0))
 
 
-def graph_edges(adjacency, max_edges: int) -> tuple[np.ndarray, np.ndarray, int]:
+def graph_edges(adjacency: ArrayLike | scipy.sparse.sparray | scipy.sparse.spmatrix,
+                max_edges: int) -> tuple[np.ndarray, np.ndarray, int]:
     """Receivers ``i`` and senders ``j`` of the edges ``A[i, j] > 0`` (dense or sparse ``A``),
     an evenly spaced selection of at most ``max_edges`` of them, and the total count."""
     if scipy.sparse.issparse(adjacency):
@@ -216,7 +228,8 @@ def graph_edges(adjacency, max_edges: int) -> tuple[np.ndarray, np.ndarray, int]
     return i, j, total
 
 
-def edge_arrows(x, radius, receivers, senders, shift: float = 0.0):
+def edge_arrows(x: np.ndarray, radius: np.ndarray, receivers: np.ndarray, senders: np.ndarray,
+                shift: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Arrows in the direction information flows, from each sender's surface to its
     receiver's.
 
@@ -253,7 +266,9 @@ def _segments(starts: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray, np.ndar
     return verts, np.tile(codes, len(starts))
 
 
-def arrow_paths(tail, vector, head_length: float, head_width: float):
+def arrow_paths(
+    tail: np.ndarray, vector: np.ndarray, head_length: float, head_width: float,
+) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
     """Two compound paths for a set of arrows: the shafts and the closed triangular heads.
 
     Drawing thousands of arrows as two paths (instead of a path each) keeps a frame's cost
@@ -294,7 +309,8 @@ class _HeaderLine:
     glyph bitmaps are laid out and rasterised); at these sizes the two look alike.
     """
 
-    def __init__(self, fig: Figure, *, top: float, fontsize: float, weight: str = "normal"):
+    def __init__(self, fig: Figure, *, top: float, fontsize: float,
+                 weight: str = "normal") -> None:
         width, height = fig.canvas.get_width_height()
         self.size = fontsize * fig.dpi / 72                  # pixels
         self.origin = (0.01 * width, top * height - 0.8 * self.size)     # baseline, left
@@ -321,7 +337,7 @@ class FrameRenderer:
     >>> renderer.save(len(result.t) - 1, "last.png")          # doctest: +SKIP
     """
 
-    def __init__(self, result, style: FrameStyle | None = None):
+    def __init__(self, result: Result, style: FrameStyle | None = None) -> None:
         self.result = result
         self.style = style = style or FrameStyle()
         sc = result.scenario
@@ -413,14 +429,16 @@ class FrameRenderer:
         self.figure.legend(handles=handles, loc="lower center", ncol=len(handles),
                            frameon=False, fontsize=8, handlelength=1.5, columnspacing=1.2)
 
-    def _graph_paths(self, k: int):
+    def _graph_paths(
+        self, k: int,
+    ) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
         r = float(np.min(self._radius))
         tail, vector = edge_arrows(self.result.positions[k], self._radius, self._receivers,
                                    self._senders, shift=0.25 * r)
         head = max(1.2 * r, 5 * self._pixel)
         return arrow_paths(tail, vector, head_length=head, head_width=0.75 * head)
 
-    def _trail_paths(self, k: int):
+    def _trail_paths(self, k: int) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray]:
         """One path per age step of the trails over the last ``style.trail`` seconds before
         sample ``k``, and their colours, fading with age."""
         t, style = self.result.t, self.style
@@ -490,7 +508,7 @@ class FrameRenderer:
         """The frame last drawn, as a ``(height, width, 3)`` uint8 array."""
         return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
 
-    def pixel(self, xy) -> tuple[int, int]:
+    def pixel(self, xy: ArrayLike) -> tuple[int, int]:
         """Row and column of the frame's pixel at world point ``xy``."""
         x, y = self.axes.transData.transform(np.asarray(xy, dtype=float))
         return int(self.style.size[1] - y), int(x)
@@ -547,7 +565,7 @@ def frame_path(folder: Path, number: int) -> Path:
 _WORKER: FrameRenderer | None = None
 
 
-def _start_worker(result, style: FrameStyle) -> None:
+def _start_worker(result: Result, style: FrameStyle) -> None:
     global _WORKER
     _WORKER = FrameRenderer(result, style)
 
@@ -570,7 +588,7 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
-def render_frames(result, folder: str | Path, *, every: int = 1,
+def render_frames(result: Result, folder: str | Path, *, every: int = 1,
                   style: FrameStyle | None = None, workers: int | None = None,
                   progress: bool = False) -> list[Path]:
     """Write ``frame_00000.png...`` for every ``every``-th recorded sample into ``folder``.
@@ -690,7 +708,7 @@ def _agent_color(i: int, leader: int | None) -> str:
     return MODE_COLORS[LEADER] if i == leader else _FOLLOWER_COLORS[i % len(_FOLLOWER_COLORS)]
 
 
-def plot_trajectory(result, path: str | Path, *, dpi: int = 120) -> Path:
+def plot_trajectory(result: Result, path: str | Path, *, dpi: int = 120) -> Path:
     """Save a plot of every agent's path with start and end markers, the obstacles at their
     true radius (detection radius dashed) and the target.
 
@@ -733,7 +751,7 @@ def plot_trajectory(result, path: str | Path, *, dpi: int = 120) -> Path:
     return Path(path)
 
 
-def plot_metrics(result, path: str | Path, *, dpi: int = 120) -> Path:
+def plot_metrics(result: Result, path: str | Path, *, dpi: int = 120) -> Path:
     """Save the run's measurements against time on shared axes: formation error, minimum
     clearance (zero line, contact episodes shaded), speed of every agent, mode timeline.
 
@@ -803,7 +821,8 @@ def plot_metrics(result, path: str | Path, *, dpi: int = 120) -> Path:
     return Path(path)
 
 
-def contact_sheet(images, captions, path: str | Path, *, columns: int = 5,
+def contact_sheet(images: Sequence[str | Path], captions: Sequence[str], path: str | Path, *,
+                  columns: int = 5,
                   panel: float = 3.2, dpi: int = 150) -> Path:
     """Save PNG images side by side, each under its caption, as one PNG.
 

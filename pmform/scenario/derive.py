@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..core import formation, graph
 from ..core.motion import Paths
@@ -17,7 +18,7 @@ from ..errors import ScenarioError
 from .schema import MAX_DENSE_GRAPH, MAX_RECORDING_BYTES, MAX_STEPS
 
 
-def _per_agent(values, n: int, path: str, source: str) -> np.ndarray:
+def _per_agent(values: float | list[float], n: int, path: str, source: str) -> np.ndarray:
     if isinstance(values, list) and len(values) != n:
         raise ScenarioError(source, path, values, f"one value or a list of {n} (agents.count)")
     return np.broadcast_to(np.asarray(values, dtype=float), (n,)).copy()
@@ -114,7 +115,8 @@ def _walls(walls: list[dict], source: str) -> tuple[np.ndarray, np.ndarray, np.n
     return starts, ends, np.array([w["radius"] for w in walls], dtype=float)
 
 
-def _adjacency(spec: dict, n: int, positions: np.ndarray, leader, source: str):
+def _adjacency(spec: dict, n: int, positions: np.ndarray, leader: int | None,
+               source: str) -> np.ndarray | sp.csr_array:
     kind = spec["kind"]
     if kind == "star" and spec["center"] >= n:
         raise ScenarioError(source, "graph.center", spec["center"], f"an agent index 0..{n - 1}")
@@ -141,7 +143,7 @@ def _adjacency(spec: dict, n: int, positions: np.ndarray, leader, source: str):
         raise ScenarioError(source, f"graph.{field_name}", spec[field_name], str(exc)) from None
 
 
-def formation_offsets(spec: dict, n: int, leader, source: str,
+def formation_offsets(spec: dict, n: int, leader: int | None, source: str,
                       prefix: str = "formation") -> np.ndarray:
     """Offsets h of a resolved ``[formation]`` table; errors name ``prefix.<key>``."""
     if spec["shape"] == "offsets" and spec["offsets"] is None:
@@ -207,7 +209,9 @@ def _check_room(radius: np.ndarray, box: list, source: str) -> None:
                             f"{covered:.4g} m^2, more than half of the box's {area:.4g} m^2")
 
 
-def _check_goal(data: dict, positions, radius, centers, radii, walls, source: str) -> None:
+def _check_goal(data: dict, positions: np.ndarray, radius: np.ndarray, centers: np.ndarray,
+                radii: np.ndarray, walls: tuple[np.ndarray, np.ndarray, np.ndarray],
+                source: str) -> None:
     """The target lies outside every standing obstacle and wall, and within
     ``simulation.runaway_distance`` of every start (else the run would end as diverged at
     once)."""
@@ -232,7 +236,9 @@ def _check_goal(data: dict, positions, radius, centers, radii, walls, source: st
                             f"every start (agent {i} starts {far[i]:.4g} m away)")
 
 
-def _check_start(positions, radius, centers, radii, walls, source: str) -> None:
+def _check_start(positions: np.ndarray, radius: np.ndarray, centers: np.ndarray,
+                 radii: np.ndarray, walls: tuple[np.ndarray, np.ndarray, np.ndarray],
+                 source: str) -> None:
     """No agent starts inside an obstacle, a wall or another agent; O(N log N) through a
     k-d tree of the starts."""
     from scipy.spatial import cKDTree
@@ -267,7 +273,9 @@ def _check_start(positions, radius, centers, radii, walls, source: str) -> None:
                                 f"{positions[b].tolist()}")
 
 
-def _random_positions(n, radius, box, centers, radii, walls, seed, source) -> np.ndarray:
+def _random_positions(n: int, radius: np.ndarray, box: list, centers: np.ndarray,
+                      radii: np.ndarray, walls: tuple[np.ndarray, np.ndarray, np.ndarray],
+                      seed: int, source: str) -> np.ndarray:
     """Seeded uniform positions inside ``box`` that overlap no obstacle, no wall and no other
     agent."""
     rng = np.random.default_rng(seed)

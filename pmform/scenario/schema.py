@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import difflib
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -85,87 +85,87 @@ class Key:
     doc: str
 
 
-def _is_number(v) -> bool:
+def _is_number(v: Any) -> bool:
     return (isinstance(v, (int, float)) and not isinstance(v, bool)
             and (isinstance(v, int) or not math.isnan(v)))
 
 
-def _within(low: float, high: float, *, open_low: bool = False):
+def _within(low: float, high: float, *, open_low: bool = False) -> Callable[[Any], bool]:
     """A number in [low, high] (or (low, high] with ``open_low``)."""
-    def check(v) -> bool:
+    def check(v: Any) -> bool:
         return _is_number(v) and (low < v if open_low else low <= v) and v <= high
     return check
 
 
-def _positive_up_to(high: float):
+def _positive_up_to(high: float) -> Callable[[Any], bool]:
     return _within(0, high, open_low=True)
 
 
-def _finite(v) -> bool:
+def _finite(v: Any) -> bool:
     return _within(-MAX_LENGTH, MAX_LENGTH)(v)
 
 
-def _length(v) -> bool:
+def _length(v: Any) -> bool:
     return _positive_up_to(MAX_LENGTH)(v)
 
 
-def _int_in(low: int, high: int):
+def _int_in(low: int, high: int) -> Callable[[Any], bool]:
     return lambda v: isinstance(v, int) and not isinstance(v, bool) and low <= v <= high
 
 
-def _one_of(*choices):
+def _one_of(*choices: str) -> Callable[[Any], bool]:
     return lambda v: isinstance(v, str) and v in choices
 
 
-def _points(v) -> bool:
+def _points(v: Any) -> bool:
     return (isinstance(v, list) and len(v) > 0
             and all(isinstance(p, list) and len(p) == 2 and all(map(_finite, p)) for p in v))
 
 
-def _per_agent_number(check):
+def _per_agent_number(check: Callable[[Any], bool]) -> Callable[[Any], bool]:
     """One number, or a list of N of them (N is checked against agents.count later)."""
     return lambda v: check(v) or (isinstance(v, list) and 0 < len(v) <= MAX_AGENTS
                                   and all(map(check, v)))
 
 
-def _box(v) -> bool:
+def _box(v: Any) -> bool:
     return (isinstance(v, list) and len(v) == 4 and all(map(_finite, v))
             and v[0] < v[2] and v[1] < v[3])
 
 
-def _size(v) -> bool:
+def _size(v: Any) -> bool:
     return _length(v) or (isinstance(v, list) and len(v) == 2 and all(map(_length, v)))
 
 
-def _matrix(v) -> bool:
+def _matrix(v: Any) -> bool:
     weight = _within(0, MAX_WEIGHT)
     return isinstance(v, list) and 0 < len(v) <= MAX_DENSE_GRAPH and all(
         isinstance(row, list) and all(map(weight, row)) for row in v)
 
 
-def _edges(v) -> bool:
+def _edges(v: Any) -> bool:
     weight = _within(-MAX_WEIGHT, MAX_WEIGHT)
     return isinstance(v, list) and all(
         isinstance(e, list) and len(e) in (2, 3) and all(map(weight, e)) for e in v)
 
 
-def _leader(v) -> bool:
+def _leader(v: Any) -> bool:
     return v == "none" or _int_in(0, MAX_AGENTS - 1)(v)
 
 
-def _point(v) -> bool:
+def _point(v: Any) -> bool:
     return isinstance(v, list) and len(v) == 2 and all(map(_finite, v))
 
 
-def _velocity(v) -> bool:
+def _velocity(v: Any) -> bool:
     return isinstance(v, list) and len(v) == 2 and all(map(_within(-MAX_SPEED, MAX_SPEED), v))
 
 
-def _velocities(v) -> bool:
+def _velocities(v: Any) -> bool:
     return isinstance(v, list) and len(v) > 0 and all(map(_velocity, v))
 
 
-def _waypoints(v) -> bool:
+def _waypoints(v: Any) -> bool:
     return (isinstance(v, list) and len(v) > 0
             and all(isinstance(w, list) and len(w) == 3 and all(map(_finite, w)) for w in v)
             and v[0][0] > 0 and all(a[0] < b[0] for a, b in zip(v, v[1:], strict=False)))
@@ -417,14 +417,14 @@ def check_table(given: dict, keys: dict[str, Key], prefix: str, source: str) -> 
     return table
 
 
-def _as_float(value):
+def _as_float(value: Any) -> float | list[float] | None:
     """Numbers of a float-typed key as floats (one value or a per-agent list)."""
     if isinstance(value, list):
         return [float(v) for v in value]
     return None if value is None else float(value)
 
 
-def did_you_mean(name: str, choices) -> str:
+def did_you_mean(name: str, choices: Iterable[object]) -> str:
     """``"did you mean 'x'?"`` for the choice closest to a misspelled ``name``, or ``""``."""
     close = difflib.get_close_matches(str(name), [str(c) for c in choices], n=1, cutoff=0.6)
     return f"did you mean {close[0]!r}?" if close else ""

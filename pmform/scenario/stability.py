@@ -115,7 +115,8 @@ def _graph_condition(report_roots: list[int], groups: list[list[int]]) -> Condit
     return Condition("graph has a directed spanning tree", holds, detail)
 
 
-def _consensus_condition(mu, alpha, beta, bound, beta_min) -> Condition:
+def _consensus_condition(mu: np.ndarray, alpha: float, beta: float, bound: float,
+                         beta_min: float) -> Condition:
     holds = theory.second_order_consensus(mu, alpha, beta)
     name = "continuous-time consensus (Yu-Chen-Cao)"
     if mu.size == 0:
@@ -130,7 +131,7 @@ def _consensus_condition(mu, alpha, beta, bound, beta_min) -> Condition:
     return Condition(name, holds, detail)
 
 
-def _sampled_condition(mu, simulated: SampledLoop, period: float) -> Condition:
+def _sampled_condition(mu: np.ndarray, simulated: SampledLoop, period: float) -> Condition:
     name = "sampled loop as simulated"
     if mu.size == 0:
         return Condition(name, True, "no formation modes (a single agent)")

@@ -41,9 +41,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse
+from numpy.typing import ArrayLike
 
 from ..core import graph, potentials
 from ..core.modes import AVOIDING, FORMATION, LEADER
@@ -51,8 +53,12 @@ from ..core.planar import norm, unit
 from . import kernels
 from .proximity import ObstacleNeighbours, Obstacles
 
+if TYPE_CHECKING:
+    from ..scenario import Scenario
 
-def consensus(laplacian, x: np.ndarray, v: np.ndarray, h: np.ndarray, alpha: float,
+
+def consensus(laplacian: np.ndarray | scipy.sparse.sparray | scipy.sparse.spmatrix,
+              x: np.ndarray, v: np.ndarray, h: np.ndarray, alpha: float,
               beta: float) -> np.ndarray:
     """Second-order consensus with formation offsets, eq. 6 and 14.
 
@@ -137,9 +143,11 @@ class FormationController:
         own.
     """
 
-    def __init__(self, adjacency, offsets, leader, goal, radius, obstacles: Obstacles,
-                 params: ControlParams, potential: potentials.PotentialParams,
-                 neighbours: ObstacleNeighbours | None = None):
+    def __init__(self, adjacency: ArrayLike | scipy.sparse.sparray | scipy.sparse.spmatrix,
+                 offsets: ArrayLike, leader: int | None, goal: ArrayLike, radius: ArrayLike,
+                 obstacles: Obstacles, params: ControlParams,
+                 potential: potentials.PotentialParams,
+                 neighbours: ObstacleNeighbours | None = None) -> None:
         self.laplacian = scipy.sparse.csr_array(graph.laplacian(adjacency))
         self.leader = leader
         self.radius = np.asarray(radius, dtype=float)
@@ -155,7 +163,7 @@ class FormationController:
         self.update(offsets=offsets, goal=goal, params=params, potential=potential)
 
     @classmethod
-    def from_scenario(cls, scenario, obstacles: Obstacles | None = None,
+    def from_scenario(cls, scenario: Scenario, obstacles: Obstacles | None = None,
                       neighbours: ObstacleNeighbours | None = None) -> FormationController:
         """The controller a :class:`pmform.Scenario` describes; ``obstacles`` defaults to
         the scenario's at t = 0 (see :func:`scenario_obstacles`); ``neighbours`` is a
@@ -164,7 +172,8 @@ class FormationController:
                    scenario.radius, obstacles or scenario_obstacles(scenario),
                    ControlParams(**scenario.data["control"]), scenario.potential, neighbours)
 
-    def update(self, *, offsets=None, goal=None, params: ControlParams | None = None,
+    def update(self, *, offsets: ArrayLike | None = None, goal: ArrayLike | None = None,
+               params: ControlParams | None = None,
                potential: potentials.PotentialParams | None = None) -> None:
         """Take a new formation (offsets h), target, control gains or potential (what an
         event changes; §III.A, eq. 6, 20, 21). Arguments left None stay as they are; the
@@ -222,7 +231,8 @@ class FormationController:
             modes[self.leader] = LEADER
         return modes
 
-    def _paper(self, x, v, near, anyone):
+    def _paper(self, x: np.ndarray, v: np.ndarray, near: np.ndarray,
+               anyone: bool) -> tuple[np.ndarray, np.ndarray]:
         """§IV: consensus for the followers in the clear, the planner (eq. 19) toward the
         formation slot for the agents inside the detection radius, the cruise for the clear
         leader; all but consensus in :func:`pmform.sim.kernels.switching_inputs`."""
@@ -239,7 +249,8 @@ class FormationController:
             self.radius, potentials.heading_directions(self.potential.headings),
             self._potential_row, self._gains, (FORMATION, AVOIDING, LEADER))
 
-    def _blended(self, x, v, near):
+    def _blended(self, x: np.ndarray, v: np.ndarray,
+                 near: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         p = self.params
         obs = self.obstacles
         grad = potentials.obstacle_gradient(x, obs.centers, obs.radii, self.radius,
@@ -257,7 +268,7 @@ class FormationController:
         return u, self._modes(near)
 
 
-def planner_reach(potential: potentials.PotentialParams, radius,
+def planner_reach(potential: potentials.PotentialParams, radius: ArrayLike,
                   obstacles: Obstacles) -> float:
     """Surface distance within which an obstacle can change a planner decision: one heading
     step plus the potential's :func:`pmform.core.potentials.influence_distance` for the largest
@@ -266,14 +277,15 @@ def planner_reach(potential: potentials.PotentialParams, radius,
                                                           obstacles.largest_radius)
 
 
-def neighbour_horizon(detection_radius: float, potential: potentials.PotentialParams, radius,
+def neighbour_horizon(detection_radius: float, potential: potentials.PotentialParams,
+                      radius: ArrayLike,
                       obstacles: Obstacles) -> float:
     """The horizon a shared :class:`pmform.sim.proximity.ObstacleNeighbours` needs to serve a
     controller both for detection and for the planner."""
     return max(detection_radius, planner_reach(potential, radius, obstacles))
 
 
-def scenario_obstacles(scenario) -> Obstacles:
+def scenario_obstacles(scenario: Scenario) -> Obstacles:
     """The obstacles and walls of a scenario as they are at t = 0."""
     return Obstacles(scenario.obstacle_centers, scenario.obstacle_radii,
                      moving=scenario.obstacle_moving, walls=scenario.walls)

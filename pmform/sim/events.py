@@ -35,9 +35,9 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -51,6 +51,9 @@ from ..scenario import (
     potential_params,
 )
 from .control import ControlParams
+
+if TYPE_CHECKING:
+    from ..scenario import Scenario
 
 
 @dataclass
@@ -84,7 +87,7 @@ class Plan:
 
     SECTIONS = ("formation", "goal", "control", "potential")
 
-    def __init__(self, scenario):
+    def __init__(self, scenario: Scenario) -> None:
         self.source = scenario.source
         self.n, self.leader = scenario.n_agents, scenario.leader
         self.tables = {name: copy.deepcopy(scenario.data[name]) for name in self.SECTIONS}
@@ -185,14 +188,14 @@ class _SetKeys:
     replaces = False
     """True: the section becomes exactly the keys given (the others at their defaults)."""
 
-    def __init__(self, **values):
+    def __init__(self, **values: Any) -> None:
         self.values = values
 
     def __repr__(self) -> str:
         shown = ", ".join(f"{k}={v!r}" for k, v in self.values.items())
         return f"{type(self).__name__}({shown})"
 
-    def __eq__(self, other) -> bool:
+    def __eq__(self, other: object) -> bool:
         return type(other) is type(self) and other.values == self.values
 
     __hash__ = None
@@ -267,7 +270,8 @@ def action_path(k: int, i: int, count: int) -> str:
     return f"script.events.{k}.do" + (f".{i}" if count > 1 else "")
 
 
-def rehearse(events, scenario) -> tuple[tuple[Event, ...], dict[int, float]]:
+def rehearse(events: Sequence[Event],
+             scenario: Scenario) -> tuple[tuple[Event, ...], dict[int, float]]:
     """Check ``events`` against ``scenario`` by playing every action in list order.
 
     Returns the events with every :class:`AddObstacle` numbered (after the scenario's

@@ -22,6 +22,7 @@ but the lists of before runs.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
 from ..core.potentials import wall_distance
@@ -52,13 +53,16 @@ class Obstacles:
         Goes up whenever the moving obstacles move.
     """
 
-    def __init__(self, centers, radii, moving=None, ids=None, walls=None):
+    def __init__(self, centers: ArrayLike, radii: ArrayLike, moving: ArrayLike | None = None,
+                 ids: ArrayLike | None = None,
+                 walls: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
         self.version = -1
         self.moves = 0
         self.walls = walls
         self.replace(centers, radii, moving, ids)
 
-    def replace(self, centers, radii, moving=None, ids=None) -> None:
+    def replace(self, centers: ArrayLike, radii: ArrayLike, moving: ArrayLike | None = None,
+                ids: ArrayLike | None = None) -> None:
         """A new set of obstacles (after an event added, moved or removed one)."""
         self.centers = np.array(centers, dtype=float).reshape(-1, 2)
         self.radii = np.array(radii, dtype=float).reshape(-1)
@@ -99,7 +103,8 @@ class ObstacleNeighbours:
         Extra reach of the list; larger means fewer rebuilds and longer lists.
     """
 
-    def __init__(self, obstacles: Obstacles, agent_radius, horizon: float, skin: float = 8.0):
+    def __init__(self, obstacles: Obstacles, agent_radius: ArrayLike, horizon: float,
+                 skin: float = 8.0) -> None:
         self.horizon, self.skin = float(horizon), float(skin)
         self._built_at: np.ndarray | None = None
         self.obstacles = obstacles
@@ -264,7 +269,7 @@ class AgentClearance:
     the list is built again.
     """
 
-    def __init__(self, agent_radius, horizon: float, skin: float = 2.0):
+    def __init__(self, agent_radius: ArrayLike, horizon: float, skin: float = 2.0) -> None:
         self.agent_radius = np.ascontiguousarray(agent_radius, dtype=float)
         self.horizon, self.skin = float(horizon), float(skin)
         self._built_at: np.ndarray | None = None

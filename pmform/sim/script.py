@@ -36,7 +36,7 @@ from __future__ import annotations
 import copy
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -46,6 +46,11 @@ from ..core.modes import CUSTOM
 from ..scenario import ScenarioError
 from .control import limit_acceleration
 from .events import Event, rehearse
+
+if TYPE_CHECKING:
+    from ..scenario import Scenario
+    from .control import FormationController
+    from .proximity import Obstacles
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:
@@ -81,7 +86,8 @@ class View:
         The obstacles present now (moving ones where they are), and their numbers.
     """
 
-    def __init__(self, scenario, obstacles, contacts: list[ContactEpisode]):
+    def __init__(self, scenario: Scenario, obstacles: Obstacles,
+                 contacts: list[ContactEpisode]) -> None:
         self.scenario = scenario
         self.leader = scenario.leader
         self.n_agents = scenario.n_agents
@@ -92,7 +98,8 @@ class View:
         self._x = self._v = self._u = None
         self._modes = self._goal = self._offsets = None
 
-    def _update(self, t: float, step: int, x, v, modes, u, goal, offsets) -> None:
+    def _update(self, t: float, step: int, x: np.ndarray, v: np.ndarray, modes: np.ndarray,
+                u: np.ndarray, goal: np.ndarray, offsets: np.ndarray) -> None:
         """The loop's hand: the state at this point of the run."""
         self.t, self.step = t, step
         self._x, self._v, self._modes, self._u = x, v, modes, u
@@ -177,7 +184,7 @@ class Script:
     added_radii: dict[int, float] = field(default_factory=dict, repr=False)
     """Radius of every obstacle the events add, by number (set when checked)."""
 
-    def checked(self, scenario) -> Script:
+    def checked(self, scenario: Scenario) -> Script:
         """This script validated against ``scenario``, with obstacle numbers and controller
         rows filled in.
 
@@ -201,7 +208,7 @@ class Script:
                                             strict=True))
 
 
-def _hook(hook, k: int, source: str):
+def _hook(hook: Any, k: int, source: str) -> Callable[[View], Any]:
     on_step = getattr(hook, "on_step", hook)
     if not callable(on_step):
         raise ScenarioError(source, f"script.hooks.{k}", hook,
@@ -209,7 +216,7 @@ def _hook(hook, k: int, source: str):
     return on_step
 
 
-def _controller(item, k: int, scenario) -> Controller:
+def _controller(item: Controller | Callable, k: int, scenario: Scenario) -> Controller:
     where = f"script.controllers.{k}"
     ctl = item if isinstance(item, Controller) else Controller(item)
     if not callable(ctl.law):
@@ -232,14 +239,15 @@ class ScriptedControl:
     ``control(x, v, t) -> (u, modes)`` like :class:`pmform.sim.control.FormationController`.
     """
 
-    def __init__(self, builtin, controllers: Sequence[Controller], view: View):
+    def __init__(self, builtin: FormationController, controllers: Sequence[Controller],
+                 view: View) -> None:
         self.builtin = builtin
         self.controllers = controllers
         self.view = view
         self._n = view.n_agents
         self._builtin_needed = not any(c.rows is None and not c.wrap for c in controllers)
 
-    def __call__(self, x: np.ndarray, v: np.ndarray, t: float):
+    def __call__(self, x: np.ndarray, v: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
         if self._builtin_needed:
             u, modes = self.builtin(x, v, t)
         else:

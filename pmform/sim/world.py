@@ -24,9 +24,13 @@ Examples
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
+from typing import Any
+
 import numpy as np
 import pymunk
 import pymunk.batch
+from numpy.typing import ArrayLike
 
 from ..core.contacts import AGENT_AGENT, AGENT_OBSTACLE, AGENT_WALL, ContactEpisode
 from . import kernels
@@ -51,7 +55,8 @@ class ContactRecorder:
     closes its episodes at that moment.
     """
 
-    def __init__(self, space: pymunk.Space, labels: dict[pymunk.Shape, tuple[int, int]]):
+    def __init__(self, space: pymunk.Space,
+                 labels: dict[pymunk.Shape, tuple[int, int]]) -> None:
         self.episodes: list[ContactEpisode] = []
         self._open: dict[tuple[str, int, int], ContactEpisode] = {}
         self.labels = labels
@@ -71,7 +76,7 @@ class ContactRecorder:
             return AGENT_AGENT, min(a, b), max(a, b)
         return _KIND_OF[type_b], a, b
 
-    def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
+    def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: Any) -> None:
         key = self._key(arbiter)
         episode = ContactEpisode(key[0], key[1], key[2], begin=self.time)
         points = arbiter.contact_point_set.points
@@ -80,7 +85,7 @@ class ContactRecorder:
         self._open[key] = episode
         self.episodes.append(episode)
 
-    def _post_solve(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
+    def _post_solve(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: Any) -> None:
         episode = self._open.get(self._key(arbiter))
         if episode is None:
             return
@@ -88,7 +93,7 @@ class ContactRecorder:
         for point in arbiter.contact_point_set.points:
             episode.max_depth = max(episode.max_depth, -point.distance)
 
-    def _separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
+    def _separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: Any) -> None:
         episode = self._open.pop(self._key(arbiter), None)
         if episode is not None:
             episode.end = self.time
@@ -97,7 +102,7 @@ class ContactRecorder:
 class PerBodyIO:
     """Reads state and writes forces one ``pymunk.Body`` at a time (the reference path)."""
 
-    def __init__(self, space: pymunk.Space, bodies: list[pymunk.Body]):
+    def __init__(self, space: pymunk.Space, bodies: list[pymunk.Body]) -> None:
         self._bodies = bodies
 
     def state(self, x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -123,7 +128,7 @@ class BatchIO:
     _STATE = pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY
     _FORCE = pymunk.batch.BodyFields.FORCE
 
-    def __init__(self, space: pymunk.Space, bodies: list[pymunk.Body]):
+    def __init__(self, space: pymunk.Space, bodies: list[pymunk.Body]) -> None:
         self._space = space
         ids = pymunk.batch.Buffer()
         pymunk.batch.get_space_bodies(space, pymunk.batch.BodyFields.BODY_ID, ids)
@@ -172,9 +177,13 @@ class World:
         Use :class:`BatchIO` (default) or the per-body reference :class:`PerBodyIO`.
     """
 
-    def __init__(self, positions, velocities=None, *, radius=1.0, mass=1.0,
-                 obstacle_centers=None, obstacle_radii=None, obstacle_moving=None, walls=None,
-                 elasticity=0.5, friction=0.0, batch=True):
+    def __init__(self, positions: ArrayLike, velocities: ArrayLike | None = None, *,
+                 radius: ArrayLike = 1.0, mass: ArrayLike = 1.0,
+                 obstacle_centers: ArrayLike | None = None,
+                 obstacle_radii: ArrayLike | None = None,
+                 obstacle_moving: np.ndarray | None = None,
+                 walls: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
+                 elasticity: float = 0.5, friction: float = 0.0, batch: bool = True) -> None:
         positions = np.asarray(positions, dtype=float).reshape(-1, 2)
         n = len(positions)
         velocities = np.zeros((n, 2)) if velocities is None else np.asarray(velocities, float)
@@ -213,13 +222,15 @@ class World:
         self._io = (BatchIO if batch else PerBodyIO)(self.space, self.bodies)
         self._forces = np.zeros((n, 2))
 
-    def _add(self, shape: pymunk.Shape, kind: int, index: int, body=None) -> None:
+    def _add(self, shape: pymunk.Shape, kind: int, index: int,
+             body: pymunk.Body | None = None) -> None:
         shape.collision_type = kind
         shape.elasticity, shape.friction = self._material
         self.space.add(*([body] if body is not None else []), shape)
         self.contacts.labels[shape] = (kind, index)
 
-    def _add_obstacle(self, index: int, center, radius: float, moving: bool) -> None:
+    def _add_obstacle(self, index: int, center: Sequence[float] | np.ndarray, radius: float,
+                      moving: bool) -> None:
         if moving:
             body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
             body.position = tuple(center)
@@ -235,7 +246,8 @@ class World:
         """Bodies or static shapes came or went: batch rows must be mapped again."""
         self._io = (BatchIO if self._batch else PerBodyIO)(self.space, self.bodies)
 
-    def add_obstacle(self, index: int, center, radius: float) -> None:
+    def add_obstacle(self, index: int, center: Sequence[float] | np.ndarray,
+                     radius: float) -> None:
         """Add a static circular obstacle that contacts will report as ``index``."""
         self._add_obstacle(index, center, radius, moving=False)
         self._changed()
@@ -248,13 +260,13 @@ class World:
         self.space.remove(*([body] if body is not None else []), shape)
         self._changed()
 
-    def move_obstacle(self, index: int, center) -> None:
+    def move_obstacle(self, index: int, center: Sequence[float] | np.ndarray) -> None:
         """Put static obstacle ``index`` at ``center`` at once (a jump, not a motion)."""
         radius = self._obstacles[index].radius
         self.remove_obstacle(index)
         self.add_obstacle(index, center, radius)
 
-    def set_obstacle_velocities(self, indices, velocities: np.ndarray) -> None:
+    def set_obstacle_velocities(self, indices: Iterable[int], velocities: np.ndarray) -> None:
         """Velocities of moving obstacles ``indices`` from now on (kinematic bodies keep the
         velocity they are given). Called only when a velocity changes."""
         for j, (vx, vy) in zip(indices, np.asarray(velocities).tolist(), strict=True):
