@@ -19,6 +19,12 @@ from typing import TYPE_CHECKING
 
 from .version import __version__ as __version__
 
+if TYPE_CHECKING:  # hints only
+    from collections.abc import Sequence
+    from importlib.machinery import ModuleSpec
+    from types import ModuleType
+    from typing import Any
+
 _HOME = {
     "PAPER_SCENARIO": "scenario", "Scenario": "scenario", "load_scenario": "scenario",
     "ScenarioError": "errors", "PmformError": "errors", "ScriptError": "errors",
@@ -51,16 +57,17 @@ _MODULES.update({"planar": "core.planar", "proximity": "sim.proximity",
 class _ShortNames(importlib.abc.MetaPathFinder, importlib.abc.Loader):
     """Imports ``pmform.<short name>`` as the module it names in :data:`_MODULES`."""
 
-    def find_spec(self, fullname, path=None, target=None):
+    def find_spec(self, fullname: str, path: Sequence[str] | None = None,
+                  target: ModuleType | None = None) -> ModuleSpec | None:
         package, _, short = fullname.partition(".")
         if package == __name__ and short in _MODULES:
             return importlib.util.spec_from_loader(fullname, self)
         return None
 
-    def create_module(self, spec):
+    def create_module(self, spec: ModuleSpec) -> ModuleType:
         return importlib.import_module(f".{_MODULES[spec.name.partition('.')[2]]}", __name__)
 
-    def exec_module(self, module):
+    def exec_module(self, module: ModuleType) -> None:
         """The module was executed under its own name already."""
 
 
@@ -73,7 +80,7 @@ __all__ = ["PAPER_SCENARIO", "AddObstacle", "CheckReport", "Controller", "Event"
            "sweep", "testing"]
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Any:
     if name in _HOME:
         value = getattr(importlib.import_module(f".{_HOME[name]}", __name__), name)
     elif name in _MODULES:

@@ -32,7 +32,7 @@ import argparse
 import math
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, NoReturn, TypeVar
 
 from .errors import (
     EXIT_BAD_INPUT,
@@ -53,7 +53,12 @@ from .scenario import (
 )
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from .output.result import Result
+    from .scenario import Scenario
+
+_T = TypeVar("_T")
 
 EXIT_INTERNAL = 4
 EXIT_INTERRUPTED = 130
@@ -62,13 +67,13 @@ EXIT_INTERRUPTED = 130
 class _Parser(argparse.ArgumentParser):
     """Usage errors exit with 2 on one line; every command also takes ``--traceback``."""
 
-    def __init__(self, *args, **kwargs):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         if self.prog != "pmform":  # a command: --traceback after it too, kept when absent
             self.add_argument("--traceback", action="store_true", default=argparse.SUPPRESS,
                               help="on an error, print the whole Python traceback too")
 
-    def error(self, message):
+    def error(self, message: str) -> NoReturn:
         command = self.prog.removeprefix("pmform").strip()
         self.exit(EXIT_BAD_INPUT, f"pmform: error: {command + ': ' if command else ''}"
                   f"{' '.join(message.split())}\n")
@@ -129,7 +134,7 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _sweep_arguments(parser, default_scenario: Path) -> None:
+def _sweep_arguments(parser: argparse.ArgumentParser, default_scenario: Path) -> None:
     """The arguments of ``pmform sweep`` (see :func:`pmform.sweeps.sweep.main`)."""
     parser.add_argument("spec", nargs="?", default=str(default_scenario), metavar="FILE",
                         help="a sweep file, or the base scenario (.toml or .py) of a sweep "
@@ -208,14 +213,14 @@ def format_summary(result: Result, folder: Path | None = None) -> str:
     return "\n".join(lines)
 
 
-def _load(args):
+def _load(args: argparse.Namespace) -> Scenario:
     scenario = load_scenario(args.scenario)
     if args.overrides:
         scenario = scenario.with_overrides(dict(parse_override(o) for o in args.overrides))
     return scenario
 
 
-def _check(args) -> int:
+def _check(args: argparse.Namespace) -> int:
     from .scenario.stability import check
 
     report = check(_load(args))
@@ -223,7 +228,7 @@ def _check(args) -> int:
     return EXIT_OK if report.ok else EXIT_FAILED
 
 
-def _run(args) -> int:
+def _run(args: argparse.Namespace) -> int:
     from .scenario.stability import check
     from .sim.loop import simulate
 
@@ -247,7 +252,7 @@ def _run(args) -> int:
     return EXIT_FAILED if result.metrics["status"] in ("diverged", "stalled") else EXIT_OK
 
 
-def _run_folder(args, scenario) -> Path:
+def _run_folder(args: argparse.Namespace, scenario: Scenario) -> Path:
     """Where ``pmform run`` writes, checked before simulating: ``--out``, or the first of
     ``runs/<stem>``, ``runs/<stem>-2``... that is free or holds this same run."""
     if args.out is not None:
@@ -264,7 +269,7 @@ def _run_folder(args, scenario) -> Path:
     return out
 
 
-def _user_code(scenario, work):
+def _user_code(scenario: Scenario, work: Callable[[], _T]) -> _T:
     """``work()``; an exception raised from the code of the scenario's Python file is that
     code's error (exit code 3), not pmform's."""
     try:
@@ -287,7 +292,7 @@ def _raised_in(exc: BaseException, source: str) -> bool:
     return any(f.filename == target for f in traceback.extract_tb(exc.__traceback__))
 
 
-def _render(args) -> int:
+def _render(args: argparse.Namespace) -> int:
     from .output import render
     from .output.result import Result
 
@@ -312,7 +317,7 @@ def _render(args) -> int:
     return EXIT_OK
 
 
-def _sweep(args) -> int:
+def _sweep(args: argparse.Namespace) -> int:
     from .sweeps.sweep import main as sweep_main
 
     try:
@@ -323,7 +328,7 @@ def _sweep(args) -> int:
         return EXIT_INTERRUPTED
 
 
-def _scenarios(args) -> int:
+def _scenarios(args: argparse.Namespace) -> int:
     folder = Path(args.folder)
     if not folder.is_dir():
         print(f"pmform: error: {folder}: no such folder of scenarios", file=sys.stderr)
@@ -360,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_INTERNAL
 
 
-def _report(args, exc: BaseException, line: str) -> None:
+def _report(args: argparse.Namespace, exc: BaseException, line: str) -> None:
     """One line on stderr; with ``--traceback`` the trace first (of the user's own error
     when pmform wrapped one)."""
     if getattr(args, "traceback", False):

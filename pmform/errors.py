@@ -55,13 +55,15 @@ class ScenarioError(PmformError, ValueError):
 
     exit_code = EXIT_BAD_INPUT
 
-    def __init__(self, source: str, path: str, value: Any, expected: str, hint: str = ""):
+    def __init__(self, source: str, path: str, value: Any, expected: str,
+                 hint: str = "") -> None:
         self.source, self.path, self.value, self.expected = source, path, value, expected
         self.hint = hint
         super().__init__(f"{source}: {path} = {short(value)}: expected {expected}"
                          + (f" ({hint})" if hint else ""))
 
-    def __reduce__(self):  # keeps the error picklable across worker processes
+    def __reduce__(self) -> tuple[type[ScenarioError], tuple[str, str, Any, str, str]]:
+        # keeps the error picklable across worker processes
         return type(self), (self.source, self.path, self.value, self.expected, self.hint)
 
 
@@ -104,7 +106,8 @@ class SweepError(PmformError):
 
     exit_code = EXIT_BAD_INPUT
 
-    def __init__(self, source: str, what: str, value: Any, expected: str, hint: str = ""):
+    def __init__(self, source: str, what: str, value: Any, expected: str,
+                 hint: str = "") -> None:
         self.source, self.what, self.value, self.expected = source, what, value, expected
         self.hint = hint
         super().__init__(f"{source}: {what} = {short(value)}: expected {expected}"
@@ -115,7 +118,8 @@ class SweepError(PmformError):
         """``what``, under the name a :class:`ScenarioError` gives it."""
         return self.what
 
-    def __reduce__(self):  # keeps the error picklable across worker processes
+    def __reduce__(self) -> tuple[type[SweepError], tuple[str, str, Any, str, str]]:
+        # keeps the error picklable across worker processes
         return type(self), (self.source, self.what, self.value, self.expected, self.hint)
 
 
@@ -135,7 +139,7 @@ class ScriptError(PmformError):
 
     exit_code = EXIT_USER_CODE
 
-    def __init__(self, file: str, error: BaseException, when: str):
+    def __init__(self, file: str, error: BaseException, when: str) -> None:
         self.file, self.error, self.when = file, error, when
         self.line = _line_in(file, error)
         where = f"{file}, line {self.line}" if self.line else file
@@ -143,7 +147,7 @@ class ScriptError(PmformError):
         text = text if len(text) <= 160 else text[:157] + "..."
         super().__init__(f"{where}: {type(error).__name__} {when}: {text}")
 
-    def __reduce__(self):
+    def __reduce__(self) -> tuple[type[ScriptError], tuple[str, BaseException, str]]:
         return type(self), (self.file, self.error, self.when)
 
 

@@ -17,9 +17,16 @@ the rectangle does not fit: the two followers whose slots lie beside the opening
 behind the barrier, so the goal is not reached.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import pmform
 from pmform.sim.events import Event, SetFormation
 from pmform.sim.script import Script
+
+if TYPE_CHECKING:
+    from pmform.sim.script import View
 
 ENTRANCE, EXIT, HALF_WIDTH = 50.0, 80.0, 4.0
 RECTANGLE = {"shape": "rectangle", "size": [6.0, 10.0], "rotation": 180.0}
@@ -27,11 +34,11 @@ COLUMN = {"shape": "offsets", "offsets": [[-8.0, 0.0], [-12.0, 0.0], [-4.0, 0.0]
 LEADER = 3
 
 
-def leader_near_entrance(view) -> bool:
+def leader_near_entrance(view: View) -> bool:
     return view.positions[LEADER, 0] > ENTRANCE - 25.0
 
 
-def everyone_out(view) -> bool:
+def everyone_out(view: View) -> bool:
     return view.positions[:, 0].min() > EXIT + 2.0
 
 

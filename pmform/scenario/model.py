@@ -41,7 +41,7 @@ import functools
 import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import tomli_w
@@ -52,6 +52,9 @@ from ..core.potentials import PotentialParams
 from ..errors import ScenarioError
 from .derive import derive
 from .schema import LISTS, SCHEMA, check_depth, did_you_mean, resolve
+
+if TYPE_CHECKING:  # hints only: the scenario layer does not import the simulation's
+    from ..sim.script import Script
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,7 +103,8 @@ class Scenario:
         return self.wall_starts, self.wall_ends, self.wall_radii
 
     @classmethod
-    def from_dict(cls, raw: dict, source: str = "<scenario>", *, script=None) -> Scenario:
+    def from_dict(cls, raw: dict, source: str = "<scenario>", *,
+                  script: Script | None = None) -> Scenario:
         """Validate a raw scenario table and fill in every default; attach ``script`` (a
         :class:`pmform.sim.script.Script`) if given.
 
@@ -124,7 +128,7 @@ class Scenario:
             _set_dotted(raw, path, value, self.source)
         return Scenario.from_dict(raw, self.source, script=self.script)
 
-    def with_script(self, script) -> Scenario:
+    def with_script(self, script: Script | None) -> Scenario:
         """A copy carrying ``script`` (a :class:`pmform.sim.script.Script`, or None to drop it),
         checked against this scenario: event actions, obstacle indices and controlled agents
         are validated now, with errors naming ``script.<field>``."""
@@ -289,7 +293,7 @@ def _is_dir(path: Path) -> bool:
         return False
 
 
-def _without_none(value):
+def _without_none(value: Any) -> Any:
     """TOML has no null: keys left unset are simply absent from the file."""
     if isinstance(value, dict):
         return {k: _without_none(v) for k, v in value.items() if v is not None}

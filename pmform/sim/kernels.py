@@ -32,7 +32,8 @@ KeyError, never a silent fallback to another kind (a test keeps the two in step)
 
 
 @njit(cache=True)
-def gather_state(rows, index, x, v):
+def gather_state(rows: np.ndarray, index: np.ndarray, x: np.ndarray,
+                 v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Positions and velocities of the agents from ``pymunk.batch`` rows
     ``(x, y, vx, vy)``: ``x[:] = rows[index, 0:2]; v[:] = rows[index, 2:4]``, into two
     contiguous (N, 2) arrays."""
@@ -46,7 +47,8 @@ def gather_state(rows, index, x, v):
 
 
 @njit(cache=True)
-def laplacian_feedback(indptr, indices, data, x, v, h, alpha, beta):
+def laplacian_feedback(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, x: np.ndarray,
+                       v: np.ndarray, h: np.ndarray, alpha: float, beta: float) -> np.ndarray:
     """Consensus with formation offsets, eq. 6 and 14, from a Laplacian in CSR form.
 
     ``-(L @ (alpha * (x - h) + beta * v))`` for ``L = csr(data, indices, indptr)``.
@@ -74,7 +76,7 @@ def laplacian_feedback(indptr, indices, data, x, v, h, alpha, beta):
 
 
 @njit(cache=True)
-def moved_beyond(x, x0, limit):
+def moved_beyond(x: np.ndarray, x0: np.ndarray, limit: float) -> bool:
     """Whether some row of ``x - x0`` is longer than ``limit`` (a neighbour list is stale):
     ``(np.hypot(*(x - x0).T) > limit).any()``, and True for a row that is not finite."""
     limit2 = limit * limit
@@ -87,7 +89,8 @@ def moved_beyond(x, x0, limit):
 
 
 @njit(cache=True)
-def listed_gaps(x, agent, centers, obstacle, radius_sum):
+def listed_gaps(x: np.ndarray, agent: np.ndarray, centers: np.ndarray, obstacle: np.ndarray,
+                radius_sum: np.ndarray) -> tuple[np.ndarray, float]:
     """Surface gaps of listed agent-obstacle pairs and their minimum.
 
     ``gap = |x[agent] - centers[obstacle]| - radius_sum``, and ``gap.min(initial=inf)``.
@@ -108,7 +111,8 @@ def listed_gaps(x, agent, centers, obstacle, radius_sum):
 
 
 @njit(cache=True)
-def listed_wall_gaps(x, agent, starts, ends, wall, radius_sum):
+def listed_wall_gaps(x: np.ndarray, agent: np.ndarray, starts: np.ndarray, ends: np.ndarray,
+                     wall: np.ndarray, radius_sum: np.ndarray) -> np.ndarray:
     """Surface gaps of listed agent-wall pairs: the distance from ``x[agent]`` to the
     nearest point of segment ``starts[wall]``-``ends[wall]`` (as
     :func:`pmform.core.potentials.segment_offsets` finds it) minus ``radius_sum``."""
@@ -125,7 +129,7 @@ def listed_wall_gaps(x, agent, starts, ends, wall, radius_sum):
 
 
 @njit(cache=True)
-def _segment_offset(ax, ay, ex, ey):
+def _segment_offset(ax: float, ay: float, ex: float, ey: float) -> tuple[float, float]:
     """Offset of a point from the nearest point of a segment, as
     :func:`pmform.core.potentials.segment_offsets` gives it: ``(ax, ay) = P - A``, ``(ex, ey) =
     B - A``."""
@@ -135,7 +139,9 @@ def _segment_offset(ax, ay, ex, ey):
 
 
 @njit(cache=True)
-def current_listed_gaps(x, x0, limit, agent, centers, obstacle, radius_sum):
+def current_listed_gaps(x: np.ndarray, x0: np.ndarray, limit: float, agent: np.ndarray,
+                        centers: np.ndarray, obstacle: np.ndarray,
+                        radius_sum: np.ndarray) -> tuple[bool, np.ndarray, float]:
     """:func:`listed_gaps` of a Verlet list built at ``x0``, with its staleness check in
     the same call: ``(True, empty, nan)`` when :func:`moved_beyond` ``(x, x0, limit)``,
     else ``(False, gap, smallest)``."""
@@ -146,7 +152,8 @@ def current_listed_gaps(x, x0, limit, agent, centers, obstacle, radius_sum):
 
 
 @njit(cache=True)
-def flag_agents(n, agent, gap, distance):
+def flag_agents(n: int, agent: np.ndarray, gap: np.ndarray,
+                distance: float) -> tuple[np.ndarray, bool]:
     """(N,) bool array, True for the agents of the pairs closer than ``distance``:
     ``out[agent[gap < distance]] = True`` on ``n`` False flags; and whether any is True."""
     out = np.zeros(n, np.bool_)
@@ -159,7 +166,8 @@ def flag_agents(n, agent, gap, distance):
 
 
 @njit(cache=True)
-def close_pairs(x, radius, limit):
+def close_pairs(x: np.ndarray, radius: np.ndarray,
+                limit: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     """Every pair of agents whose surfaces are closer than ``limit``, found on a grid.
 
     The pairs ``i < j`` with ``|x_i - x_j| - r_i - r_j < limit``, as a brute-force loop over
@@ -267,7 +275,7 @@ def close_pairs(x, radius, limit):
 
 
 @njit(cache=True)
-def _grown(a, capacity):
+def _grown(a: np.ndarray, capacity: int) -> np.ndarray:
     """``a`` copied into a new array of ``capacity`` entries."""
     out = np.empty(capacity, a.dtype)
     out[:a.shape[0]] = a
@@ -275,7 +283,8 @@ def _grown(a, capacity):
 
 
 @njit(cache=True)
-def listed_pair_gaps(x, x0, first, second, radius_sum):
+def listed_pair_gaps(x: np.ndarray, x0: np.ndarray, first: np.ndarray, second: np.ndarray,
+                     radius_sum: np.ndarray) -> tuple[float, float]:
     """The smallest gap of a list of agent pairs now, and how far the agents have moved
     relative to one another since ``x0``.
 
@@ -314,9 +323,14 @@ def listed_pair_gaps(x, x0, first, second, radius_sum):
 
 
 @njit(cache=True)
-def switching_inputs(u, modes, x, v, near, leader, goal, offsets, first, obstacle, shared,
-                     centers, radii, wall_first, wall, starts, ends, wall_radii, agent_radius,
-                     headings, potential, gains, codes):
+def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndarray,
+                     near: np.ndarray, leader: int, goal: np.ndarray, offsets: np.ndarray,
+                     first: np.ndarray, obstacle: np.ndarray, shared: np.ndarray,
+                     centers: np.ndarray, radii: np.ndarray, wall_first: np.ndarray,
+                     wall: np.ndarray, starts: np.ndarray, ends: np.ndarray,
+                     wall_radii: np.ndarray, agent_radius: np.ndarray, headings: np.ndarray,
+                     potential: np.ndarray, gains: np.ndarray,
+                     codes: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray]:
     """The inputs of the report's switching scheme (§IV) for the agents that do not run
     consensus, written into ``u`` (N, 2), and every agent's mode into ``modes`` (N,).
 
@@ -412,7 +426,7 @@ def switching_inputs(u, modes, x, v, near, leader, goal, offsets, first, obstacl
 
 
 @njit(cache=True)
-def _obstacle_term(d2, R, r, potential):
+def _obstacle_term(d2: float, R: float, r: float, potential: np.ndarray) -> float:
     """One obstacle's potential at squared centre distance ``d2``: eq. 21
     ``w2·exp((R² + r² - d²)/σ²)`` (exponent clipped to [EXP_MIN, EXP_MAX]) or eq. 9
     ``η/2·(1/ρ - 1/ρ₀)²`` for ``ρ = max(d - R - r, ρ_floor) < ρ₀``."""
@@ -425,7 +439,8 @@ def _obstacle_term(d2, R, r, potential):
 
 
 @njit(cache=True)
-def formation_summary(x, h, leader, goal):
+def formation_summary(x: np.ndarray, h: np.ndarray, leader: int,
+                      goal: np.ndarray) -> tuple[float, float, float, float, float]:
     """What the loop checks after every step, in one pass over the agents.
 
     With ``e = x - h`` and the reference ``c = e[leader]`` (``leader >= 0``) or

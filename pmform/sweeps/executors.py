@@ -23,6 +23,7 @@ import time
 from collections.abc import Iterator
 from concurrent.futures import Executor, ProcessPoolExecutor
 from contextlib import contextmanager
+from typing import NoReturn
 
 from ..errors import SweepError
 
@@ -38,7 +39,7 @@ def _exit_with_parent(parent: int) -> None:
     """Worker initializer: end the worker once the sweep process is gone (killed), instead
     of finishing its run for nobody."""
 
-    def watch():
+    def watch() -> NoReturn:
         while os.getppid() == parent:
             time.sleep(1.0)
         os._exit(1)

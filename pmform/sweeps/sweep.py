@@ -70,7 +70,7 @@ from concurrent.futures import Executor, as_completed
 from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import tomli_w
@@ -96,6 +96,14 @@ from ..scenario import (
 from ..sim import kernels
 from ..sim.loop import simulate
 from .executors import default_workers, open_executor
+
+if TYPE_CHECKING:
+    import argparse
+    from collections.abc import Callable
+
+    from matplotlib.axes import Axes
+    from matplotlib.collections import PathCollection
+    from matplotlib.image import AxesImage
 
 SEED = "simulation.seed"
 FAILED_STATUSES = ("diverged", "stalled", "error")  # as pmform run: exit code 1
@@ -169,7 +177,7 @@ class SweepSpec:
     overrides: dict[str, Any] = field(default_factory=dict)
     source: str = "<sweep>"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for table, values in (("grid", self.grid), ("zip", self.zipped)):
             for path, options in values.items():
                 if not isinstance(options, list) or not options:
@@ -275,7 +283,7 @@ class SweepSpec:
         return tomli_w.dumps(doc)
 
 
-def _is_int(value) -> bool:
+def _is_int(value: object) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
 
@@ -285,7 +293,7 @@ def _integer_key(path: str) -> bool:
     return key is not None and _is_int(key.default)
 
 
-def _check_range(path: str, bounds, source: str) -> None:
+def _check_range(path: str, bounds: Any, source: str) -> None:
     numbers = (isinstance(bounds, list) and len(bounds) == 2
                and all(isinstance(b, int | float) and not isinstance(b, bool)
                        and math.isfinite(b) for b in bounds))
@@ -702,7 +710,7 @@ def collect(runs: list[Run], folder: Path, paths: list[str]) -> list[dict]:
     return rows
 
 
-def _get_dotted(data: dict, path: str):
+def _get_dotted(data: dict, path: str) -> Any:
     for part in path.split("."):
         data = data[int(part)] if isinstance(data, list) else data.get(part)
     return data
@@ -719,7 +727,7 @@ def _write_table(rows: list[dict], path: Path) -> None:
     _write_file(path, text.getvalue().encode())
 
 
-def _cell(value):
+def _cell(value: Any) -> Any:
     return json.dumps(value) if isinstance(value, list | dict) else value
 
 
@@ -768,7 +776,7 @@ def format_table(rows: list[dict], keys: list[str], limit: int = 30) -> str:
     return "\n".join(lines)
 
 
-def _show(value) -> str:
+def _show(value: object) -> str:
     if isinstance(value, float):
         return "-" if math.isnan(value) else f"{value:.4g}"
     return json.dumps(value) if isinstance(value, list) else str(value)
@@ -817,7 +825,7 @@ class _Axis:
     """The coordinates of one parameter's values: the numbers themselves, or for values that
     are not all numbers the index of each distinct value, labelled with it."""
 
-    def __init__(self, values: list):
+    def __init__(self, values: list) -> None:
         if all(isinstance(v, int | float) and not isinstance(v, bool) for v in values):
             self.coords, self.labels = np.array(values, dtype=float), None
         else:
@@ -825,7 +833,7 @@ class _Axis:
             self.coords = np.array([self.labels.index(_show(v)) for v in values], dtype=float)
         self.levels = np.unique(self.coords)
 
-    def label(self, set_ticks, *, cells: bool = False) -> None:
+    def label(self, set_ticks: Callable[..., object], *, cells: bool = False) -> None:
         """Put the value labels on the axis: at the categories, or with ``cells`` at the
         columns (rows) of a heat map."""
         if cells:
@@ -835,7 +843,8 @@ class _Axis:
             set_ticks(range(len(self.labels)), self.labels)
 
 
-def _heat_map(ax, x: _Axis, y: _Axis, values: np.ndarray, limits: tuple):
+def _heat_map(ax: Axes, x: _Axis, y: _Axis, values: np.ndarray,
+              limits: tuple) -> PathCollection | AxesImage:
     if len(x.levels) * len(y.levels) != len(values):  # not a full grid: random or zipped
         x.label(ax.set_xticks)
         y.label(ax.set_yticks)
@@ -858,7 +867,7 @@ def _heat_map(ax, x: _Axis, y: _Axis, values: np.ndarray, limits: tuple):
 
 # ----------------------------------------------------------------------------- command line
 
-def main(args) -> bool:
+def main(args: argparse.Namespace) -> bool:
     """``pmform sweep``: plan, run and summarize. Returns whether every run succeeded (none
     diverged, stalled, raised or was lost); raises SweepError on bad sweep input, and
     ScenarioError on bad scenario input."""
@@ -890,7 +899,7 @@ def main(args) -> bool:
     return not tally.lost and not any(r["status"] in FAILED_STATUSES for r in rows)
 
 
-def _spec_from_args(args) -> tuple[SweepSpec, Path, Path | None]:
+def _spec_from_args(args: argparse.Namespace) -> tuple[SweepSpec, Path, Path | None]:
     """The spec of the command line: its options alone, or added to a sweep file's."""
     tables = {"grid": args.grid, "zipped": args.zip, "ranges": args.random}
     given = {name: dict(parse_values(text, "command line") for text in texts)
