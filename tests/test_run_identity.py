@@ -160,3 +160,16 @@ def test_a_sweep_of_a_changed_script_runs_again(tmp_path, capsys):
     assert sweep_counts(args, capsys) == (2, 0)          # changed: no stale result reused
     assert len([p for p in (out / "runs").iterdir() if not p.name.startswith(".")]) == 4
     assert len((out / "results.csv").read_text().splitlines()) == 1 + 2
+
+
+def test_a_python_scenario_imports_the_modules_beside_it(tmp_path, monkeypatch):
+    """Loading puts the file's folder on sys.path, as ``python file.py`` would."""
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    (folder / "my_team_helpers.py").write_text("BETA = 2.75\n")
+    (folder / "team.py").write_text(
+        "import my_team_helpers\n\n\ndef scenario():\n"
+        "    return {'control': {'beta': my_team_helpers.BETA}}\n")
+    monkeypatch.setattr(sys, "path", list(sys.path))      # undone after the test
+    monkeypatch.chdir(tmp_path)
+    assert pmform.load_scenario(folder / "team.py").data["control"]["beta"] == 2.75

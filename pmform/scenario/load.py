@@ -9,6 +9,7 @@ import ast
 import dataclasses
 import importlib.resources
 import importlib.util
+import sys
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -59,8 +60,15 @@ def load_scenario(path: str | Path) -> Scenario:
 def _load_python(path: Path) -> Scenario:
     """Run the file's ``scenario()``; errors raised inside it without a file name (a
     ``Scenario.from_dict`` call in the file) are reported as the file's, and anything else
-    the code raises (or a ``sys.exit``) is a :class:`~pmform.errors.ScriptError`."""
+    the code raises (or a ``sys.exit``) is a :class:`~pmform.errors.ScriptError`.
+
+    The file's folder is put at the front of ``sys.path`` first (as ``python file.py``
+    does), so that the file can import the modules beside it, in this process and in the
+    sweep's workers forked from it."""
     source = str(path)
+    folder = str(path.resolve().parent)
+    if folder not in sys.path:
+        sys.path.insert(0, folder)
     spec = importlib.util.spec_from_file_location(f"pmform_scenario_{path.stem}", path)
     module = importlib.util.module_from_spec(spec)
     try:
