@@ -29,7 +29,7 @@ _HOME = {
     "PAPER_SCENARIO": "scenario", "Scenario": "scenario", "load_scenario": "scenario",
     "ScenarioError": "errors", "PmformError": "errors", "ScriptError": "errors",
     "OutputError": "errors", "RunFolderError": "errors",
-    "SweepError": "errors",
+    "SweepError": "errors", "InputError": "errors",
     "AddObstacle": "sim.events", "Event": "sim.events", "MoveObstacle": "sim.events",
     "RemoveObstacle": "sim.events", "SetFormation": "sim.events", "SetGains": "sim.events",
     "SetGoal": "sim.events",
@@ -73,7 +73,8 @@ class _ShortNames(importlib.abc.MetaPathFinder, importlib.abc.Loader):
 
 sys.meta_path.append(_ShortNames())
 
-__all__ = ["PAPER_SCENARIO", "AddObstacle", "CheckReport", "Controller", "Event", "MoveObstacle",
+__all__ = ["PAPER_SCENARIO", "AddObstacle", "CheckReport", "Controller", "Event", "InputError",
+           "MoveObstacle",
            "OutputError", "PmformError", "RemoveObstacle", "Result", "RunFolderError",
            "Scenario", "ScenarioError", "ScriptError", "Script", "SetFormation", "SetGains",
            "SetGoal", "SweepError", "SweepSpec", "View", "check", "load_scenario", "simulate",
@@ -98,6 +99,7 @@ def __dir__() -> list[str]:
 if TYPE_CHECKING:  # what static checkers and IDEs see
     from . import testing
     from .errors import (
+        InputError,
         OutputError,
         PmformError,
         RunFolderError,

@@ -2,6 +2,8 @@
 
 ``PmformError`` is the root. Below it:
 
+- :class:`InputError` (exit code 2): bad input of any kind, said in one line naming the
+  source, the field, the value and what was expected; the kinds below are its subclasses.
 - :class:`ScenarioError` (exit code 2): bad scenario input, in a scenario file, a dict, a
   ``--set`` value or a swept value; its message names the file, the field's dotted path, the
   bad value and what was expected.
@@ -49,9 +51,22 @@ class PmformError(Exception):
     exit_code = EXIT_FAILED
 
 
-class ScenarioError(PmformError, ValueError):
-    """Invalid scenario input: names the file, the field's dotted path, the value and what
-    was expected (and, for a misspelled key, what was probably meant)."""
+class InputError(PmformError):
+    """Bad input, said in one line: ``"source: where = value: expected ... (hint)"``.
+
+    Parameters
+    ----------
+    source : str
+        Where the input came from: a file, ``"command line"``, an output folder.
+    path : str
+        The field's dotted path, or the option: ``"agents.count"``, ``"--workers"``.
+    value : object
+        The bad value (shown shortened).
+    expected : str
+        What would have been accepted, with the reason when it is not obvious.
+    hint : str, optional
+        A guess at what was meant, shown in parentheses.
+    """
 
     exit_code = EXIT_BAD_INPUT
 
@@ -62,9 +77,14 @@ class ScenarioError(PmformError, ValueError):
         super().__init__(f"{source}: {path} = {short(value)}: expected {expected}"
                          + (f" ({hint})" if hint else ""))
 
-    def __reduce__(self) -> tuple[type[ScenarioError], tuple[str, str, Any, str, str]]:
+    def __reduce__(self) -> tuple[type[InputError], tuple[str, str, Any, str, str]]:
         # keeps the error picklable across worker processes
         return type(self), (self.source, self.path, self.value, self.expected, self.hint)
+
+
+class ScenarioError(InputError, ValueError):
+    """Invalid scenario input: names the file, the field's dotted path, the value and what
+    was expected (and, for a misspelled key, what was probably meant)."""
 
 
 class OutputError(ScenarioError):
@@ -76,7 +96,7 @@ class RunFolderError(ScenarioError):
     """A run folder that cannot be read back."""
 
 
-class SweepError(PmformError):
+class SweepError(InputError):
     """Bad input to a sweep, other than a scenario's own: one line naming what and why, in
     the shape of a :class:`ScenarioError`'s, ``"source: what = value: expected ..."``, e.g.
     ``"command line: --workers = 0: expected an integer >= 1"``.
@@ -87,40 +107,12 @@ class SweepError(PmformError):
     malformed sweep file), its options (``--workers``, ``--dask``), an output folder that
     another sweep is writing to, or a scenario whose attached code cannot be sent to worker
     processes.
-
-    Parameters
-    ----------
-    source : str
-        Where the input came from: the sweep file, ``"command line"``, the output folder, the
-        scenario file.
-    what : str
-        The field or option: ``"[grid] control.alpha"``, ``"--workers"``, ``"--out"``,
-        ``"(attached code)"``.
-    value : object
-        The bad value (shown shortened).
-    expected : str
-        What would have been accepted, with the reason when it is not obvious.
-    hint : str, optional
-        A guess at what was meant, shown in parentheses.
     """
 
-    exit_code = EXIT_BAD_INPUT
-
-    def __init__(self, source: str, what: str, value: Any, expected: str,
-                 hint: str = "") -> None:
-        self.source, self.what, self.value, self.expected = source, what, value, expected
-        self.hint = hint
-        super().__init__(f"{source}: {what} = {short(value)}: expected {expected}"
-                         + (f" ({hint})" if hint else ""))
-
     @property
-    def path(self) -> str:
-        """``what``, under the name a :class:`ScenarioError` gives it."""
-        return self.what
-
-    def __reduce__(self) -> tuple[type[SweepError], tuple[str, str, Any, str, str]]:
-        # keeps the error picklable across worker processes
-        return type(self), (self.source, self.what, self.value, self.expected, self.hint)
+    def what(self) -> str:
+        """The sweep's field or option (``path``): ``"[grid] control.alpha"``, ``"--out"``."""
+        return self.path
 
 
 class ScriptError(PmformError):

@@ -1,14 +1,25 @@
 """The simulation loop: one function, from a Scenario to a Result.
 
-Per physics step ``dt``::
+:func:`simulate` builds the run (:class:`_Run`: world, obstacles, controller, neighbour
+lists, script, recorder) and runs it as a short pipeline of named stages. Each stage is a
+method that reads and writes the one object that changes during a run, :class:`_RunState`
+(offsets, goal, tolerances, state, held input and modes, clearance minima, status)::
 
-    every control period T:  script events that are due fire (they may change obstacles,
-                             formation, target, gains); u = controller(x, v, t), then the
-                             script's custom controllers; world holds force = mass * u (ZOH)
-    moving obstacles:        their kinematic bodies get the velocity that keeps them on path
-    world.step(dt)           pymunk integrates and reports contacts
-    x, v = world.state()     then: clearance, divergence and goal checks, script hooks,
-                             recording
+    at t = 0         x, v = world.state(); a control tick; the first sample
+
+    per physics step dt:
+    physics step     moving obstacles get the velocity that keeps them on their path;
+                     world.step(dt): pymunk integrates under the held forces and reports
+                     contacts; x, v = world.state()
+    measure          formation summary; divergence first (then nothing else is measured),
+                     else the running minima of the clearances
+    checks           goal reached; leader stalled (at the end of a control period)
+    script           the script's hooks, then a stop asked for through the view
+    record           a sample every ``simulation.record_every`` steps, and the last one
+    control tick     at the end of every control period T, for the next one: script events
+                     that are due fire (they may change obstacles, formation, target, gains);
+                     u = controller(x, v, t), then the script's custom controllers; the world
+                     holds force = mass * u over the period (ZOH)
 
 The run stops when the goal is reached (the formation reference within ``goal.tolerance`` of
 the target and the formation error below ``goal.formation_tolerance``), when the state stops
@@ -16,14 +27,17 @@ being finite or runs away (status ``diverged``), when the leader has come no clo
 target for ``simulation.stall_time`` (status ``stalled``), when a hook calls
 ``view.stop(reason)`` (status ``stopped``), or at ``simulation.duration``.
 
-Everything a scenario does not use costs nothing per step: without a script, moving
-obstacles or walls the loop runs exactly the checks above.
+Everything a scenario does not use costs nothing per step: what a run needs is chosen once
+before the loop (the script stage and the moving obstacles' physics step in
+:meth:`_Run.stages`, walls by a flag), so without a script, moving obstacles or walls the
+loop runs exactly the checks above.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 from tqdm import tqdm
@@ -36,15 +50,67 @@ from . import kernels
 from .control import FormationController, neighbour_horizon, scenario_obstacles
 from .events import OBSTACLE_ACTIONS, Plan, action_path
 from .proximity import AgentClearance, ObstacleNeighbours, Obstacles
-from .script import ScriptedControl, View
+from .script import Script, ScriptedControl, View
 from .world import World
+
+
+@dataclass(slots=True)
+class _RunState:
+    """What changes during a run, in one place: every stage of :class:`_Run` is passed it.
+
+    Attributes
+    ----------
+    h : (N, 2) array
+        The formation offsets now (events may set a new formation).
+    goal : (2,) array
+        The target now (events may move it).
+    goal_xy : (float, float)
+        The same as two Python floats, for the goal check (no NumPy scalars per step).
+    tolerance, formation_tolerance : float
+        ``goal.tolerance`` and ``goal.formation_tolerance`` now.
+    x, v : (N, 2) arrays
+        Positions and velocities after the last physics step.
+    u : (N, 2) array
+        The accelerations held since the last control tick (zero-order hold).
+    modes : (N,) int8 array
+        The agents' modes from the last control tick.
+    error : float
+        The formation error of ``x``.
+    gap_obstacle, gap_agents, gap_walls : float
+        The smallest clearances since the last sample (inf right after one).
+    status, reason : str
+        How the run ends; ``status`` is ``"finished"`` while it runs.
+    time_to_goal : float or None
+        When the goal was reached.
+    """
+
+    h: np.ndarray
+    goal: np.ndarray
+    goal_xy: tuple[float, float]
+    tolerance: float
+    formation_tolerance: float
+    x: np.ndarray
+    v: np.ndarray
+    u: np.ndarray
+    modes: np.ndarray
+    error: float = math.nan
+    gap_obstacle: float = np.inf
+    gap_agents: float = np.inf
+    gap_walls: float = np.inf
+    status: str = "finished"
+    reason: str = "reached simulation.duration"
+    time_to_goal: float | None = None
 
 
 class _Recorder:
     """Preallocated arrays for the recorded samples; the obstacle positions and the wall
-    clearance only when the scenario has something to put there."""
+    clearance only when the scenario has something to put there (``scene``, ``walls``).
+    Obstacle and wall clearances are recorded capped at ``horizon``, which the shared
+    neighbour list may exceed. On a recorded step the physics step reads the state straight
+    into ``positions[size]`` and ``velocities[size]``, the rows the next sample goes to."""
 
-    def __init__(self, capacity: int, n: int, obstacles: int | None, walls: bool):
+    def __init__(self, capacity: int, n: int, scene: _Scene | None, walls: bool,
+                 horizon: float) -> None:
         self.t = np.empty(capacity)
         self.positions = np.empty((capacity, n, 2))
         self.velocities = np.empty((capacity, n, 2))
@@ -52,27 +118,36 @@ class _Recorder:
         self.formation_error = np.empty(capacity)
         self.clearance_obstacle = np.empty(capacity)
         self.clearance_agents = np.empty(capacity)
-        self.obstacle_positions = None if obstacles is None else np.empty((capacity, obstacles,
-                                                                           2))
+        self.scene, self.horizon = scene, horizon
+        self.obstacle_positions = None if scene is None else np.empty((capacity,
+                                                                       len(scene.radii), 2))
         self.clearance_walls = np.empty(capacity) if walls else None
         self.size = 0
 
-    def next_rows(self) -> tuple[np.ndarray, np.ndarray]:
-        """The position and velocity rows the next sample goes to, for the state to be read
-        straight into them."""
-        return self.positions[self.size], self.velocities[self.size]
+    def append(self, s: _RunState, t: float) -> None:
+        """The record stage: one sample of the run at time ``t``.
 
-    def append(self, t, x, v, modes, error, gap_obstacle, gap_agents) -> None:
-        k = self.size
+        Reads ``s.x``, ``s.v`` (copied unless read into the next rows already),
+        ``s.modes``, ``s.error``, ``s.gap_obstacle``, ``s.gap_agents``, ``s.gap_walls`` and
+        the scene's obstacle positions; writes the next row of every array, and sets the
+        clearance minima in ``s`` back to inf, so the next sample's are counted afresh.
+        """
+        k, horizon = self.size, self.horizon
         self.t[k] = t
+        x = s.x
         if x.base is not self.positions:               # else read into its row already
             self.positions[k] = x
-            self.velocities[k] = v
-        self.modes[k] = modes
-        self.formation_error[k] = error
-        self.clearance_obstacle[k] = gap_obstacle
-        self.clearance_agents[k] = gap_agents
-        self.size += 1
+            self.velocities[k] = s.v
+        self.modes[k] = s.modes
+        self.formation_error[k] = s.error
+        self.clearance_obstacle[k] = min(s.gap_obstacle, horizon)
+        self.clearance_agents[k] = s.gap_agents
+        if self.obstacle_positions is not None:
+            self.obstacle_positions[k] = self.scene.positions
+        if self.clearance_walls is not None:
+            self.clearance_walls[k] = min(s.gap_walls, horizon)
+        self.size = k + 1
+        s.gap_obstacle = s.gap_agents = s.gap_walls = np.inf
 
     def arrays(self) -> dict:
         k = self.size
@@ -89,7 +164,7 @@ class _StallWatch:
     """Notices a leader that has stopped getting closer to the goal (a planner caught in a
     local minimum of the potential must give up, not run silently to the time limit)."""
 
-    def __init__(self, patience: float, tolerance: float):
+    def __init__(self, patience: float, tolerance: float) -> None:
         self.patience, self.tolerance = patience, tolerance
         self.retarget(0.0)
 
@@ -115,7 +190,7 @@ class _Scene:
     them (``records``).
     """
 
-    def __init__(self, scenario: Scenario, world: World, obstacles: Obstacles):
+    def __init__(self, scenario: Scenario, world: World, obstacles: Obstacles) -> None:
         self.world, self.obstacles = world, obstacles
         self.paths = scenario.obstacle_paths
         self.moving_ids = np.flatnonzero(scenario.obstacle_moving)
@@ -169,7 +244,7 @@ class _Events:
     """The script's events waiting to fire, and the :class:`~pmform.sim.events.Plan` they
     change."""
 
-    def __init__(self, scenario: Scenario):
+    def __init__(self, scenario: Scenario) -> None:
         events = scenario.script.events
         self.plan = Plan(scenario)
         self.timed = sorted((e.at, k) for k, e in enumerate(events) if e.at is not None)
@@ -219,6 +294,228 @@ def build_world(scenario: Scenario) -> World:
                  elasticity=sim["elasticity"], friction=sim["friction"], batch=sim["batch"])
 
 
+class _Run:
+    """One run of a scenario: the parts fixed before the loop (world, obstacles, controller,
+    neighbour lists, script, recorder, limits) and the stages of a physics step.
+
+    Each stage is a method taking the :class:`_RunState` ``s`` and, where it needs them, the
+    number of steps taken ``step`` and the time ``t = step · dt``; its docstring says what it
+    reads and writes in ``s``. Besides ``s``, a stage changes only what this object owns: the
+    world, the scene and obstacles, the controller, the stall watch and the recorder.
+    """
+
+    def __init__(self, scenario: Scenario) -> None:
+        sim, goal_table = scenario.data["simulation"], scenario.data["goal"]
+        self.scenario = scenario
+        self.dt, self.substeps, self.every = sim["dt"], scenario.substeps, sim["record_every"]
+        self.n_steps = math.ceil(sim["duration"] / self.dt - 1e-9)
+        self.world = world = build_world(scenario)
+        self.obstacles = obstacles = scenario_obstacles(scenario)
+        horizon = sim["clearance_horizon"]
+        # one list for the clearance and the controller's detection and planner
+        self.obstacle_gaps = ObstacleNeighbours(obstacles, scenario.radius, max(
+            horizon, neighbour_horizon(scenario.data["control"]["detection_radius"],
+                                       scenario.potential, scenario.radius, obstacles)))
+        self.agent_gaps = AgentClearance(scenario.radius, horizon)
+        self.builtin = self.controller = FormationController.from_scenario(
+            scenario, obstacles, self.obstacle_gaps)
+        self.scene = _Scene(scenario, world, obstacles)
+        self.walls = scenario.walls is not None
+        self.view = self.events = self.hooks = None
+        if scenario.script is not None:
+            self._attach(scenario.script)
+        self.leader = scenario.leader
+        self.leader_row = -1 if self.leader is None else self.leader
+        self.rec = _Recorder(self.n_steps // self.every + 2, scenario.n_agents,
+                             self.scene if self.scene.records else None, self.walls, horizon)
+        self.stall_time = sim["stall_time"]
+        self.stall = _StallWatch(self.stall_time, goal_table["tolerance"])
+        self.runaway_distance = sim["runaway_distance"]
+        self.runaway = min(self.runaway_distance, MEASURABLE)
+        # bound once: the per-step path calls these
+        self.apply_accelerations, self.world_step = world.apply_accelerations, world.step
+        self.world_state = world.state
+        self.formation_summary = kernels.formation_summary
+        self.obstacle_min_gap, self.wall_min_gap = (self.obstacle_gaps.min_gap,
+                                                    self.obstacle_gaps.min_wall_gap)
+        self.agent_min_gap = self.agent_gaps.min_gap
+
+    def _attach(self, script: Script) -> None:
+        """The script's view of the run, its events, hooks and custom controllers."""
+        self.view = View(self.scenario, self.obstacles, self.world.contacts.episodes)
+        self.events = _Events(self.scenario) if script.events else None
+        self.hooks = script.hooks or None
+        if script.controllers:
+            self.controller = ScriptedControl(self.builtin, script.controllers, self.view)
+
+    def start(self) -> _RunState:
+        """The run at t = 0: the state read from the world, the first control tick and the
+        first sample. Returns the :class:`_RunState` the stages then carry on."""
+        scenario = self.scenario
+        x, v = self.world_state()
+        goal_table = scenario.data["goal"]
+        goal = scenario.goal
+        s = _RunState(h=scenario.offsets, goal=goal, goal_xy=(float(goal[0]), float(goal[1])),
+                      tolerance=goal_table["tolerance"],
+                      formation_tolerance=goal_table["formation_tolerance"], x=x, v=v,
+                      u=np.zeros_like(x), modes=np.zeros(scenario.n_agents, dtype=np.int8))
+        self.control_tick(s, 0)
+        s.error = formation.formation_error(x, s.h, self.leader)
+        s.gap_obstacle, s.gap_agents = self.obstacle_min_gap(x), self.agent_min_gap(x)
+        if self.walls:
+            s.gap_walls = self.wall_min_gap(x)
+        self.rec.append(s, 0.0)
+        return s
+
+    def stages(self) -> tuple:
+        """The stages this scenario needs, chosen once, in the order they run: (physics step,
+        measure, checks, script or None, record, control tick)."""
+        physics = self.physics_step if self.scene.paths is None else self.physics_step_moving
+        script = None if self.view is None else self.script_hooks
+        return physics, self.measure, self.checks, script, self.rec.append, self.control_tick
+
+    # ---------------------------------------------------------------- the stages, in order
+
+    def physics_step(self, s: _RunState, step: int) -> None:
+        """Physics step from ``(step - 1) · dt`` to ``step · dt`` under the held forces.
+
+        Writes ``s.x`` and ``s.v``: on steps that are recorded, the recorder's next rows
+        (the state is read straight into them), else new arrays.
+        """
+        self.world_step(self.dt)
+        if step % self.every == 0:
+            rec = self.rec
+            s.x, s.v = self.world_state(rec.positions[rec.size], rec.velocities[rec.size])
+        else:
+            s.x, s.v = self.world_state()
+
+    def physics_step_moving(self, s: _RunState, step: int) -> None:
+        """:meth:`physics_step` with moving obstacles: before it, their kinematic bodies get
+        the velocity that takes them along their paths; after it, the obstacles the
+        controller and clearance see are where the paths say. Writes ``s.x``, ``s.v``."""
+        self.scene.before_step(step - 1, self.dt)
+        self.physics_step(s, step)
+        self.scene.after_step()
+
+    def measure(self, s: _RunState, t: float) -> tuple | None:
+        """Measure the state at time ``t``: the formation summary, then (unless the run
+        diverged) the clearances.
+
+        Reads ``s.x``, ``s.h``, ``s.goal``; writes ``s.error``, then either ``s.status`` and
+        ``s.reason`` (diverged: the state is not finite or ran away, checked first since no
+        distance means anything then) or the running minima ``s.gap_obstacle``,
+        ``s.gap_agents`` and ``s.gap_walls``.
+
+        Returns
+        -------
+        tuple or None
+            :func:`~pmform.sim.kernels.formation_summary`'s ``(error, cx, cy, spread,
+            leader_distance)`` for :meth:`checks`; None if the run diverged.
+        """
+        x = s.x
+        summary = self.formation_summary(x, s.h, self.leader_row, s.goal)
+        s.error = summary[0]
+        if not summary[3] <= self.runaway:          # the spread is nan when not finite
+            s.status, s.reason = "diverged", _divergence(summary[3], self.runaway_distance, t)
+            return None
+        gap = self.obstacle_min_gap(x)          # as min(s.gap_..., gap), without the call
+        if gap < s.gap_obstacle:
+            s.gap_obstacle = gap
+        gap = self.agent_min_gap(x)
+        if gap < s.gap_agents:
+            s.gap_agents = gap
+        if self.walls:
+            gap = self.wall_min_gap(x)
+            if gap < s.gap_walls:
+                s.gap_walls = gap
+        return summary
+
+    def checks(self, s: _RunState, summary: tuple, step: int, t: float) -> None:
+        """Stop checks at ``step`` (time ``t``): the goal, then (at control ticks) a stalled
+        leader.
+
+        Reads the summary from :meth:`measure`, ``s.goal_xy``, ``s.tolerance`` and
+        ``s.formation_tolerance``; writes ``s.status``, ``s.reason`` and ``s.time_to_goal``
+        when the run ends here.
+        """
+        error, ref_x, ref_y, _, leader_distance = summary
+        goal_x, goal_y = s.goal_xy
+        if error < s.formation_tolerance and math.hypot(ref_x - goal_x,
+                                                        ref_y - goal_y) < s.tolerance:
+            s.status, s.time_to_goal = "goal_reached", t
+            s.reason = f"goal reached in formation at t = {t:.3f} s"
+        elif (self.leader is not None and step % self.substeps == 0
+              and self.stall.stuck(leader_distance, t)):
+            s.status = "stalled"
+            s.reason = (f"the leader came no closer to the goal for simulation.stall_time = "
+                        f"{self.stall_time} s (a local minimum of the potential?) at "
+                        f"t = {t:.3f} s")
+
+    def script_hooks(self, s: _RunState, step: int, t: float) -> None:
+        """The script's hooks see the state at ``step``, then a stop asked for through the
+        view (by a hook, an event's condition or a custom controller) ends the run.
+
+        Reads ``s.x``, ``s.v``, ``s.modes``, ``s.u``, ``s.goal``, ``s.h``; writes
+        ``s.status`` and ``s.reason`` when stopped and nothing else ended the run first.
+        """
+        view = self.view
+        if self.hooks is not None:
+            view._update(t, step, s.x, s.v, s.modes, s.u, s.goal, s.h)
+            for hook in self.hooks:
+                hook(view)
+        if view.stop_reason is not None and s.status == "finished":
+            s.status = "stopped"
+            s.reason = f"stopped by the script at t = {t:.3f} s: {view.stop_reason}"
+
+    # record: :meth:`_Recorder.append`
+
+    def control_tick(self, s: _RunState, step: int) -> None:
+        """Control tick at ``step``: the events due fire, then the controller runs.
+
+        Reads ``s.x``, ``s.v`` (and for the script's view ``s.modes``, ``s.u``, ``s.goal``,
+        ``s.h``); writes ``s.u`` and ``s.modes``, and ``s.h``, ``s.goal``, ``s.goal_xy``,
+        ``s.tolerance``, ``s.formation_tolerance`` when an event changes them. The world holds
+        ``force = mass · s.u`` until the next tick.
+        """
+        t = step * self.dt
+        if self.events is not None:
+            self._fire_events(s, step, t)
+        u, modes = self.controller(s.x, s.v, t)
+        s.u, s.modes = u, modes
+        self.apply_accelerations(u)
+
+    def _fire_events(self, s: _RunState, step: int, t: float) -> None:
+        """The events due at control tick ``t``, carried out in the world, the obstacles, the
+        controller, the stall watch and ``s`` (``h``, ``goal``, the tolerances)."""
+        events = self.events
+        self.view._update(t, step, s.x, s.v, s.modes, s.u, s.goal, s.h)
+        if not events.fire(t, self.view):
+            return
+        plan = events.plan
+        if "obstacles" in plan.changed:
+            self.scene.apply(plan, t)
+        self.builtin.update(offsets=plan.offsets, goal=plan.goal, params=plan.control,
+                            potential=plan.potential)
+        if "goal" in plan.changed:
+            self.stall.retarget(t)
+        plan.changed.clear()
+        s.h, s.goal = plan.offsets, plan.goal
+        s.goal_xy = float(plan.goal[0]), float(plan.goal[1])
+        s.tolerance = plan.tables["goal"]["tolerance"]
+        s.formation_tolerance = plan.tables["goal"]["formation_tolerance"]
+
+    def result(self, s: _RunState, steps: int, wall_time: float) -> Result:
+        """The recorded arrays, the contact episodes and the metrics of the ended run."""
+        arrays = self.rec.arrays()
+        if self.scene.records:
+            arrays["obstacle_radii"] = self.scene.radii
+        result = Result(scenario=self.scenario, contacts=self.world.contacts.episodes, **arrays)
+        result.metrics = metrics.summarize(result, status=s.status, reason=s.reason,
+                                           time_to_goal=s.time_to_goal, steps=steps,
+                                           wall_time=wall_time, goal=s.goal)
+        return result
+
+
 def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
     """Run a scenario to the goal, the duration limit or divergence.
 
@@ -235,130 +532,31 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
         ``metrics["status"]`` says how the run ended; a diverged run is never reported as
         finished or successful.
     """
-    sim, goal_table = scenario.data["simulation"], scenario.data["goal"]
-    dt, substeps, every = sim["dt"], scenario.substeps, sim["record_every"]
-    n_steps = math.ceil(sim["duration"] / dt - 1e-9)
-    world = build_world(scenario)
-    obstacles = scenario_obstacles(scenario)
-    horizon = sim["clearance_horizon"]
-    # one list for the clearance and the controller's detection and planner
-    obstacle_gaps = ObstacleNeighbours(obstacles, scenario.radius, max(horizon, neighbour_horizon(
-        scenario.data["control"]["detection_radius"], scenario.potential, scenario.radius,
-        obstacles)))
-    builtin = FormationController.from_scenario(scenario, obstacles, obstacle_gaps)
-    scene = _Scene(scenario, world, obstacles)
-    moving, walls = scene.paths is not None, scenario.walls is not None
-    script = scenario.script
-    view = events = hooks = None
-    controller = builtin
-    if script is not None:
-        view = View(scenario, obstacles, world.contacts.episodes)
-        events = _Events(scenario) if script.events else None
-        hooks = script.hooks or None
-        if script.controllers:
-            controller = ScriptedControl(builtin, script.controllers, view)
-    h, goal, leader = scenario.offsets, scenario.goal, scenario.leader
-    leader_row = -1 if leader is None else leader
-    tolerance, formation_tolerance = goal_table["tolerance"], goal_table["formation_tolerance"]
-    agent_gaps = AgentClearance(scenario.radius, horizon)
-    rec = _Recorder(n_steps // every + 2, scenario.n_agents,
-                    len(scene.radii) if scene.records else None, walls)
-    stall = _StallWatch(sim["stall_time"], tolerance)
-    runaway = min(sim["runaway_distance"], MEASURABLE)
-
-    def tick(step: int, x, v, modes, u):
-        """Events due at this control tick, then the controller: the new (u, modes)."""
-        nonlocal h, goal, tolerance, formation_tolerance
-        t = step * dt
-        if events is not None:
-            view._update(t, step, x, v, modes, u, goal, h)
-            if events.fire(t, view):
-                plan = events.plan
-                if "obstacles" in plan.changed:
-                    scene.apply(plan, t)
-                builtin.update(offsets=plan.offsets, goal=plan.goal, params=plan.control,
-                               potential=plan.potential)
-                if "goal" in plan.changed:
-                    stall.retarget(t)
-                plan.changed.clear()
-                h, goal = plan.offsets, plan.goal
-                tolerance = plan.tables["goal"]["tolerance"]
-                formation_tolerance = plan.tables["goal"]["formation_tolerance"]
-        return controller(x, v, t)
-
-    def record(t, x, v, modes, error, gap_obstacle, gap_agents, gap_walls):
-        """One sample; obstacle and wall clearances capped at the horizon, which the shared
-        list may exceed."""
-        rec.append(t, x, v, modes, error, min(gap_obstacle, horizon), gap_agents)
-        if scene.records:
-            rec.obstacle_positions[rec.size - 1] = scene.positions
-        if walls:
-            rec.clearance_walls[rec.size - 1] = min(gap_walls, horizon)
-
-    x, v = world.state()
-    u, modes = tick(0, x, v, np.zeros(scenario.n_agents, dtype=np.int8), np.zeros_like(x))
-    record(0.0, x, v, modes, formation.formation_error(x, h, leader), obstacle_gaps.min_gap(x),
-           agent_gaps.min_gap(x), obstacle_gaps.min_wall_gap(x) if walls else None)
-    gap_obstacle = gap_agents = gap_walls = np.inf
-    status, reason, time_to_goal = "finished", "reached simulation.duration", None
+    run = _Run(scenario)
+    s = run.start()
+    physics_step, measure, checks, script_hooks, record, control_tick = run.stages()
+    dt, substeps, every, n_steps = run.dt, run.substeps, run.every, run.n_steps
     bar = tqdm(total=round(n_steps * dt, 6), unit="s", disable=not progress, leave=False,
                bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s simulated [{elapsed}<{remaining}]")
     started = time.perf_counter()
-    step = 0
-    while step < n_steps:
-        if step % substeps == 0:
-            if step > 0:
-                u, modes = tick(step, x, v, modes, u)
-            world.apply_accelerations(u)
-        if moving:
-            scene.before_step(step, dt)
-        world.step(dt)
-        step += 1
+    step = 0                                    # if there is no step to take
+    for step in range(1, n_steps + 1):
+        physics_step(s, step)
         t = step * dt
-        x, v = world.state(*rec.next_rows()) if step % every == 0 else world.state()
-        if moving:
-            scene.after_step()
-        error, ref_x, ref_y, spread, leader_distance = kernels.formation_summary(x, h, leader_row,
-                                                                                 goal)
-        if not spread <= runaway:            # spread is nan when not finite; checked first
-            status, reason = "diverged", _divergence(spread, sim["runaway_distance"], t)
-        else:
-            gap_obstacle = min(gap_obstacle, obstacle_gaps.min_gap(x))
-            gap_agents = min(gap_agents, agent_gaps.min_gap(x))
-            if walls:
-                gap_walls = min(gap_walls, obstacle_gaps.min_wall_gap(x))
-            if error < formation_tolerance and math.hypot(ref_x - goal[0],
-                                                          ref_y - goal[1]) < tolerance:
-                status, time_to_goal = "goal_reached", t
-                reason = f"goal reached in formation at t = {t:.3f} s"
-            elif leader is not None and step % substeps == 0 and stall.stuck(leader_distance, t):
-                status = "stalled"
-                reason = (f"the leader came no closer to the goal for simulation.stall_time = "
-                          f"{sim['stall_time']} s (a local minimum of the potential?) at "
-                          f"t = {t:.3f} s")
-        if hooks is not None:
-            view._update(t, step, x, v, modes, u, goal, h)
-            for hook in hooks:
-                hook(view)
-        if view is not None and view.stop_reason is not None and status == "finished":
-            status = "stopped"
-            reason = f"stopped by the script at t = {t:.3f} s: {view.stop_reason}"
-        stopping = status != "finished" or step == n_steps
-        if step % every == 0 or stopping:
-            record(t, x, v, modes, error, gap_obstacle, gap_agents, gap_walls)
-            gap_obstacle = gap_agents = gap_walls = np.inf
+        summary = measure(s, t)
+        if summary is not None:
+            checks(s, summary, step, t)
+        if script_hooks is not None:
+            script_hooks(s, step, t)
+        ending = s.status != "finished" or step == n_steps
+        if step % every == 0 or ending:
+            record(s, t)
         if progress and step % 100 == 0:
             bar.update(round(100 * dt, 6))
-        if status != "finished":
+        if ending:
             break
+        if step % substeps == 0:                # for the next control period
+            control_tick(s, step)
     wall_time = time.perf_counter() - started
     bar.close()
-
-    arrays = rec.arrays()
-    if scene.records:
-        arrays["obstacle_radii"] = scene.radii
-    result = Result(scenario=scenario, contacts=world.contacts.episodes, **arrays)
-    result.metrics = metrics.summarize(result, status=status, reason=reason,
-                                       time_to_goal=time_to_goal, steps=step,
-                                       wall_time=wall_time, goal=goal)
-    return result
+    return run.result(s, step, wall_time)
