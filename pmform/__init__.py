@@ -35,7 +35,7 @@ _HOME = {
     "SetGoal": "sim.events",
     "Result": "output.result", "Controller": "sim.script", "Script": "sim.script",
     "View": "sim.script", "simulate": "sim.loop", "CheckReport": "scenario.stability",
-    "check": "scenario.stability", "SweepSpec": "sweeps.sweep", "sweep": "sweeps.sweep",
+    "check": "scenario.stability", "SweepSpec": "sweeps", "sweep": "sweeps",
 }
 """Every public name and the module it lives in."""
 
@@ -121,4 +121,4 @@ if TYPE_CHECKING:  # what static checkers and IDEs see
     )
     from .sim.loop import simulate
     from .sim.script import Controller, Script, View
-    from .sweeps.sweep import SweepSpec, sweep
+    from .sweeps import SweepSpec, sweep

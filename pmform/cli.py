@@ -135,7 +135,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _sweep_arguments(parser: argparse.ArgumentParser, default_scenario: Path) -> None:
-    """The arguments of ``pmform sweep`` (see :func:`pmform.sweeps.sweep.main`)."""
+    """The arguments of ``pmform sweep`` (see :func:`pmform.sweeps.command.main`)."""
     parser.add_argument("spec", nargs="?", default=str(default_scenario), metavar="FILE",
                         help="a sweep file, or the base scenario (.toml or .py) of a sweep "
                              "given by the options (default: the bundled paper scenario)")
@@ -318,7 +318,7 @@ def _render(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from .sweeps.sweep import main as sweep_main
+    from .sweeps.command import main as sweep_main
 
     try:
         return EXIT_OK if sweep_main(args) else EXIT_FAILED

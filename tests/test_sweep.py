@@ -21,9 +21,9 @@ from matplotlib.image import imread
 import pmform
 from pmform.cli import main
 from pmform.sim.script import Script
-from pmform.sweeps.sweep import SweepSpec, load_sweep
+from pmform.sweeps import SweepSpec, load_sweep
 
-sweep_module = importlib.import_module("pmform.sweeps.sweep")
+sweep_module = importlib.import_module("pmform.sweeps.runner")
 SWEEPS = Path(__file__).resolve().parents[1] / "sweeps"
 VOLATILE = {"wall_time"}
 
@@ -76,8 +76,10 @@ def test_plan_of_a_2x2_grid_with_2_seeds():
     assert len({run.run_id for run in runs}) == 8
 
 
-def test_docstring_examples():
-    assert doctest.testmod(sweep_module, optionflags=doctest.NORMALIZE_WHITESPACE).failed == 0
+@pytest.mark.parametrize("name", ["pmform.sweeps", "pmform.sweeps.runner", "pmform.sweeps.spec"])
+def test_docstring_examples(name):
+    module = importlib.import_module(name)
+    assert doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE).failed == 0
 
 
 def test_zip_and_seeded_random_points():
