@@ -1,0 +1,45 @@
+"""A small PNG encoder that writes no metadata, so that two renders of a run are
+byte-identical."""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from typing import TYPE_CHECKING
+
+import matplotlib
+
+matplotlib.use("Agg")
+import numpy as np
+
+if TYPE_CHECKING:
+
+    pass
+
+
+def _png_chunk(tag: bytes, body: bytes) -> bytes:
+    return (struct.pack(">I", len(body)) + tag + body
+            + struct.pack(">I", zlib.crc32(tag + body)))
+
+
+def encode_png(rgb: np.ndarray, level: int = 3) -> bytes:
+    """An RGB image as PNG bytes: 8-bit truecolour, rows unfiltered, zlib at ``level``.
+
+    Frames are large flat areas, where unfiltered rows compress as well as Pillow's adaptive
+    filters at a third of the time. The file holds no time stamp or text, so equal pixels
+    give equal bytes.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) uint8 array
+    level : int
+        zlib level, 0-9.
+    """
+    height, width, _ = rgb.shape
+    rows = np.empty((height, 1 + 3 * width), dtype=np.uint8)
+    rows[:, 0] = 0                                          # filter type "none"
+    rows[:, 1:].reshape(height, width, 3)[...] = rgb         # one strided copy, no temporary
+    header = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + _png_chunk(b"IHDR", header)
+            + _png_chunk(b"IDAT", zlib.compress(rows.tobytes(), level))
+            + _png_chunk(b"IEND", b""))
