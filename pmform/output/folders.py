@@ -198,10 +198,13 @@ def _check_writable(folder: Path, refuse: Callable[[str], OutputError]) -> None:
         raise refuse(f"{probe} is a file, so nothing can be written under it")
     if not os.access(probe, os.W_OK | os.X_OK):
         raise refuse(f"{probe} is not writable")
-    try:  # permissions are not all (read-only file systems, /proc, root on NFS): try it
-        os.rmdir(tempfile.mkdtemp(prefix=".pmform-probe-", dir=probe))
-    except OSError as exc:
-        raise refuse(f"{probe} cannot be written ({exc.strerror})") from None
+    if hasattr(os, "geteuid") and os.geteuid() == 0:
+        # root passes every permission check, yet cannot write everywhere (/proc, NFS with
+        # root squashing): try it, with an empty folder removed at once
+        try:
+            os.rmdir(tempfile.mkdtemp(prefix=".pmform-probe-", dir=probe))
+        except OSError as exc:
+            raise refuse(f"{probe} cannot be written ({exc.strerror})") from None
 
 
 def free_folder(parent: str | Path, stem: str, kind: str, accept: Callable[[dict], bool]) -> Path:
