@@ -1,17 +1,19 @@
 """Tests of pmform.kernels, the compiled per-step loops.
 
 Each kernel is checked against an independent oracle: brute force over all pairs for the
-distances, the dense matrix product for the consensus law, the NumPy planner of
-``potentials.plan_headings`` for the compiled planner, and plain NumPy expressions for the
-rest. Random cases are seeded.
+distances, the dense matrix product for the consensus law, the NumPy statement of the
+switching scheme (``pmform.core.switching``, on ``potentials.plan_headings``) for the compiled
+planner, and plain NumPy expressions for the rest. Random cases are seeded.
 """
 
+import doctest
 
 import numpy as np
 import pytest
 import scipy.sparse
 
 from pmform import formation, kernels, potentials
+from pmform.core import switching
 from pmform.sim.proximity import AgentClearance
 
 
@@ -204,8 +206,8 @@ def run_switching(case, consensus_rows):
     wall_first = np.cumsum([0] + [len(s) for s in case["seen_walls"]])
     row = np.array([o for s in case["seen"] for o in s], dtype=np.intp)
     wall = np.array([w for s in case["seen_walls"] for w in s], dtype=np.intp)
-    potential = np.array([kernels.GAUSSIAN if p.kind == "gaussian" else kernels.CLASSICAL,
-                          p.step, p.w_a, p.w2, p.sigma, p.eta, p.rho0, p.rho_floor])
+    potential = np.array([kernels.KIND_CODES[p.kind], p.step, p.w_a, p.w2, p.sigma, p.eta,
+                          p.rho0, p.rho_floor])
     return kernels.switching_inputs(
         consensus_rows.copy(), np.full(n, -1, dtype=np.int8), case["x"], case["v"],
         case["near"], -1 if case["leader"] is None else case["leader"], case["goal"],
@@ -217,36 +219,24 @@ def run_switching(case, consensus_rows):
 @pytest.mark.parametrize("kind", ["gaussian", "classical"])
 @pytest.mark.parametrize("leader", [None, 3])
 @pytest.mark.parametrize("seed", range(3))
-def test_switching_inputs_match_the_numpy_planner(kind, leader, seed):
+def test_switching_inputs_match_the_numpy_statement_of_the_scheme(kind, leader, seed):
     case = switching_case(seed, kind, leader)
-    x, v, goal, h = case["x"], case["v"], case["goal"], case["offsets"]
-    gain, max_speed, cruise, slow = case["gains"]
-    consensus_rows = np.random.default_rng(99).normal(size=x.shape)
+    consensus_rows = np.random.default_rng(99).normal(size=case["x"].shape)
     u, modes = run_switching(case, consensus_rows)
     starts, ends, thickness = case["walls"]
-    for i in range(len(x)):
-        if case["near"][i]:
-            target = goal if leader in (None, i) else x[leader] - h[leader] + h[i]
-            seen = case["seen"][i] + [8]
-            w = case["seen_walls"][i]
-            walls = (starts[w], ends[w], thickness[w]) if w else None
-            heading = potentials.plan_headings(x[i][None], target, case["centers"][seen],
-                                               case["radii"][seen], case["radius"][i],
-                                               case["params"], walls=walls)[0]
-            if i == leader:
-                speed = cruise * min(1.0, np.linalg.norm(goal - x[i]) / slow)
-            else:
-                speed = min(max_speed, gain * np.linalg.norm(target - x[i]))
-            np.testing.assert_allclose(u[i], gain * (speed * heading - v[i]), atol=1e-12)
-            assert modes[i] == 1
-        elif i == leader:
-            speed = cruise * min(1.0, np.linalg.norm(goal - x[i]) / slow)
-            heading = (goal - x[i]) / np.linalg.norm(goal - x[i])
-            np.testing.assert_allclose(u[i], gain * (speed * heading - v[i]), atol=1e-12)
-            assert modes[i] == 2
-        else:
-            np.testing.assert_array_equal(u[i], consensus_rows[i])     # consensus kept
-            assert modes[i] == 0
+
+    def obstacles_of(i):
+        seen, w = case["seen"][i] + [8], case["seen_walls"][i]
+        return (case["centers"][seen], case["radii"][seen],
+                (starts[w], ends[w], thickness[w]) if w else None)
+
+    expected_u, expected_modes = switching.switching_scheme(
+        case["x"], case["v"], consensus_rows, case["near"], leader, case["goal"],
+        case["offsets"], case["radius"], case["params"], case["gains"], obstacles_of)
+    np.testing.assert_allclose(u, expected_u, atol=1e-12)
+    np.testing.assert_array_equal(modes, expected_modes)
+    clear_followers = ~case["near"] & (np.arange(len(u)) != leader)
+    np.testing.assert_array_equal(u[clear_followers], consensus_rows[clear_followers])
 
 
 @pytest.mark.parametrize("leader", [None, 2])
@@ -290,3 +280,12 @@ def test_every_potential_kind_has_a_kernel_code_and_no_other():
 
     assert sorted(kernels.KIND_CODES) == sorted(KINDS)
     assert len(set(kernels.KIND_CODES.values())) == len(KINDS)
+
+
+def test_the_speed_rules_by_hand_and_their_doctests():
+    """Cruise 2 m/s slowing inside 10 m; approach at gain 2 capped at 4 m/s."""
+    assert switching.cruise_speed(3.0, 2.0, 10.0) == pytest.approx(0.6)
+    assert switching.cruise_speed(0.0, 2.0, 10.0) == 0.0
+    assert switching.approach_speed(3.0, 2.0, 4.0) == 4.0
+    assert switching.approach_speed(1.5, 2.0, 4.0) == 3.0
+    assert doctest.testmod(switching).failed == 0

@@ -33,8 +33,7 @@ pymunk: the world turns ``u`` into ``force = mass * u``.
 
 The laws run at every control tick, so the sparse consensus product and the paper mode's
 planner, tracking and cruise run as compiled loops (:mod:`pmform.sim.kernels`), which compute
-what :func:`consensus`, :func:`velocity_tracking` and :func:`pmform.core.potentials.plan_headings`
-state.
+what :func:`consensus` and :func:`pmform.core.switching.switching_scheme` state.
 """
 
 from __future__ import annotations
@@ -50,6 +49,7 @@ from numpy.typing import ArrayLike
 from ..core import graph, potentials
 from ..core.modes import AVOIDING, FORMATION, LEADER
 from ..core.planar import norm, unit
+from ..core.switching import cruise_speed, velocity_tracking
 from . import kernels
 from .proximity import ObstacleNeighbours, Obstacles
 
@@ -86,11 +86,6 @@ def consensus(laplacian: np.ndarray | scipy.sparse.sparray | scipy.sparse.spmatr
         return kernels.laplacian_feedback(lap.indptr, lap.indices, lap.data, x, v, h, alpha,
                                           beta)
     return -(laplacian @ (alpha * (x - h) + beta * v))
-
-
-def velocity_tracking(v: np.ndarray, v_desired: np.ndarray, gain: float) -> np.ndarray:
-    """Acceleration ``k_v (v_desired - v)`` that makes a double integrator track a velocity."""
-    return gain * (v_desired - v)
 
 
 def limit_acceleration(u: np.ndarray, limit: float) -> np.ndarray:
@@ -222,8 +217,8 @@ class FormationController:
     def _leader_speed(self, x_leader: np.ndarray) -> float:
         """Cruise speed, falling linearly to zero inside ``slow_radius`` of the goal."""
         dx, dy = (self.goal - x_leader).tolist()
-        distance = math.sqrt(dx * dx + dy * dy)
-        return self.params.cruise_speed * min(1.0, distance / self.params.slow_radius)
+        return cruise_speed(math.sqrt(dx * dx + dy * dy), self.params.cruise_speed,
+                            self.params.slow_radius)
 
     def _modes(self, near: np.ndarray) -> np.ndarray:
         modes = np.where(near, np.int8(AVOIDING), np.int8(FORMATION))

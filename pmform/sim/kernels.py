@@ -22,7 +22,12 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from ..core import switching
 from ..core.potentials import EXP_MAX, EXP_MIN
+
+_cruise_speed = njit(cache=True)(switching.cruise_speed)
+_approach_speed = njit(cache=True)(switching.approach_speed)
+"""The scalar rules of :mod:`pmform.core.switching`, compiled as they are written there."""
 
 GAUSSIAN, CLASSICAL = 0, 1
 """Codes of the obstacle potentials for :func:`switching_inputs` (eq. 21, eq. 9)."""
@@ -332,7 +337,8 @@ def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndar
                      potential: np.ndarray, gains: np.ndarray,
                      codes: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray]:
     """The inputs of the report's switching scheme (§IV) for the agents that do not run
-    consensus, written into ``u`` (N, 2), and every agent's mode into ``modes`` (N,).
+    consensus, written into ``u`` (N, 2), and every agent's mode into ``modes`` (N,): what
+    :func:`pmform.core.switching.switching_scheme` states, in one pass over neighbour lists.
 
     * An agent with ``near[i]`` (inside the detection radius) plans: its target is its
       formation slot ``x[leader] - offsets[leader] + offsets[i]``, or ``goal`` for the leader
@@ -340,7 +346,8 @@ def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndar
       the one of least ``U_a + U_ob`` wins (eq. 19, with eq. 20 and eq. 21, or eq. 9 for
       ``kind = CLASSICAL``; ties to the lowest k), exactly as
       :func:`pmform.core.potentials.plan_headings` decides it. It tracks that heading at the speed
-      ``min(max_speed, track_gain·|target - x_i|)`` (the leader at its cruise speed):
+      ``min(max_speed, track_gain·|target - x_i|)`` (the leader at its cruise speed; both
+      rules compiled from :mod:`pmform.core.switching`):
       ``u_i = track_gain·(speed·heading - v_i)``. Mode ``codes[1]``.
     * The leader when clear heads straight for the goal at the cruise speed,
       ``cruise_speed·min(1, |goal - x|/slow_radius)``, tracked the same way. Mode
@@ -369,7 +376,7 @@ def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndar
     if leader >= 0:
         dx = goal[0] - x[leader, 0]
         dy = goal[1] - x[leader, 1]
-        leader_speed = cruise * min(1.0, math.sqrt(dx * dx + dy * dy) / slow)
+        leader_speed = _cruise_speed(math.sqrt(dx * dx + dy * dy), cruise, slow)
     total = np.empty(n_headings)
     for i in range(n):
         if not near[i]:
@@ -418,7 +425,7 @@ def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndar
         else:
             dx = tx - x[i, 0]
             dy = ty - x[i, 1]
-            speed = min(max_speed, gain * math.sqrt(dx * dx + dy * dy))
+            speed = _approach_speed(math.sqrt(dx * dx + dy * dy), gain, max_speed)
         u[i, 0] = gain * (speed * headings[best, 0] - v[i, 0])
         u[i, 1] = gain * (speed * headings[best, 1] - v[i, 1])
         modes[i] = codes[1]
