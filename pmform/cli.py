@@ -245,7 +245,7 @@ def _run(args: argparse.Namespace) -> int:
         from .sim.kernels import announce_compilation
 
         announce_compilation()
-    result = _user_code(scenario, lambda: simulate(scenario, progress=progress))
+    result = _user_code(args.scenario, lambda: simulate(scenario, progress=progress))
     result.save(out, frames_every=args.frames_every, progress=progress)
     if not args.quiet:
         print(format_summary(result, out))
@@ -269,27 +269,29 @@ def _run_folder(args: argparse.Namespace, scenario: Scenario) -> Path:
     return out
 
 
-def _user_code(scenario: Scenario, work: Callable[[], _T]) -> _T:
-    """``work()``; an exception raised from the code of the scenario's Python file is that
-    code's error (exit code 3), not pmform's."""
+def _user_code(file: str, work: Callable[[], _T]) -> _T:
+    """``work()``; an exception raised from the code of the scenario file ``file`` (a
+    ``.py`` file: its hooks, events, controllers) is that code's error (exit code 3), not
+    pmform's."""
     try:
         return work()
     except PmformError:
         raise
     except Exception as exc:
-        if _raised_in(exc, scenario.source):
-            raise ScriptError(scenario.source, exc, "during the run") from exc
+        if _raised_in(exc, file):
+            raise ScriptError(file, exc, "during the run") from exc
         raise
 
 
-def _raised_in(exc: BaseException, source: str) -> bool:
-    """Whether ``source`` (a ``.py`` scenario file) is among the frames of ``exc``."""
+def _raised_in(exc: BaseException, file: str) -> bool:
+    """Whether ``file`` (a ``.py`` scenario file) is among the frames of ``exc``."""
     import traceback
 
-    if not source.endswith(".py"):
+    if not file.endswith(".py"):
         return False
-    target = str(Path(source).resolve())
-    return any(f.filename == target for f in traceback.extract_tb(exc.__traceback__))
+    target = Path(file).resolve()
+    return any(Path(f.filename).resolve() == target
+               for f in traceback.extract_tb(exc.__traceback__))
 
 
 def _render(args: argparse.Namespace) -> int:

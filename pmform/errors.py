@@ -149,10 +149,7 @@ def _line_in(file: str, error: BaseException) -> int | None:
     if isinstance(error, SyntaxError) and error.lineno:
         return error.lineno
     frames = traceback.extract_tb(error.__traceback__)
-    try:
-        target = str(Path(file).resolve())
-    except OSError:
-        target = file
-    own = [f for f in frames if f.filename == target or f.filename == file]
+    target = Path(file).resolve()
+    own = [f for f in frames if Path(f.filename).resolve() == target]
     chosen = own or frames
     return chosen[-1].lineno if chosen else None

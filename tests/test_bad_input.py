@@ -499,7 +499,24 @@ def python_cases() -> list[Case]:
            command="check"),
         py("py-sweep-raises", 'raise RuntimeError("boom")\n' + PY_OK, 3, "RuntimeError",
            command="sweep"),
+        py("py-hook-raises-during-the-run", HOOK_RAISES, 3, "RuntimeError", "line 6",
+           "during the run"),
     ]
+
+
+HOOK_RAISES = """import pmform
+
+
+def boom(view):
+    if view.t > 0.2:
+        raise RuntimeError("my hook broke")
+
+
+def scenario():
+    sc = pmform.load_scenario(pmform.PAPER_SCENARIO)
+    return sc.with_overrides({"simulation.duration": 1.0}).with_script(pmform.Script(hooks=[boom]))
+"""
+"""A scenario whose own hook raises half-way through the run: exit 3, its file and line."""
 
 
 def out_cases() -> list[Case]:
