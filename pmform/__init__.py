@@ -46,12 +46,11 @@ _MODULES = {
     "metrics": "output.metrics", "render": "output.render", "folders": "output.folders",
     "world": "sim.world", "kernels": "sim.kernels", "control": "sim.control",
     "events": "sim.events", "script": "sim.script", "testing": "testing", "errors": "errors",
+    "planar": "core.planar", "proximity": "sim.proximity", "executors": "sweeps.executors",
 }
 """Short names of the modules: as attributes (``pmform.render.render_frames``, ``from pmform
 import graph``) and as the module paths of the flat layout before the subpackages
 (``from pmform.events import Event`` imports ``pmform.sim.events``)."""
-_MODULES.update({"planar": "core.planar", "proximity": "sim.proximity",
-                 "executors": "sweeps.executors"})
 
 
 class _ShortNames(importlib.abc.MetaPathFinder, importlib.abc.Loader):

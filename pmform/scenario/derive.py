@@ -18,9 +18,9 @@ from ..errors import ScenarioError
 from .schema import MAX_DENSE_GRAPH, MAX_RECORDING_BYTES, MAX_STEPS
 
 
-def _per_agent(values: float | list[float], n: int, path: str, source: str) -> np.ndarray:
-    if isinstance(values, list) and len(values) != n:
-        raise ScenarioError(source, path, values, f"one value or a list of {n} (agents.count)")
+def _per_agent(values: float | list[float], n: int) -> np.ndarray:
+    """One value or a list of N (its length checked with the raw table, see
+    :func:`pmform.scenario.schema.resolve`) as an (N,) array."""
     return np.broadcast_to(np.asarray(values, dtype=float), (n,)).copy()
 
 
@@ -29,8 +29,8 @@ def derive(data: dict, source: str) -> dict:
     sim, agents, ctl = data["simulation"], data["agents"], data["control"]
     n = agents["count"]
     _check_sizes(data, source)
-    radius = _per_agent(agents["radius"], n, "agents.radius", source)
-    mass = _per_agent(agents["mass"], n, "agents.mass", source)
+    radius = _per_agent(agents["radius"], n)
+    mass = _per_agent(agents["mass"], n)
 
     leader = None if agents["leader"] == "none" else agents["leader"]
     if leader is not None and leader >= n:
@@ -44,9 +44,6 @@ def derive(data: dict, source: str) -> dict:
 
     if agents["positions"] is not None:
         positions = np.asarray(agents["positions"], dtype=float)
-        if len(positions) != n:
-            raise ScenarioError(source, "agents.positions", agents["positions"],
-                                f"{n} [x, y] pairs (agents.count)")
     else:
         _check_room(radius, agents["box"], source)
         positions = _random_positions(n, radius, agents["box"], centers, radii, walls,
@@ -57,9 +54,6 @@ def derive(data: dict, source: str) -> dict:
     velocities = np.zeros((n, 2))
     if agents["velocities"] is not None:
         velocities = np.asarray(agents["velocities"], dtype=float)
-        if len(velocities) != n:
-            raise ScenarioError(source, "agents.velocities", agents["velocities"],
-                                f"{n} [vx, vy] pairs (agents.count)")
 
     ratio = sim["control_period"] / sim["dt"]
     substeps = round(ratio)
@@ -172,13 +166,10 @@ def potential_params(spec: dict, source: str, prefix: str = "potential") -> Pote
 
 def _check_sizes(data: dict, source: str) -> None:
     """What the team size and the duration would cost, checked before anything is
-    allocated: lists of N, the step count, the recording, dense graphs."""
+    allocated: the step count, the recording, dense graphs (the per-agent lists' lengths are
+    checked with the raw table)."""
     sim, agents = data["simulation"], data["agents"]
     n = agents["count"]
-    for path, value in (("agents.positions", agents["positions"]),
-                        ("agents.velocities", agents["velocities"])):
-        if value is not None and len(value) != n:
-            raise ScenarioError(source, path, value, f"{n} [x, y] pairs (agents.count)")
     steps = math.ceil(sim["duration"] / sim["dt"] - 1e-9)
     if steps > MAX_STEPS:
         raise ScenarioError(source, "simulation.duration", sim["duration"],
