@@ -206,14 +206,14 @@ def run_switching(case, consensus_rows):
     wall_first = np.cumsum([0] + [len(s) for s in case["seen_walls"]])
     row = np.array([o for s in case["seen"] for o in s], dtype=np.intp)
     wall = np.array([w for s in case["seen_walls"] for w in s], dtype=np.intp)
-    potential = np.array([kernels.KIND_CODES[p.kind], p.step, p.w_a, p.w2, p.sigma, p.eta,
-                          p.rho0, p.rho_floor])
+    potential = np.array([p.step, p.w_a, *p.arguments()])
+    term, _ = kernels.kind_callbacks(p.kind)
     return kernels.switching_inputs(
         consensus_rows.copy(), np.full(n, -1, dtype=np.int8), case["x"], case["v"],
         case["near"], -1 if case["leader"] is None else case["leader"], case["goal"],
         case["offsets"], first, row, np.array([8], dtype=np.intp), case["centers"],
         case["radii"], wall_first, wall, *case["walls"], case["radius"],
-        potentials.heading_directions(p.headings), potential, case["gains"], (0, 1, 2))
+        potentials.heading_directions(p.headings), term, potential, case["gains"], (0, 1, 2))
 
 
 @pytest.mark.parametrize("kind", ["gaussian", "classical"])
@@ -275,11 +275,20 @@ def test_cached_finds_the_compiled_kernels(tmp_path):
     assert not kernels.cached(tmp_path)                                 # an empty cache
 
 
-def test_every_potential_kind_has_a_kernel_code_and_no_other():
-    from pmform.core.potentials import KINDS
+def test_every_registered_kind_compiles_to_the_same_values_as_its_numpy_form():
+    from pmform.core import kinds
 
-    assert sorted(kernels.KIND_CODES) == sorted(KINDS)
-    assert len(set(kernels.KIND_CODES.values())) == len(KINDS)
+    rng = np.random.default_rng(5)
+    d2 = rng.uniform(0.0, 400.0, 50)
+    args = {"gaussian": (100.0, 4.0, 0.0), "classical": (50.0, 8.0, 1e-3)}
+    for kind in kinds.KINDS:
+        value, slope = kernels.kind_callbacks(kind.name)
+        for compiled, plain in ((value, kind.value), (slope, kind.slope)):
+            got = [compiled(d, 1.0, 0.5, *args[kind.name]) for d in d2]
+            # NumPy's vectorised exp may differ from the scalar one in the last bit
+            np.testing.assert_allclose(got, plain(d2, 1.0, 0.5, *args[kind.name]), rtol=1e-14)
+    with pytest.raises(ValueError, match="potential.kind = 'nope': expected one of"):
+        kernels.kind_callbacks("nope")
 
 
 def test_the_speed_rules_by_hand_and_their_doctests():
@@ -289,3 +298,28 @@ def test_the_speed_rules_by_hand_and_their_doctests():
     assert switching.approach_speed(3.0, 2.0, 4.0) == 4.0
     assert switching.approach_speed(1.5, 2.0, 4.0) == 3.0
     assert doctest.testmod(switching).failed == 0
+
+
+@pytest.mark.parametrize("kind", ["gaussian", "classical"])
+def test_potential_gradient_over_lists_matches_the_numpy_gradient(kind):
+    """The blended law's compiled gradient against the dense NumPy statement (eq. 21, 9)."""
+    rng = np.random.default_rng(11)
+    n, m, w = 30, 12, 3
+    x = rng.uniform(-20, 20, (n, 2))
+    centers, radii = rng.uniform(-20, 20, (m, 2)), rng.uniform(0.5, 2.0, m)
+    starts, ends = rng.uniform(-20, 20, (w, 2)), rng.uniform(-20, 20, (w, 2))
+    thickness, radius = rng.uniform(0.1, 0.5, w), rng.uniform(0.3, 0.8, n)
+    p = potentials.PotentialParams(kind=kind, w2=100.0, sigma=4.0, eta=50.0, rho0=8.0)
+    moving = np.array([m - 1])                          # seen by everyone, as moving ones are
+    standing = np.tile(np.arange(m - 1), n)
+    first = np.arange(n + 1) * (m - 1)
+    wall = np.tile(np.arange(w), n)
+    wall_first = np.arange(n + 1) * w
+    _, slope = kernels.kind_callbacks(kind)
+    got = kernels.potential_gradient(x, first, standing, moving, centers, radii, wall_first,
+                                     wall, starts, ends, thickness, radius, slope,
+                                     np.array(p.arguments()))
+    want = (potentials.obstacle_gradient(x, centers, radii, radius, p)
+            + potentials.wall_gradient(x, starts, ends, thickness, radius, p))
+    assert np.abs(want).max() > 1e-3                   # the case exercises the potential
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())

@@ -41,6 +41,11 @@ Walls (an addition to the report) are line segments with a half-thickness ``r``;
 potential is eq. 21 or eq. 9 with ``d`` the distance from ``P`` to the nearest point of the
 segment, i.e. that of a circular obstacle of radius ``r`` at that point.
 
+Each obstacle potential (eq. 21, eq. 9, and any other) is a registered kind of
+:mod:`pmform.core.kinds`, which states its per-pair formula once; this module sums a kind over
+obstacles, walls and candidate points, and the compiled loops of :mod:`pmform.sim.kernels`
+call the same formula.
+
 The module reads top to bottom: parameters, geometry, eq. 20, eq. 21, eq. 9, dispatch,
 walls, then the planner of eq. 19.
 """
@@ -49,15 +54,19 @@ from __future__ import annotations
 
 import functools
 import numbers
-from dataclasses import dataclass, fields
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from . import kinds
+from .kinds.gaussian import EXP_MAX, EXP_MIN
+
 __all__ = [
     "EXP_MAX",
     "EXP_MIN",
-    "KINDS",
     "PotentialParams",
     "attraction",
     "attraction_gradient",
@@ -80,18 +89,14 @@ __all__ = [
     "wall_potential",
 ]
 
-#: Obstacle potentials understood by :func:`obstacle_potential`.
-KINDS = ("gaussian", "classical")
 
-#: Upper clip of the eq. 21 exponent. The exponent ``(R² + r² - d²)/σ²`` is large and
-#: positive only on deep penetration with a small σ; clipping it keeps ``U`` below
-#: ``w_2·e^600 ≈ w_2·3.8e260`` so that potential *and* gradient stay finite.
-EXP_MAX = 600.0
-
-#: Lower clip of the eq. 21 exponent. ``e^-700 ≈ 1e-304`` is negligible next to any other
-#: term, and it keeps ``np.exp`` off its subnormal/underflow path, which is about 10–100
-#: times slower than the normal one (far obstacles are the common case).
-EXP_MIN = -700.0
+def __getattr__(name: str) -> Any:
+    """``KINDS``: the obstacle potentials understood by :func:`obstacle_potential`, read
+    from the registry (:func:`pmform.core.kinds.names`) when asked, so it includes kinds
+    registered later."""
+    if name == "KINDS":
+        return kinds.names()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # --------------------------------------------------------------------------------------
@@ -105,8 +110,9 @@ class PotentialParams:
 
     Parameters
     ----------
-    kind : {"gaussian", "classical"}
-        Obstacle potential: the Gaussian of eq. 21 or the classical repulsion of eq. 9.
+    kind : str
+        Obstacle potential, a registered kind (:mod:`pmform.core.kinds`): ``"gaussian"``
+        (eq. 21), ``"classical"`` (eq. 9), or one registered beside them.
     w_a : float
         Attraction weight ``w_a`` of eq. 20, ``>= 0``.
     w2 : float
@@ -124,6 +130,9 @@ class PotentialParams:
     rho_floor : float
         Floor applied to the surface distance ``ρ`` in eq. 9 so that the repulsion stays
         finite on contact or penetration (``ρ <= 0``), ``> 0``. An addition to the report.
+    options : mapping of str to float
+        The parameters of a registered kind that are not fields here, by key name
+        (checked against the kind's :class:`pmform.core.registry.NumberKey` ranges).
 
     Raises
     ------
@@ -150,11 +159,23 @@ class PotentialParams:
     headings: int = 9
     step: float = 1.0
     rho_floor: float = 1e-3
+    options: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.kind not in KINDS:
-            expected = ", ".join(repr(k) for k in KINDS)
-            raise ValueError(f"potential.kind = {self.kind!r}: expected one of {expected}")
+        kind = kinds.get(self.kind)
+        options = dict(self.options)
+        for name, key in kind.keys.items():
+            if name in options and not key.accepts(options[name]):
+                raise ValueError(f"potential.{name} = {options[name]!r}: "
+                                 f"expected {key.expectation()}")
+        missing = [name for name in kind.parameters
+                   if name not in options and not hasattr(self, name)]
+        for name in missing:
+            if name not in kind.keys:
+                raise ValueError(f"potential kind {self.kind!r} reads {name!r}, which is "
+                                 "neither a PotentialParams field nor one of its keys")
+            options[name] = float(kind.keys[name].default)
+        object.__setattr__(self, "options", options)
         positive = {"sigma", "rho0", "step", "rho_floor"}
         non_negative = {"w_a", "w2", "eta"}
         for f in fields(self):
@@ -175,6 +196,16 @@ class PotentialParams:
         if not isinstance(k, numbers.Integral) or isinstance(k, bool) or k < 2:
             raise ValueError(f"potential.headings = {k!r}: expected an integer >= 2")
         object.__setattr__(self, "headings", int(k))
+
+    def __hash__(self) -> int:
+        return hash((self.kind, self.w_a, self.w2, self.sigma, self.eta, self.rho0,
+                     self.headings, self.step, self.rho_floor, tuple(sorted(self.options.items()))))
+
+    def arguments(self) -> tuple[float, float, float]:
+        """The parameters ``a, b, c`` its kind's functions take (zeros fill empty slots)."""
+        values = [float(self.options[name]) if name in self.options else getattr(self, name)
+                  for name in kinds.get(self.kind).parameters]
+        return tuple(values + [0.0] * (kinds.SLOTS - len(values)))  # type: ignore[return-value]
 
 
 # --------------------------------------------------------------------------------------
@@ -323,34 +354,30 @@ def attraction_gradient(p: ArrayLike, goal: ArrayLike, w_a: float) -> np.ndarray
 # --------------------------------------------------------------------------------------
 
 
-def _clipped_exp(a: np.ndarray) -> np.ndarray:
-    """``exp(a)`` in place, with ``a`` first clipped to ``[EXP_MIN, EXP_MAX]``."""
-    np.clip(a, EXP_MIN, EXP_MAX, out=a)
-    return np.exp(a, out=a)
+GAUSSIAN = kinds.get("gaussian")
+"""eq. 21 (:mod:`pmform.core.kinds.gaussian`)."""
+
+CLASSICAL = kinds.get("classical")
+"""eq. 9 (:mod:`pmform.core.kinds.classical`)."""
 
 
-def _gaussian_terms(d2: np.ndarray, rr2: np.ndarray, sigma: float) -> np.ndarray:
-    """Per-pair eq. 21 terms without the weight, ``exp(-(d² - R² - r²)/σ²)``."""
-    a = rr2 - d2
-    a *= 1.0 / sigma**2
-    return _clipped_exp(a)
+def _pair_sum(geometry: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+              kind: kinds.PotentialKind, arguments: tuple[float, float, float]) -> np.ndarray:
+    """A kind's potential summed over the last axis, from ``(dx, dy, R, r)``: the offsets
+    of ``P`` from each obstacle's nearest centre point and the radii."""
+    dx, dy, R, r = geometry
+    return np.sum(kind.value(dx * dx + dy * dy, R, r, *arguments), axis=-1)
 
 
-def _gaussian_sum(dx: np.ndarray, dy: np.ndarray, R: np.ndarray, r: np.ndarray, w2: float,
-                  sigma: float) -> np.ndarray:
-    """eq. 21 summed over the last axis, from the offsets ``(dx, dy)`` of ``P`` from each
-    obstacle's nearest centre point."""
-    return w2 * _gaussian_terms(dx * dx + dy * dy, R * R + r * r, sigma).sum(axis=-1)
-
-
-def _gaussian_sum_gradient(dx: np.ndarray, dy: np.ndarray, R: np.ndarray, r: np.ndarray,
-                           w2: float, sigma: float) -> np.ndarray:
-    """Gradient of :func:`_gaussian_sum`, ``Σ -(2/σ²)·U_m·(dx, dy)``."""
-    terms = _gaussian_terms(dx * dx + dy * dy, R * R + r * r, sigma)
-    scale = -2.0 * w2 / sigma**2
-    gx = np.einsum("...m,...m->...", terms, dx)
-    gy = np.einsum("...m,...m->...", terms, dy)
-    return scale * np.stack([gx, gy], axis=-1)
+def _pair_sum_gradient(geometry: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+                       kind: kinds.PotentialKind,
+                       arguments: tuple[float, float, float]) -> np.ndarray:
+    """Gradient of :func:`_pair_sum` with respect to ``P``: ``Σ 2·slope·(dx, dy)``."""
+    dx, dy, R, r = geometry
+    twice = 2.0 * np.broadcast_to(kind.slope(dx * dx + dy * dy, R, r, *arguments), dx.shape)
+    gx = np.einsum("...m,...m->...", twice, dx)
+    gy = np.einsum("...m,...m->...", twice, dy)
+    return np.stack([gx, gy], axis=-1)
 
 
 def gaussian_obstacle(p: ArrayLike, centers: ArrayLike, radii: ArrayLike,
@@ -387,7 +414,7 @@ def gaussian_obstacle(p: ArrayLike, centers: ArrayLike, radii: ArrayLike,
     >>> round(float(gaussian_obstacle([0.0, 0.0], [[3.0, 0.0]], [2.0], 2.0, 1.0, 1.0)), 6)
     0.367879
     """
-    return _gaussian_sum(*_geometry(p, centers, radii, agent_radius), w2, sigma)
+    return _pair_sum(_geometry(p, centers, radii, agent_radius), GAUSSIAN, (w2, sigma, 0.0))
 
 
 def gaussian_obstacle_gradient(p: ArrayLike, centers: ArrayLike, radii: ArrayLike,
@@ -415,48 +442,13 @@ def gaussian_obstacle_gradient(p: ArrayLike, centers: ArrayLike, radii: ArrayLik
     >>> round(float(g[0]), 6), float(abs(g[1]))  # -(2/σ²)·e^-1·(0 - 3, 0 - 0)
     (2.207277, 0.0)
     """
-    return _gaussian_sum_gradient(*_geometry(p, centers, radii, agent_radius), w2, sigma)
+    return _pair_sum_gradient(_geometry(p, centers, radii, agent_radius), GAUSSIAN,
+                              (w2, sigma, 0.0))
 
 
 # --------------------------------------------------------------------------------------
 # eq. 9: classical repulsion (for comparison)
 # --------------------------------------------------------------------------------------
-
-
-def _classical_factor(d: np.ndarray, rsum: np.ndarray, rho0: float, rho_floor: float,
-                      out: np.ndarray | None = None) -> np.ndarray:
-    """``(1/ρ - 1/ρ₀)⁺`` with ``ρ = max(d - R - r, ρ_floor)``, from the centre distance.
-
-    Clipping the difference at zero switches the repulsion off beyond ``ρ₀``. Where the
-    factor ``f`` is positive, ``1/ρ = f + 1/ρ₀``, which the gradient uses.
-    """
-    f = np.subtract(d, rsum, out=out)
-    np.maximum(f, rho_floor, out=f)
-    np.reciprocal(f, out=f)
-    f -= 1.0 / rho0
-    return np.maximum(f, 0.0, out=f)
-
-
-def _classical_sum(dx: np.ndarray, dy: np.ndarray, R: np.ndarray, r: np.ndarray, eta: float,
-                   rho0: float, rho_floor: float) -> np.ndarray:
-    """eq. 9 summed over the last axis, from the offsets ``(dx, dy)`` of ``P`` from each
-    obstacle's nearest centre point."""
-    f = _classical_factor(np.sqrt(dx * dx + dy * dy), R + r, rho0, rho_floor)
-    return 0.5 * eta * np.einsum("...m,...m->...", f, f)
-
-
-def _classical_sum_gradient(dx: np.ndarray, dy: np.ndarray, R: np.ndarray, r: np.ndarray,
-                            eta: float, rho0: float, rho_floor: float) -> np.ndarray:
-    """Gradient of :func:`_classical_sum`."""
-    d = np.sqrt(dx * dx + dy * dy)
-    f = _classical_factor(d, R + r, rho0, rho_floor)
-    inv_rho = f + 1.0 / rho0
-    du_drho = -eta * f * inv_rho * inv_rho                   # dU/dρ, bounded by the floor
-    # ∂ρ/∂P = (P - c)/d, a unit vector; zero where P = c (no defined direction).
-    inv_d = np.divide(1.0, d, out=np.zeros_like(d), where=d > 0)
-    gx = np.einsum("...m,...m,...m->...", du_drho, dx, inv_d)
-    gy = np.einsum("...m,...m,...m->...", du_drho, dy, inv_d)
-    return np.stack([gx, gy], axis=-1)
 
 
 def classical_repulsion(p: ArrayLike, centers: ArrayLike, radii: ArrayLike,
@@ -497,7 +489,8 @@ def classical_repulsion(p: ArrayLike, centers: ArrayLike, radii: ArrayLike,
     >>> float(classical_repulsion([0.0, 0.0], [[9.0, 0.0]], [0.5], 0.5, 1.0, 4.0))
     0.0
     """
-    return _classical_sum(*_geometry(p, centers, radii, agent_radius), eta, rho0, rho_floor)
+    return _pair_sum(_geometry(p, centers, radii, agent_radius), CLASSICAL,
+                     (eta, rho0, rho_floor))
 
 
 def classical_repulsion_gradient(p: ArrayLike, centers: ArrayLike, radii: ArrayLike,
@@ -527,8 +520,8 @@ def classical_repulsion_gradient(p: ArrayLike, centers: ArrayLike, radii: ArrayL
     >>> g.tolist()
     [0.0625, 0.0]
     """
-    return _classical_sum_gradient(*_geometry(p, centers, radii, agent_radius), eta, rho0,
-                                   rho_floor)
+    return _pair_sum_gradient(_geometry(p, centers, radii, agent_radius), CLASSICAL,
+                              (eta, rho0, rho_floor))
 
 
 # --------------------------------------------------------------------------------------
@@ -538,7 +531,7 @@ def classical_repulsion_gradient(p: ArrayLike, centers: ArrayLike, radii: ArrayL
 
 def obstacle_potential(p: ArrayLike, centers: ArrayLike, radii: ArrayLike,
                        agent_radius: ArrayLike, params: PotentialParams) -> np.ndarray:
-    """Obstacle potential chosen by ``params.kind``: eq. 21 or eq. 9.
+    """Obstacle potential of the kind ``params.kind``: eq. 21, eq. 9 or a registered one.
 
     Parameters
     ----------
@@ -572,18 +565,14 @@ def obstacle_gradient(p: ArrayLike, centers: ArrayLike, radii: ArrayLike,
 
 def _kind_sum(geometry: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
               params: PotentialParams) -> np.ndarray:
-    """eq. 21 or eq. 9 (by ``params.kind``) from ``(dx, dy, R, r)``."""
-    if params.kind == "gaussian":
-        return _gaussian_sum(*geometry, params.w2, params.sigma)
-    return _classical_sum(*geometry, params.eta, params.rho0, params.rho_floor)
+    """The potential of ``params.kind`` summed over the last axis, from ``(dx, dy, R, r)``."""
+    return _pair_sum(geometry, kinds.get(params.kind), params.arguments())
 
 
 def _kind_sum_gradient(geometry: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
                        params: PotentialParams) -> np.ndarray:
     """Gradient of :func:`_kind_sum`."""
-    if params.kind == "gaussian":
-        return _gaussian_sum_gradient(*geometry, params.w2, params.sigma)
-    return _classical_sum_gradient(*geometry, params.eta, params.rho0, params.rho_floor)
+    return _pair_sum_gradient(geometry, kinds.get(params.kind), params.arguments())
 
 
 # --------------------------------------------------------------------------------------
@@ -753,17 +742,14 @@ def wall_gradient(p: ArrayLike, starts: ArrayLike, ends: ArrayLike, radii: Array
     return _kind_sum_gradient(_segment_geometry(p, starts, ends, radii, agent_radius), params)
 
 
-NEGLIGIBLE_EXPONENT = 30.0
-"""Beyond :func:`influence_distance` an obstacle's Gaussian term is below ``w2·e^-30``."""
-
-
 def influence_distance(params: PotentialParams, agent_radius: float,
                        obstacle_radius: float) -> float:
     """Surface distance ``d - R - r`` beyond which an obstacle's potential is negligible.
 
-    For the classical repulsion (eq. 9) the potential is exactly zero beyond ``ρ₀``. For the
-    Gaussian (eq. 21), ``w2·exp(-(d² - R² - r²)/σ²) < w2·e^-30`` once
-    ``d² > R² + r² + 30σ²``; the returned gap is a safe bound for the largest radii given.
+    The kind's ``reach`` says it: for the classical repulsion (eq. 9) the potential is
+    exactly zero beyond ``ρ₀``; for the Gaussian (eq. 21), ``w2·exp(-(d² - R² - r²)/σ²) <
+    w2·e^-30`` once ``d² > R² + r² + 30σ²``, and the returned gap is a safe bound for the
+    largest radii given.
 
     Parameters
     ----------
@@ -780,10 +766,8 @@ def influence_distance(params: PotentialParams, agent_radius: float,
     >>> influence_distance(PotentialParams(kind="classical", rho0=5.0), 1.0, 3.0)
     5.0
     """
-    if params.kind == "classical":
-        return float(params.rho0)
-    return float(np.sqrt(agent_radius**2 + obstacle_radius**2
-                         + NEGLIGIBLE_EXPONENT * params.sigma**2))
+    return float(kinds.get(params.kind).reach(*params.arguments(), float(agent_radius),
+                                              float(obstacle_radius)))
 
 
 def total_potential(p: ArrayLike, goal: ArrayLike, centers: ArrayLike, radii: ArrayLike,
@@ -867,10 +851,8 @@ def candidate_potentials(p: ArrayLike, goal: ArrayLike, centers: ArrayLike, radi
                          walls: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None) -> np.ndarray:
     """Total potential at the K candidate points ``P + λ·u_k`` of eq. 19.
 
-    Equal (to rounding) to ``total_potential(p[..., None, :] + λ·u, ...)``, but the
-    candidates' squared centre distances are expanded as
-    ``|P + λu_k - c|² = |P - c|² + 2λ·u_k·(P - c) + λ²``: one ``(..., K, M)`` matrix
-    product, no ``(..., K, M, 2)`` temporary.
+    ``total_potential(p[..., None, :] + λ·u, ...)``, with the agent's radius and goal
+    aligned with its K candidates; the largest temporaries are ``(..., K, M)``.
 
     Parameters
     ----------
@@ -892,36 +874,8 @@ def candidate_potentials(p: ArrayLike, goal: ArrayLike, centers: ArrayLike, radi
         Column k is the total potential one step along heading k.
     """
     p = _points(p)
-    c, r = _obstacles(centers, radii)
-    u = heading_directions(params.headings)                              # (K, 2)
-    lam = params.step
-    R = _per_agent(agent_radius, p.ndim - 1, "agent_radius")[..., None]  # (..., 1)
-
-    cand = p[..., None, :] + lam * u                                     # (..., K, 2)
-    goal = _per_agent(goal, p.ndim - 1, "goal", point=True)[..., None, :]
-    U_a = attraction(cand, goal, params.w_a)                             # (..., K), eq. 20
-
-    # Candidate-obstacle geometry from the (..., M) offsets at P, expanded as
-    # |P + λu_k - c|² = |P - c|² + 2λ·u_k·(P - c) + λ²: one (..., K, M) product.
-    dx, dy = _offsets(p, c)                                              # (..., M)
-    offsets = np.stack([dx, dy], axis=-2)                                # (..., 2, M)
-    base = dx * dx + dy * dy + lam * lam                                 # (..., M)
-    if params.kind == "gaussian":
-        # eq. 21 exponent (R² + r² - d²)/σ², linear in d², built in the same product.
-        inv_s2 = 1.0 / params.sigma**2
-        a = (-2.0 * lam * inv_s2 * u) @ offsets                          # (..., K, M)
-        a += ((R * R + r * r - base) * inv_s2)[..., None, :]
-        U_ob = params.w2 * _clipped_exp(a).sum(axis=-1)
-    else:
-        d = (2.0 * lam * u) @ offsets                                    # (..., K, M)
-        d += base[..., None, :]
-        np.maximum(d, 0.0, out=d)                                        # rounding near c
-        np.sqrt(d, out=d)
-        f = _classical_factor(d, (R + r)[..., None, :], params.rho0, params.rho_floor, out=d)
-        U_ob = 0.5 * params.eta * np.einsum("...m,...m->...", f, f)    # eq. 9
-    if walls is not None:
-        U_ob += wall_potential(cand, *walls, agent_radius, params)     # (..., K, W) inside
-    return U_a + U_ob
+    cand = p[..., None, :] + params.step * heading_directions(params.headings)  # (..., K, 2)
+    return total_potential(cand, goal, centers, radii, agent_radius, params, walls=walls)
 
 
 def plan_headings(p: ArrayLike, goal: ArrayLike, centers: ArrayLike, radii: ArrayLike,

@@ -7,6 +7,7 @@ allocation, starts clear of obstacles, walls and one another, a reachable goal).
 from __future__ import annotations
 
 import math
+from dataclasses import fields
 
 import numpy as np
 import scipy.sparse as sp
@@ -158,8 +159,10 @@ def formation_offsets(spec: dict, n: int, leader: int | None, source: str,
 
 def potential_params(spec: dict, source: str, prefix: str = "potential") -> PotentialParams:
     """The :class:`~pmform.potentials.PotentialParams` of a resolved ``[potential]`` table."""
+    names = {f.name for f in fields(PotentialParams)} - {"options"}
     try:
-        return PotentialParams(**spec)
+        return PotentialParams(**{k: v for k, v in spec.items() if k in names},
+                               options={k: v for k, v in spec.items() if k not in names})
     except ValueError as exc:
         raise ScenarioError(source, prefix, spec, str(exc)) from None
 

@@ -11,7 +11,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
-from ..core import formation, graph
+from ..core import formation, graph, kinds, laws
+from ..core.registry import NumberKey, Registry
 from ..errors import ScenarioError
 from ..errors import short as _short
 
@@ -257,8 +258,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                        'explicit offsets h for shape = "offsets"'),
     },
     "control": {
-        "mode": Key("paper", '"paper" or "blended"', _one_of("paper", "blended"),
-                    "paper: switching planner (§IV); blended: consensus + potential force"),
+        "mode": None,           # from the registry of control laws, below
         "alpha": Key(1.0, _GAIN, _within(0, MAX_GAIN), "position gain alpha, eq. 6"),
         "beta": Key(2.0, _GAIN, _within(0, MAX_GAIN), "velocity gain beta, eq. 6"),
         "detection_radius": Key(10.0, "a distance in [0, 1e6] m (0 switches avoidance off)",
@@ -278,13 +278,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                              "blended mode: weight of the potential force -grad U_ob"),
     },
     "potential": {
-        "kind": Key("gaussian", '"gaussian" or "classical"', _one_of("gaussian", "classical"),
-                    "obstacle potential: Gaussian eq. 21 or classical eq. 9"),
+        "kind": None,           # from the registry of potential kinds, below
         "w_a": Key(0.05, _WEIGHT, _within(0, MAX_WEIGHT), "attraction weight w_a, eq. 20"),
-        "w2": Key(100.0, _WEIGHT, _within(0, MAX_WEIGHT), "Gaussian weight w_2, eq. 21"),
-        "sigma": Key(4.0, _LENGTH, _length, "Gaussian width sigma, eq. 21"),
-        "eta": Key(50.0, _WEIGHT, _within(0, MAX_WEIGHT), "classical gain eta, eq. 9"),
-        "rho0": Key(8.0, _LENGTH, _length, "classical influence distance rho_0, eq. 9"),
         "headings": Key(9, f"an integer in [2, {MAX_HEADINGS}]", _int_in(2, MAX_HEADINGS),
                         "planner headings K, 360/K degrees apart, eq. 19"),
         "step": Key(1.0, _LENGTH, _length, "planner look-ahead lambda"),
@@ -322,6 +317,36 @@ WALL_KEYS: dict[str, Key] = {
 
 
 LISTS = {"obstacles": OBSTACLE_KEYS, "walls": WALL_KEYS}
+
+
+def _choice_key(registry: Registry, default: str, doc: str) -> Key:
+    """The key that selects an entry of ``registry`` (its accepted values are the names
+    registered when it is checked)."""
+    return Key(default, registry.expectation(), lambda v: v in registry, doc)
+
+
+def _number_key(key: NumberKey) -> Key:
+    return Key(key.default, key.expectation(), key.accepts, key.doc)
+
+
+def _follow(registry: Registry, section: str, choice: str, default: str) -> None:
+    """Keep ``SCHEMA[section]`` in step with ``registry``: the ``choice`` key accepts every
+    registered name, and every entry's own keys are keys of the section (after its own)."""
+    base = dict(SCHEMA[section])
+
+    def rebuild() -> None:
+        summaries = "; ".join(f"{e.name}: {e.summary}" for e in registry)
+        keys = {name: _choice_key(registry, default, summaries) if name == choice else key
+                for name, key in base.items()}
+        for entry in registry:
+            for name, key in entry.keys.items():
+                keys.setdefault(name, _number_key(key))
+        SCHEMA[section] = keys
+    registry.on_change(rebuild)
+
+
+_follow(laws.LAWS, "control", "mode", "paper")
+_follow(kinds.KINDS, "potential", "kind", "gaussian")
 """The list sections: ``[[obstacles]]`` and ``[[walls]]`` tables."""
 
 

@@ -31,25 +31,31 @@ simulation loop, and :meth:`FormationController.update` takes the changes an eve
 Accelerations are limited in magnitude per agent (``accel_limit``). Nothing here knows about
 pymunk: the world turns ``u`` into ``force = mass * u``.
 
-The laws run at every control tick, so the sparse consensus product and the paper mode's
-planner, tracking and cruise run as compiled loops (:mod:`pmform.sim.kernels`), which compute
-what :func:`consensus` and :func:`pmform.core.switching.switching_scheme` state.
+The mode's law is a registered :class:`pmform.core.laws.ControlLaw` whose ``inputs``
+function lives in :mod:`pmform.sim.laws` (``switching.py``, ``blended.py``) or in a user's
+module; the controller holds what every law shares (gains, formation, neighbour lists, the
+compiled pair functions of the potential kind) and limits the acceleration. The laws run
+at every control tick, so the sparse consensus product, the planner, the tracking, the
+cruise and the potential's gradient run as compiled loops (:mod:`pmform.sim.kernels`), which
+compute what :func:`consensus`, :func:`pmform.core.switching.switching_scheme` and
+:mod:`pmform.core.potentials` state.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, field, fields
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.sparse
 from numpy.typing import ArrayLike
 
 from ..core import graph, potentials
+from ..core.laws import LAWS
 from ..core.modes import AVOIDING, FORMATION, LEADER
-from ..core.planar import norm, unit
-from ..core.switching import cruise_speed, velocity_tracking
+from ..core.planar import norm
+from ..core.switching import cruise_speed
 from . import kernels
 from .proximity import ObstacleNeighbours, Obstacles
 
@@ -99,7 +105,8 @@ def limit_acceleration(u: np.ndarray, limit: float) -> np.ndarray:
 @dataclass(frozen=True)
 class ControlParams:
     """Gains of the control laws: the ``[control]`` section of a resolved scenario (its
-    defaults and meanings are in :data:`pmform.scenario.SCHEMA`)."""
+    defaults and meanings are in :data:`pmform.scenario.SCHEMA`); the keys a registered law
+    brings (:class:`pmform.core.laws.ControlLaw`) are in ``options``."""
 
     mode: str
     alpha: float
@@ -111,6 +118,17 @@ class ControlParams:
     slow_radius: float
     accel_limit: float
     obstacle_gain: float
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def __hash__(self) -> int:
+        return hash(tuple(getattr(self, f.name) for f in fields(self)[:-1]))
+
+    @classmethod
+    def from_table(cls, table: dict) -> ControlParams:
+        """The gains of a resolved ``[control]`` table: its fields, the rest in ``options``."""
+        names = {f.name for f in fields(cls)} - {"options"}
+        return cls(**{k: v for k, v in table.items() if k in names},
+                   options={k: v for k, v in table.items() if k not in names})
 
 
 class FormationController:
@@ -165,7 +183,8 @@ class FormationController:
         neighbour list to share (see the class)."""
         return cls(scenario.adjacency, scenario.offsets, scenario.leader, scenario.goal,
                    scenario.radius, obstacles or scenario_obstacles(scenario),
-                   ControlParams(**scenario.data["control"]), scenario.potential, neighbours)
+                   ControlParams.from_table(scenario.data["control"]), scenario.potential,
+                   neighbours)
 
     def update(self, *, offsets: ArrayLike | None = None, goal: ArrayLike | None = None,
                params: ControlParams | None = None,
@@ -192,20 +211,37 @@ class FormationController:
             self._influencing = shared
         else:
             self._influencing = ObstacleNeighbours(self.obstacles, self.radius, reach)
-        pot, p = self.potential, self.params
-        self._potential_row = np.array([
-            kernels.KIND_CODES[pot.kind], pot.step,
-            pot.w_a, pot.w2, pot.sigma, pot.eta, pot.rho0, pot.rho_floor])
-        self._gains = np.array([p.track_gain, p.max_speed, p.cruise_speed, p.slow_radius])
+        p = self.params
+        self.term, self.slope = kernels.kind_callbacks(self.potential.kind)
+        self.gains = np.array([p.track_gain, p.max_speed, p.cruise_speed, p.slow_radius])
+        self.law = LAWS.get(p.mode).function()
 
     def __call__(self, x: np.ndarray, v: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Accelerations (N, 2) and modes (N,) (``FORMATION``, ``AVOIDING``, ``LEADER``)."""
+        """Accelerations (N, 2) and modes (N,) (``FORMATION``, ``AVOIDING``, ``LEADER``):
+        the mode's law (:mod:`pmform.sim.laws`), then the acceleration limit."""
         near, anyone = self._near_obstacle(x)
-        if self.params.mode == "paper":
-            u, modes = self._paper(x, v, near, anyone)
-        else:
-            u, modes = self._blended(x, v, near)
+        u, modes = self.law(self, x, v, near, anyone)
         return limit_acceleration(u, self.params.accel_limit), modes
+
+    @property
+    def walls(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(starts, ends, half_thickness)`` of the walls, empty arrays without walls."""
+        walls = self.obstacles.walls
+        return walls if walls is not None else self._no_walls
+
+    def consensus(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """eq. 6 and 14 with the scenario's formation and gains (:func:`consensus`)."""
+        return consensus(self.laplacian, x, v, self.offsets, self.params.alpha,
+                         self.params.beta)
+
+    def influence_lists(self, x: np.ndarray,
+                        wanted: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                      np.ndarray]:
+        """``(first, row, wall_first, wall)``: the standing obstacles and walls within the
+        potential's reach of each agent (:meth:`pmform.sim.proximity.ObstacleNeighbours.by_agent`;
+        moving obstacles are ``obstacles.moving_rows`` for everyone); empty lists when not
+        ``wanted`` (nobody is avoiding)."""
+        return self._influencing.by_agent(x) if wanted else self._nothing_listed
 
     def _near_obstacle(self, x: np.ndarray) -> tuple[np.ndarray, bool]:
         """Who is inside the detection radius, and whether anyone is."""
@@ -214,53 +250,19 @@ class FormationController:
             return np.zeros(len(x), dtype=bool), False
         return self._detected.near(x, self.params.detection_radius)
 
-    def _leader_speed(self, x_leader: np.ndarray) -> float:
+    def leader_speed(self, x_leader: np.ndarray) -> float:
         """Cruise speed, falling linearly to zero inside ``slow_radius`` of the goal."""
         dx, dy = (self.goal - x_leader).tolist()
         return cruise_speed(math.sqrt(dx * dx + dy * dy), self.params.cruise_speed,
                             self.params.slow_radius)
 
-    def _modes(self, near: np.ndarray) -> np.ndarray:
+    def modes_from(self, near: np.ndarray) -> np.ndarray:
+        """``AVOIDING`` for the agents ``near`` an obstacle, ``LEADER`` for a clear leader,
+        ``FORMATION`` for the others."""
         modes = np.where(near, np.int8(AVOIDING), np.int8(FORMATION))
         if self.leader is not None and not near[self.leader]:
             modes[self.leader] = LEADER
         return modes
-
-    def _paper(self, x: np.ndarray, v: np.ndarray, near: np.ndarray,
-               anyone: bool) -> tuple[np.ndarray, np.ndarray]:
-        """§IV: consensus for the followers in the clear, the planner (eq. 19) toward the
-        formation slot for the agents inside the detection radius, the cruise for the clear
-        leader; all but consensus in :func:`pmform.sim.kernels.switching_inputs`."""
-        p = self.params
-        u = consensus(self.laplacian, x, v, self.offsets, p.alpha, p.beta)
-        first, row, wall_first, wall = (self._influencing.by_agent(x) if anyone
-                                        else self._nothing_listed)
-        obs = self.obstacles
-        starts, ends, thickness = obs.walls if obs.walls is not None else self._no_walls
-        return kernels.switching_inputs(
-            u, np.empty(len(x), dtype=np.int8), x, v, near,
-            -1 if self.leader is None else self.leader, self.goal, self.offsets, first, row,
-            obs.moving_rows, obs.centers, obs.radii, wall_first, wall, starts, ends, thickness,
-            self.radius, potentials.heading_directions(self.potential.headings),
-            self._potential_row, self._gains, (FORMATION, AVOIDING, LEADER))
-
-    def _blended(self, x: np.ndarray, v: np.ndarray,
-                 near: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        p = self.params
-        obs = self.obstacles
-        grad = potentials.obstacle_gradient(x, obs.centers, obs.radii, self.radius,
-                                            self.potential)
-        if obs.walls is not None:
-            grad += potentials.wall_gradient(x, *obs.walls, self.radius, self.potential)
-        u = consensus(self.laplacian, x, v, self.offsets, p.alpha, p.beta)
-        u[self.is_follower] -= p.obstacle_gain * grad[self.is_follower]
-        if self.leader is not None:
-            xl = x[self.leader]
-            descent = -(potentials.attraction_gradient(xl[None], self.goal, self.potential.w_a)
-                        + grad[self.leader][None])
-            v_des = self._leader_speed(xl) * unit(descent)[0]
-            u[self.leader] = velocity_tracking(v[self.leader], v_des, p.track_gain)
-        return u, self._modes(near)
 
 
 def planner_reach(potential: potentials.PotentialParams, radius: ArrayLike,

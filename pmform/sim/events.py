@@ -92,7 +92,7 @@ class Plan:
         self.n, self.leader = scenario.n_agents, scenario.leader
         self.tables = {name: copy.deepcopy(scenario.data[name]) for name in self.SECTIONS}
         self.offsets, self.goal = scenario.offsets, scenario.goal
-        self.control = ControlParams(**scenario.data["control"])
+        self.control = ControlParams.from_table(scenario.data["control"])
         self.potential = scenario.potential
         self.obstacles = {j: Obstacle((o["x"], o["y"]), o["radius"], bool(moves))
                           for j, (o, moves) in enumerate(zip(scenario.data["obstacles"],
@@ -123,7 +123,7 @@ class Plan:
                 self.goal = np.array([resolved["x"], resolved["y"]])
             elif name == "control":
                 check_control(resolved, self.source, prefix=where)
-                self.control = ControlParams(**resolved)
+                self.control = ControlParams.from_table(resolved)
             else:
                 self.potential = potential_params(resolved, self.source, prefix=where)
             self.tables[name] = resolved

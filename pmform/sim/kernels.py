@@ -15,25 +15,40 @@ against a brute-force oracle. The readable statement of the method stays in ``co
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import cfunc, njit, types
 
-from ..core import switching
-from ..core.potentials import EXP_MAX, EXP_MIN
+from ..core import kinds, switching
 
 _cruise_speed = njit(cache=True)(switching.cruise_speed)
 _approach_speed = njit(cache=True)(switching.approach_speed)
 """The scalar rules of :mod:`pmform.core.switching`, compiled as they are written there."""
 
-GAUSSIAN, CLASSICAL = 0, 1
-"""Codes of the obstacle potentials for :func:`switching_inputs` (eq. 21, eq. 9)."""
-KIND_CODES = {"gaussian": GAUSSIAN, "classical": CLASSICAL}
-"""The code of each kind of :data:`pmform.core.potentials.KINDS`; a kind without one is a
-KeyError, never a silent fallback to another kind (a test keeps the two in step)."""
+PAIR_SIGNATURE = types.float64(*[types.float64] * 6)
+"""``f(d2, R, r, a, b, c) -> float``: the functions of a potential kind
+(:class:`pmform.core.kinds.PotentialKind`), compiled as C callbacks."""
+
+
+@functools.cache
+def _callback(function: Callable[..., Any]) -> Any:
+    """``function`` compiled with :data:`PAIR_SIGNATURE` (cached on disk like the kernels),
+    as the ctypes function pointer the kernels take: one kernel serves every kind, called
+    through the pointer (about 1 µs per kernel call and 2–3 ns per pair more than inlined)."""
+    return cfunc(PAIR_SIGNATURE, cache=True)(function).ctypes
+
+
+def kind_callbacks(name: str) -> tuple[Any, Any]:
+    """The compiled ``value`` and ``slope`` of the registered potential kind ``name``
+    (:func:`pmform.core.kinds.get`: an unknown name is a ValueError, never a fallback)."""
+    kind = kinds.get(name)
+    return _callback(kind.value), _callback(kind.slope)
 
 
 @njit(cache=True)
@@ -334,7 +349,7 @@ def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndar
                      centers: np.ndarray, radii: np.ndarray, wall_first: np.ndarray,
                      wall: np.ndarray, starts: np.ndarray, ends: np.ndarray,
                      wall_radii: np.ndarray, agent_radius: np.ndarray, headings: np.ndarray,
-                     potential: np.ndarray, gains: np.ndarray,
+                     term: Any, potential: np.ndarray, gains: np.ndarray,
                      codes: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray]:
     """The inputs of the report's switching scheme (§IV) for the agents that do not run
     consensus, written into ``u`` (N, 2), and every agent's mode into ``modes`` (N,): what
@@ -343,8 +358,8 @@ def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndar
     * An agent with ``near[i]`` (inside the detection radius) plans: its target is its
       formation slot ``x[leader] - offsets[leader] + offsets[i]``, or ``goal`` for the leader
       and for everyone when ``leader < 0``; of the K candidates ``x_i + step·headings[k]``
-      the one of least ``U_a + U_ob`` wins (eq. 19, with eq. 20 and eq. 21, or eq. 9 for
-      ``kind = CLASSICAL``; ties to the lowest k), exactly as
+      the one of least ``U_a + U_ob`` wins (eq. 19, with eq. 20 and the pair potential
+      ``term``, eq. 21 or any registered kind; ties to the lowest k), exactly as
       :func:`pmform.core.potentials.plan_headings` decides it. It tracks that heading at the speed
       ``min(max_speed, track_gain·|target - x_i|)`` (the leader at its cruise speed; both
       rules compiled from :mod:`pmform.core.switching`):
@@ -362,14 +377,18 @@ def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndar
 
     Parameters
     ----------
-    potential : (8,) array
-        ``kind, step, w_a, w2, sigma, eta, rho0, rho_floor``.
+    term : compiled pair potential
+        The kind's ``value(d2, R, r, a, b, c)`` from :func:`kind_callbacks`.
+    potential : (5,) array
+        ``step, w_a, a, b, c``: the planner's step, the attraction weight of eq. 20 and the
+        kind's parameters (:meth:`pmform.core.potentials.PotentialParams.arguments`).
     gains : (4,) array
         ``track_gain, max_speed, cruise_speed, slow_radius``.
     codes : tuple of 3 ints
         Mode numbers for formation, avoiding and leader.
     """
-    step, w_a = potential[1], potential[2]
+    step, w_a = potential[0], potential[1]
+    pa, pb, pc = potential[2], potential[3], potential[4]
     gain, max_speed, cruise, slow = gains[0], gains[1], gains[2], gains[3]
     n, n_headings = x.shape[0], headings.shape[0]
     leader_speed = 0.0
@@ -405,8 +424,7 @@ def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndar
             for k in range(n_headings):
                 dx = x[i, 0] + step * headings[k, 0] - centers[o, 0]
                 dy = x[i, 1] + step * headings[k, 1] - centers[o, 1]
-                total[k] += _obstacle_term(dx * dx + dy * dy, agent_radius[i], radii[o],
-                                           potential)
+                total[k] += term(dx * dx + dy * dy, agent_radius[i], radii[o], pa, pb, pc)
         for q in range(wall_first[i], wall_first[i + 1]):
             w = wall[q]
             ex = ends[w, 0] - starts[w, 0]
@@ -414,8 +432,7 @@ def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndar
             for k in range(n_headings):
                 dx, dy = _segment_offset(x[i, 0] + step * headings[k, 0] - starts[w, 0],
                                          x[i, 1] + step * headings[k, 1] - starts[w, 1], ex, ey)
-                total[k] += _obstacle_term(dx * dx + dy * dy, agent_radius[i], wall_radii[w],
-                                           potential)
+                total[k] += term(dx * dx + dy * dy, agent_radius[i], wall_radii[w], pa, pb, pc)
         best = 0
         for k in range(1, n_headings):
             if total[k] < total[best]:
@@ -433,16 +450,55 @@ def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndar
 
 
 @njit(cache=True)
-def _obstacle_term(d2: float, R: float, r: float, potential: np.ndarray) -> float:
-    """One obstacle's potential at squared centre distance ``d2``: eq. 21
-    ``w2·exp((R² + r² - d²)/σ²)`` (exponent clipped to [EXP_MIN, EXP_MAX]) or eq. 9
-    ``η/2·(1/ρ - 1/ρ₀)²`` for ``ρ = max(d - R - r, ρ_floor) < ρ₀``."""
-    if potential[0] == GAUSSIAN:
-        sigma = potential[4]
-        e = min(max((R * R + r * r - d2) / (sigma * sigma), EXP_MIN), EXP_MAX)
-        return potential[3] * math.exp(e)
-    f = 1.0 / max(math.sqrt(d2) - R - r, potential[7]) - 1.0 / potential[6]
-    return 0.5 * potential[5] * f * f if f > 0.0 else 0.0
+def potential_gradient(x: np.ndarray, first: np.ndarray, obstacle: np.ndarray,
+                       shared: np.ndarray, centers: np.ndarray, radii: np.ndarray,
+                       wall_first: np.ndarray, wall: np.ndarray, starts: np.ndarray,
+                       ends: np.ndarray, wall_radii: np.ndarray, agent_radius: np.ndarray,
+                       slope: Any, arguments: np.ndarray) -> np.ndarray:
+    """Gradient of the obstacle potential at every agent, over neighbour lists.
+
+    ``obstacle_gradient(x, centers, radii, agent_radius, params) + wall_gradient(x, starts,
+    ends, wall_radii, agent_radius, params)`` of :mod:`pmform.core.potentials`, each pair's
+    term ``2·slope(d², R, r, a, b, c)·(P - q)`` (``q`` the centre, or the nearest point of a
+    wall), summed over the pairs agent i is listed with, as :func:`switching_inputs` reads
+    them: the obstacles ``obstacle[first[i]:first[i+1]]`` and every one in ``shared``, the
+    walls ``wall[wall_first[i]:wall_first[i+1]]``. Pairs left off the lists are those beyond
+    the kind's reach, whose terms are zero or negligible.
+
+    Parameters
+    ----------
+    slope : compiled pair function
+        The kind's ``slope`` from :func:`kind_callbacks`.
+    arguments : (3,) array
+        The kind's parameters ``a, b, c``.
+
+    Returns
+    -------
+    (N, 2) array
+    """
+    pa, pb, pc = arguments[0], arguments[1], arguments[2]
+    n = x.shape[0]
+    grad = np.zeros((n, 2))
+    for i in range(n):
+        gx = 0.0
+        gy = 0.0
+        for q in range(first[i], first[i + 1] + shared.shape[0]):
+            o = obstacle[q] if q < first[i + 1] else shared[q - first[i + 1]]
+            dx = x[i, 0] - centers[o, 0]
+            dy = x[i, 1] - centers[o, 1]
+            twice = 2.0 * slope(dx * dx + dy * dy, agent_radius[i], radii[o], pa, pb, pc)
+            gx += twice * dx
+            gy += twice * dy
+        for q in range(wall_first[i], wall_first[i + 1]):
+            w = wall[q]
+            dx, dy = _segment_offset(x[i, 0] - starts[w, 0], x[i, 1] - starts[w, 1],
+                                     ends[w, 0] - starts[w, 0], ends[w, 1] - starts[w, 1])
+            twice = 2.0 * slope(dx * dx + dy * dy, agent_radius[i], wall_radii[w], pa, pb, pc)
+            gx += twice * dx
+            gy += twice * dy
+        grad[i, 0] = gx
+        grad[i, 1] = gy
+    return grad
 
 
 @njit(cache=True)

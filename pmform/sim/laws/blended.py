@@ -1,0 +1,44 @@
+"""``control.mode = "blended"``: consensus plus the obstacle potential's force, no switching
+(the report's future work: avoidance with second-order dynamics).
+
+Every follower: ``u_i = consensus_i - obstacle_gain·∇U_ob(x_i)``; the leader tracks the
+negative gradient of the total potential (eq. 20 + the obstacle potential) at its cruise
+speed. ``∇U_ob`` sums the registered kind's pair terms over the neighbour lists in the
+compiled :func:`pmform.sim.kernels.potential_gradient`, the same lists and pair functions
+the switching scheme's planner uses.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ...core import potentials
+from ...core.planar import unit
+from ...core.switching import velocity_tracking
+from .. import kernels
+
+if TYPE_CHECKING:
+    from ..control import FormationController
+
+
+def inputs(controller: FormationController, x: np.ndarray, v: np.ndarray, near: np.ndarray,
+           anyone: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The blended law's accelerations and modes (see :class:`pmform.sim.laws.LawInputs`)."""
+    c = controller
+    p = c.params
+    obs = c.obstacles
+    first, row, wall_first, wall = c.influence_lists(x, True)
+    grad = kernels.potential_gradient(x, first, row, obs.moving_rows, obs.centers, obs.radii,
+                                      wall_first, wall, *c.walls, c.radius, c.slope,
+                                      np.array(c.potential.arguments()))
+    u = c.consensus(x, v)
+    u[c.is_follower] -= p.obstacle_gain * grad[c.is_follower]
+    if c.leader is not None:
+        xl = x[c.leader]
+        descent = -(potentials.attraction_gradient(xl[None], c.goal, c.potential.w_a)
+                    + grad[c.leader][None])
+        v_des = c.leader_speed(xl) * unit(descent)[0]
+        u[c.leader] = velocity_tracking(v[c.leader], v_des, p.track_gain)
+    return u, c.modes_from(near)

@@ -1,0 +1,38 @@
+"""``control.mode = "paper"``: the report's switching scheme (§IV).
+
+Consensus (eq. 6, 14) for the followers in the clear; the sampled-heading planner (eq. 19)
+toward the formation slot for the agents inside the detection radius; the cruise toward the
+goal for the clear leader. All but consensus run in the compiled
+:func:`pmform.sim.kernels.switching_inputs`, which computes what
+:func:`pmform.core.switching.switching_scheme` states.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ...core import potentials
+from ...core.modes import AVOIDING, FORMATION, LEADER
+from .. import kernels
+
+if TYPE_CHECKING:
+    from ..control import FormationController
+
+
+def inputs(controller: FormationController, x: np.ndarray, v: np.ndarray, near: np.ndarray,
+           anyone: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The switching scheme's accelerations and modes (see :class:`pmform.sim.laws.LawInputs`)."""
+    c = controller
+    u = c.consensus(x, v)
+    first, row, wall_first, wall = c.influence_lists(x, anyone)
+    starts, ends, thickness = c.walls
+    pot = c.potential
+    return kernels.switching_inputs(
+        u, np.empty(len(x), dtype=np.int8), x, v, near,
+        -1 if c.leader is None else c.leader, c.goal, c.offsets, first, row,
+        c.obstacles.moving_rows, c.obstacles.centers, c.obstacles.radii, wall_first, wall,
+        starts, ends, thickness, c.radius, potentials.heading_directions(pot.headings),
+        c.term, np.array([pot.step, pot.w_a, *pot.arguments()]), c.gains,
+        (FORMATION, AVOIDING, LEADER))
