@@ -85,7 +85,7 @@ def check_goal_near_obstacle():
 def check_grid100():
     res = run("grid100.py")
     assert res.scenario.n_agents == 100
-    arrives(res, within=175.0, clearance=0.0)
+    arrives(res, within=160.0, clearance=0.0)
     assert_min_clearance(res, at_least=2.0, kind="agent-obstacle")
     assert 25.0 < res.metrics["max_formation_error"] < 50.0        # stretched, then re-formed
 

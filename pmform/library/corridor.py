@@ -11,7 +11,7 @@ corridor a second event restores the rectangle. The Gaussian width is 1.5 m so t
 itself is not a potential barrier (with the report's 4 m the two walls' potentials add up to
 a hump at the entrance and the leader stalls in front of it).
 
-Should show: goal reached in the rectangle (about t = 65 s) with no contact of any kind and
+Should show: goal reached in the rectangle (about t = 66 s) with no contact of any kind and
 more than 2 m from the walls. Without the formation change (``scenario().with_script(None)``)
 the rectangle does not fit: the two followers whose slots lie beside the opening stay stuck
 behind the barrier, so the goal is not reached.

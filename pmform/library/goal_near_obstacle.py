@@ -10,7 +10,7 @@ the Gaussian with sigma = 1.5 m has decayed to nothing there. (With the report's
 the Gaussian also reaches this far: what makes the difference is a width chosen below the
 gap.)
 
-Should show: as written (Gaussian), goal reached in formation at about t = 65 s with no
+Should show: as written (Gaussian), goal reached in formation at about t = 70 s with no
 contact. With ``--set potential.kind=classical`` the leader settles about 2 m short of the
 target and the run ends "stalled" (the report's failure): goal not reached, no contact.
 """

@@ -9,11 +9,9 @@ law (eq. 6, 14).
 
 Should show: the grid stretches into a stream through the field (the formation error peaks
 at about 38 m around t = 80 s, as agents queue round the obstacles and the far corners lag
-the leader), then re-forms at the target: goal reached in formation at about t = 163 s, with
-no contact of any kind (more than 2 m from the obstacles). With ``--set
-control.team_avoidance=false`` (the report's law, in which queueing agents do not make room
-for one another) the goal is reached at about t = 143 s. The simulation of the 16 000 steps
-takes a few seconds.
+the leader), then re-forms at the target: goal reached in formation at about t = 143 s, with
+no contact of any kind (more than 2 m from the obstacles). The simulation of the 14 000
+steps takes a few seconds.
 """
 
 import pmform
