@@ -122,7 +122,8 @@ def test_the_blended_law_runs_the_new_kind_through_the_compiled_gradient(example
     follower = controller.is_follower
     grad = potentials.obstacle_gradient(x, sc.obstacle_centers, sc.obstacle_radii, sc.radius,
                                         sc.potential)
-    want = controller.consensus(x, v)[follower] - sc.data["control"]["obstacle_gain"] * grad[follower]
+    gain = sc.data["control"]["obstacle_gain"]
+    want = controller.consensus(x, v)[follower] - gain * grad[follower]
     np.testing.assert_allclose(u[follower], want, rtol=1e-9, atol=1e-12)
 
 

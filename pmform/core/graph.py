@@ -61,7 +61,8 @@ def _flag(value: object, name: str) -> bool:
     return bool(value)
 
 
-def adjacency_from_edges(edges: Iterable[Sequence[float] | np.ndarray], n: int) -> np.ndarray:
+def adjacency_from_edges(edges: Iterable[Sequence[float] | np.ndarray], n: int, *,
+                         sparse: bool = False) -> np.ndarray | sp.csr_array:
     """Adjacency matrix of ``n`` nodes from a list of weighted edges (§II.A).
 
     Parameters
@@ -71,10 +72,13 @@ def adjacency_from_edges(edges: Iterable[Sequence[float] | np.ndarray], n: int) 
         ``A[i, j] = w``. Self loops, unknown nodes and repeated ``(i, j)`` pairs are errors.
     n : int
         Number of nodes, ``n >= 1``.
+    sparse : bool
+        Return a ``scipy.sparse.csr_array`` (O(n + edges) memory) instead of a dense
+        ``(n, n)`` array; the same entries either way.
 
     Returns
     -------
-    numpy.ndarray
+    numpy.ndarray or scipy.sparse.csr_array
         ``(n, n)`` float adjacency.
 
     Raises
@@ -89,9 +93,16 @@ def adjacency_from_edges(edges: Iterable[Sequence[float] | np.ndarray], n: int) 
     array([[0. , 0. , 0. ],
            [1. , 0. , 0. ],
            [0. , 0.5, 0. ]])
+    >>> adjacency_from_edges([[1, 0], [2, 1, 0.5]], 3, sparse=True).toarray()
+    array([[0. , 0. , 0. ],
+           [1. , 0. , 0. ],
+           [0. , 0.5, 0. ]])
     """
     n = _count(n)
-    A = np.zeros((n, n))
+    sparse = _flag(sparse, "sparse")
+    receivers: list[int] = []
+    senders: list[int] = []
+    weights: list[float] = []
     seen = {}
     for entry, edge in enumerate(edges):
         if not isinstance(edge, (list, tuple, np.ndarray)) or len(edge) not in (2, 3):
@@ -99,26 +110,46 @@ def adjacency_from_edges(edges: Iterable[Sequence[float] | np.ndarray], n: int) 
                 f"edge {edge!r} (entry {entry}) must be [i, j] or [i, j, w]: "
                 "agent i receives from agent j with weight w > 0"
             )
-        text = "[" + ", ".join(_show(x) for x in edge) + "]"
         for node in edge[:2]:
             if isinstance(node, bool) or not isinstance(node, Integral) or not 0 <= node < n:
                 raise ValueError(
-                    f"edge {text} names node {_show(node)} but the graph has {n} nodes (0..{n - 1})"
+                    f"edge {_edge_text(edge)} names node {_show(node)} but the graph has {n} "
+                    f"nodes (0..{n - 1})"
                 )
         i, j = int(edge[0]), int(edge[1])
         w = edge[2] if len(edge) == 3 else 1.0
         if isinstance(w, bool) or not isinstance(w, Real) or not np.isfinite(w) or w <= 0:
-            raise ValueError(f"edge {text} has weight {_show(w)}; weights must be finite and > 0")
+            raise ValueError(
+                f"edge {_edge_text(edge)} has weight {_show(w)}; weights must be finite and > 0"
+            )
         if i == j:
-            raise ValueError(f"edge {text} is a self loop (node {i} receives from itself)")
+            raise ValueError(
+                f"edge {_edge_text(edge)} is a self loop (node {i} receives from itself)"
+            )
         if (i, j) in seen:
             raise ValueError(
-                f"edge {text} repeats node pair ({i}, {j}) of entry {seen[i, j]}; "
+                f"edge {_edge_text(edge)} repeats node pair ({i}, {j}) of entry {seen[i, j]}; "
                 "give each edge once"
             )
         seen[i, j] = entry
-        A[i, j] = w
+        receivers.append(i)
+        senders.append(j)
+        weights.append(w)
+    # each (i, j) once, so writing all the entries at once is writing them one by one
+    values = np.array(weights, dtype=float)
+    if sparse:
+        A = sp.csr_array((values, (np.array(receivers, dtype=np.intp),
+                                   np.array(senders, dtype=np.intp))), shape=(n, n))
+        A.sort_indices()
+        return A
+    A = np.zeros((n, n))
+    A[receivers, senders] = values
     return A
+
+
+def _edge_text(edge: Sequence[float] | np.ndarray) -> str:
+    """An edge as messages show it, ``[i, j]`` or ``[i, j, w]``."""
+    return "[" + ", ".join(_show(x) for x in edge) + "]"
 
 
 def as_adjacency(matrix: ArrayLike | sp.sparray | sp.spmatrix) -> np.ndarray | sp.csr_array:
@@ -158,19 +189,33 @@ def as_adjacency(matrix: ArrayLike | sp.sparray | sp.spmatrix) -> np.ndarray | s
         raise ValueError(
             f"adjacency must be a square (n, n) matrix with n >= 1, got shape {A.shape}"
         )
+    problems = ("is not finite; entries must be finite numbers",
+                "is negative; weights must be >= 0",
+                "is on the diagonal (a self loop); the diagonal must be 0")
     if values is None:
-        rows, cols = np.nonzero(A)
-        values = A[rows, cols]
-    checks = (
-        (~np.isfinite(values), "is not finite; entries must be finite numbers"),
-        (values < 0, "is negative; weights must be >= 0"),
-        (rows == cols, "is on the diagonal (a self loop); the diagonal must be 0"),
-    )
-    for bad, problem in checks:
+        # the same checks on the whole matrix, without listing its non-zero entries (O(n²)
+        # indices for a dense graph); the first bad entry in row-major order is named, as
+        # it is among the non-zero entries
+        _refuse_first(A, ~np.isfinite(A), problems[0])
+        _refuse_first(A, A < 0, problems[1])
+        loops = np.flatnonzero(A.diagonal())
+        if loops.size:
+            row = col = loops[0]
+            raise ValueError(f"adjacency entry A[{row}, {col}] = {A[row, col]} {problems[2]}")
+        return A
+    checks = (~np.isfinite(values), values < 0, rows == cols)
+    for bad, problem in zip(checks, problems, strict=True):
         if bad.any():
             k = np.flatnonzero(bad)[0]
             raise ValueError(f"adjacency entry A[{rows[k]}, {cols[k]}] = {values[k]} {problem}")
     return A
+
+
+def _refuse_first(A: np.ndarray, bad: np.ndarray, problem: str) -> None:
+    """Raise naming the first entry of dense ``A`` (row-major) where ``bad`` holds."""
+    if bad.any():
+        row, col = np.unravel_index(np.flatnonzero(bad)[0], A.shape)
+        raise ValueError(f"adjacency entry A[{row}, {col}] = {A[row, col]} {problem}")
 
 
 def laplacian(adjacency: ArrayLike | sp.sparray | sp.spmatrix) -> np.ndarray | sp.csr_array:
@@ -196,7 +241,9 @@ def laplacian(adjacency: ArrayLike | sp.sparray | sp.spmatrix) -> np.ndarray | s
     degree = A.sum(axis=1)
     if sp.issparse(A):
         return sp.csr_array(sp.diags_array(degree) - A)
-    return np.diag(degree) - A
+    L = np.subtract(0.0, A, out=A)              # np.diag(degree) - A, in A's own memory
+    L.flat[:: len(L) + 1] += degree
+    return L
 
 
 def complete(n: int) -> np.ndarray:

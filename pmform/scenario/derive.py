@@ -129,7 +129,8 @@ def _adjacency(spec: dict, n: int, positions: np.ndarray, leader: int | None,
         if kind == "edges":
             if spec["edges"] is None:
                 raise ValueError("graph.kind = 'edges' needs graph.edges")
-            matrix = graph.adjacency_from_edges(spec["edges"], n)
+            # dense as for the other kinds up to MAX_DENSE_GRAPH agents, sparse beyond
+            matrix = graph.adjacency_from_edges(spec["edges"], n, sparse=n > MAX_DENSE_GRAPH)
             return matrix if leader is None else graph.with_leader(matrix, leader)
         return graph.build(kind, n, positions=positions, k=spec["k"] if kind == "knn" else None,
                            directed=spec["directed"], leader=leader, center=spec["center"])
@@ -234,7 +235,7 @@ def _check_start(positions: np.ndarray, radius: np.ndarray, centers: np.ndarray,
                  radii: np.ndarray, walls: tuple[np.ndarray, np.ndarray, np.ndarray],
                  source: str) -> None:
     """No agent starts inside an obstacle, a wall or another agent; O(N log N) through a
-    k-d tree of the starts."""
+    k-d tree of the starts (and O(N · W) for W walls, in O(N + W) memory)."""
     from scipy.spatial import cKDTree
 
     tree = cKDTree(positions)
@@ -248,9 +249,8 @@ def _check_start(positions: np.ndarray, radius: np.ndarray, centers: np.ndarray,
                                 f"a start outside obstacle {j} (centre {center.tolist()}, "
                                 f"radius {r}) for an agent of radius {radius[i]}")
     if len(walls[2]):
-        gap = wall_distance(positions, *walls, radius)
-        if gap.min() < 0:
-            i, j = np.unravel_index(np.argmin(gap), gap.shape)
+        i, j, gap = _worst_wall_gap(positions, radius, walls)
+        if gap < 0:
             raise ScenarioError(source, f"agents.positions.{i}", positions[i].tolist(),
                                 f"a start clear of wall {j} (from {walls[0][j].tolist()} to "
                                 f"{walls[1][j].tolist()}, radius {walls[2][j]}) for an agent "
@@ -267,25 +267,135 @@ def _check_start(positions: np.ndarray, radius: np.ndarray, centers: np.ndarray,
                                 f"{positions[b].tolist()}")
 
 
+#: Candidates drawn, and screened against the obstacles and walls, per block in
+#: :func:`_random_positions` (fewer when there are many obstacles and walls, so that a
+#: block's candidate x obstacle table stays near a million entries).
+_BLOCK = 4096
+
+#: Entries of an agent x wall table computed at a time in :func:`_check_start`.
+_TABLE = 2**20
+
+
+def _worst_wall_gap(positions: np.ndarray, radius: np.ndarray,
+                    walls: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[int, int, float]:
+    """The smallest agent-wall gap and its first agent and wall (in agent-major order, as
+    ``numpy.argmin`` of the whole N x W table picks it), from rows of the table computed a
+    few at a time (:data:`_TABLE` entries), so memory stays O(N + W)."""
+    count = len(walls[2])
+    rows = max(1, _TABLE // count)
+    worst = (0, 0, math.inf)
+    for start in range(0, len(positions), rows):
+        stop = start + rows
+        gap = wall_distance(positions[start:stop], *walls, radius[start:stop])
+        k = int(np.argmin(gap))
+        if gap.flat[k] < worst[2]:
+            worst = (start + k // count, k % count, float(gap.flat[k]))
+    return worst
+
+
 def _random_positions(n: int, radius: np.ndarray, box: list, centers: np.ndarray,
                       radii: np.ndarray, walls: tuple[np.ndarray, np.ndarray, np.ndarray],
                       seed: int, source: str) -> np.ndarray:
     """Seeded uniform positions inside ``box`` that overlap no obstacle, no wall and no other
-    agent."""
+    agent.
+
+    The candidates are one stream of uniform draws: agent ``i`` takes the next candidate
+    until one is clear of the obstacles, the walls and the agents ``0..i-1`` (at most 1000
+    tries each). Each test is the exact comparison of the plain statement (a centre
+    distance greater than the sum of the radii, a positive wall gap), made only where it can
+    fail, so the positions are bit for bit those of testing every candidate against
+    everything placed; the cost is O(N) for a box not crowded by much larger agents.
+
+    - The draws come in blocks (:data:`_BLOCK`): one call for ``m`` points yields the same
+      numbers, in the same order, as ``m`` calls for one.
+    - A block is screened at once against every obstacle and wall with the largest agent
+      radius: a candidate clear at that radius is clear at any smaller one (a rounded sum or
+      difference is monotone in each term); only the others are tested with the agent's
+      own radius.
+    - Placed agents are kept in a uniform grid of cells wider than twice the largest
+      radius (:class:`_Grid`); a candidate is compared with the agents of its cell and the
+      eight around it, the only ones close enough to overlap it.
+    """
     rng = np.random.default_rng(seed)
     low, high = np.array(box[:2]), np.array(box[2:])
     placed = np.empty((n, 2))
+    reach = float(radius.max())
+    grid = _Grid(reach, low, high)
+    screens = len(radii) + len(walls[2])
+    block = max(1, min(_BLOCK, _BLOCK * 256 // max(screens, 1)))
+    points: list[list[float]] = []
+    clear: list[bool] = []
+    at = 0                                   # the next candidate of the block
+    radius_of = radius.tolist()
     for i in range(n):
+        r = radius_of[i]
         for _ in range(1000):
-            p = rng.uniform(low, high)
-            clear_obstacles = np.all(np.linalg.norm(centers - p, axis=1) > radii + radius[i])
-            clear_agents = np.all(np.linalg.norm(placed[:i] - p, axis=1) > radius[:i] + radius[i])
-            clear_walls = np.all(wall_distance(p, *walls, radius[i]) > 0)
-            if clear_obstacles and clear_agents and clear_walls:
-                placed[i] = p
+            if at == len(points):
+                drawn = rng.uniform(low, high, size=(min(block, 16 + 2 * (n - i)), 2))
+                points, clear, at = drawn.tolist(), _screen(drawn, centers, radii, walls,
+                                                            reach), 0
+            x, y = points[at]
+            surely_clear = clear[at]
+            at += 1
+            if not surely_clear:
+                p = np.array([x, y])
+                if not (np.all(np.linalg.norm(centers - p, axis=1) > radii + r)
+                        and np.all(wall_distance(p, *walls, r) > 0)):
+                    continue
+            if grid.clear(x, y, r):
+                placed[i] = x, y
+                grid.add(x, y, r)
                 break
         else:
             raise ScenarioError(source, "agents.box", box,
                                 f"room for {n} non-overlapping agents clear of the obstacles "
                                 "and walls")
     return placed
+
+
+def _screen(points: np.ndarray, centers: np.ndarray, radii: np.ndarray,
+            walls: tuple[np.ndarray, np.ndarray, np.ndarray], reach: float) -> list[bool]:
+    """Which of the candidate ``points`` (m, 2) are clear of every obstacle and wall for an
+    agent of radius ``reach``, computed element by element as for a single point."""
+    clear = np.ones(len(points), dtype=bool)
+    if len(radii):
+        distance = np.linalg.norm(centers[None, :, :] - points[:, None, :], axis=2)
+        clear &= np.all(distance > radii + reach, axis=1)
+    if len(walls[2]):
+        clear &= np.all(wall_distance(points, *walls, reach) > 0, axis=1)
+    return clear.tolist()
+
+
+class _Grid:
+    """The placed agents in a uniform grid of square cells, for :func:`_random_positions`.
+
+    A cell is a little wider than ``2 · reach`` (the largest sum of two radii): with the
+    margin, two points whose cells are not neighbours are farther apart than that even as
+    computed in floating point, so they cannot overlap.
+    """
+
+    def __init__(self, reach: float, low: np.ndarray, high: np.ndarray) -> None:
+        self.x0, self.y0 = float(low[0]), float(low[1])
+        self.cell = 2.0 * reach * (1.0 + 1e-9) + 1e-12 * float(np.max(high - low))
+        self.cells: dict[tuple[int, int], list[tuple[float, float, float]]] = {}
+
+    def _cell(self, x: float, y: float) -> tuple[int, int]:
+        return math.floor((x - self.x0) / self.cell), math.floor((y - self.y0) / self.cell)
+
+    def clear(self, x: float, y: float, r: float) -> bool:
+        """Whether a disc of radius ``r`` at ``(x, y)`` overlaps no placed agent: every
+        centre distance is greater than the sum of the radii (computed as
+        ``numpy.linalg.norm`` of the difference does)."""
+        cx, cy = self._cell(x, y)
+        cells = self.cells
+        for gx in (cx - 1, cx, cx + 1):
+            for gy in (cy - 1, cy, cy + 1):
+                for qx, qy, qr in cells.get((gx, gy), ()):
+                    dx, dy = qx - x, qy - y
+                    if not math.sqrt(dx * dx + dy * dy) > qr + r:
+                        return False
+        return True
+
+    def add(self, x: float, y: float, r: float) -> None:
+        """Place a disc of radius ``r`` at ``(x, y)``."""
+        self.cells.setdefault(self._cell(x, y), []).append((x, y, r))

@@ -35,6 +35,7 @@ loop runs exactly the checks above.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -509,7 +510,10 @@ class _Run:
         arrays = self.rec.arrays()
         if self.scene.records:
             arrays["obstacle_radii"] = self.scene.radii
-        result = Result(scenario=self.scenario, contacts=self.world.contacts.episodes, **arrays)
+        # a snapshot: freeing the pymunk space later calls `separate` for the contacts still
+        # open, which must not close them in a Result already returned
+        episodes = [dataclasses.replace(e) for e in self.world.contacts.episodes]
+        result = Result(scenario=self.scenario, contacts=episodes, **arrays)
         result.metrics = metrics.summarize(result, status=s.status, reason=s.reason,
                                            time_to_goal=s.time_to_goal, steps=steps,
                                            wall_time=wall_time, goal=s.goal)

@@ -24,7 +24,9 @@ Examples
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+import contextlib
+import gc
+from collections.abc import Iterable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -152,6 +154,38 @@ class BatchIO:
         pymunk.batch.set_space_bodies(self._space, self._FORCE, self._force_buffer)
 
 
+@contextlib.contextmanager
+def _collector_paused() -> Iterator[None]:
+    """Pause Python's cyclic garbage collector (if it runs) for the block."""
+    running = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if running:
+            gc.enable()
+
+
+def _write_start(space: pymunk.Space, bodies: list[pymunk.Body], positions: np.ndarray,
+                 velocities: np.ndarray) -> None:
+    """Set the position and velocity of ``bodies`` (already in ``space``) to the rows of
+    ``positions`` and ``velocities`` in one ``pymunk.batch`` call; any other body of the space
+    is written back as it is."""
+    fields = BatchIO._STATE
+    ids = pymunk.batch.Buffer()
+    pymunk.batch.get_space_bodies(space, pymunk.batch.BodyFields.BODY_ID, ids)
+    row_of_id = {body_id: row for row, body_id in enumerate(memoryview(ids.int_buf()).cast("P"))}
+    rows = np.array([row_of_id[b.id] for b in bodies], dtype=np.intp)
+    current = pymunk.batch.Buffer()
+    pymunk.batch.get_space_bodies(space, fields, current)
+    state = np.frombuffer(current.float_buf(), dtype=float).reshape(-1, 4).copy()
+    state[rows, :2] = positions
+    state[rows, 2:] = velocities
+    buffer = pymunk.batch.Buffer()
+    buffer.set_float_buf(state)
+    pymunk.batch.set_space_bodies(space, fields, buffer)
+
+
 class World:
     """A pymunk space with N agents, M circular obstacles and W walls.
 
@@ -197,14 +231,7 @@ class World:
         labels: dict[pymunk.Shape, tuple[int, int]] = {}
         self.contacts = ContactRecorder(self.space, labels)
 
-        self.bodies: list[pymunk.Body] = []
-        for i in range(n):
-            body = pymunk.Body(self.mass[i], float("inf"))
-            body.position = tuple(positions[i])
-            body.velocity = tuple(velocities[i])
-            shape = pymunk.Circle(body, self.radius[i])
-            self._add(shape, AGENT, i, body)
-            self.bodies.append(body)
+        self.bodies: list[pymunk.Body] = self._add_agents(positions, velocities)
 
         centers = np.zeros((0, 2)) if obstacle_centers is None else np.asarray(
             obstacle_centers, dtype=float).reshape(-1, 2)
@@ -221,6 +248,41 @@ class World:
 
         self._io = (BatchIO if batch else PerBodyIO)(self.space, self.bodies)
         self._forces = np.zeros((n, 2))
+
+    def _add_agents(self, positions: np.ndarray, velocities: np.ndarray) -> list[pymunk.Body]:
+        """The agents' bodies and circles, added to the space in O(N).
+
+        All bodies go in with one ``Space.add``, then all circles with another: the order in
+        which pymunk's ``Space.add`` puts any mix it is given (bodies first), and for
+        Chipmunk the same space as adding agent by agent (bodies keep their order, shapes
+        theirs). With :class:`BatchIO`, the start positions and velocities are written in one
+        ``pymunk.batch`` call between the two (``cpBodySetPosition`` and
+        ``cpBodySetVelocity`` per body, as the ``Body`` setters call them), before any shape
+        is placed by its body's position; with :class:`PerBodyIO` through the setters. The
+        cyclic garbage collector is paused meanwhile: every object made is kept, so its
+        passes would only walk them again (a third of the time at 100 000 agents).
+        """
+        inf = float("inf")
+        elasticity, friction = self._material
+        with _collector_paused():
+            bodies = [pymunk.Body(m, inf) for m in self.mass.tolist()]
+            if self._batch:
+                self.space.add(*bodies)
+                _write_start(self.space, bodies, positions, velocities)
+            else:
+                for body, p, v in zip(bodies, positions.tolist(), velocities.tolist(),
+                                      strict=True):
+                    body.position, body.velocity = p, v
+                self.space.add(*bodies)
+            shapes = [pymunk.Circle(body, r) for body, r in zip(bodies, self.radius.tolist(),
+                                                                 strict=True)]
+            for shape in shapes:
+                shape.collision_type = AGENT
+                shape.elasticity, shape.friction = elasticity, friction
+            self.space.add(*shapes)
+            self.contacts.labels.update(zip(shapes, [(AGENT, i) for i in range(len(shapes))],
+                                            strict=True))
+        return bodies
 
     def _add(self, shape: pymunk.Shape, kind: int, index: int,
              body: pymunk.Body | None = None) -> None:
