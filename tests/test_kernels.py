@@ -213,7 +213,8 @@ def run_switching(case, consensus_rows):
         case["near"], -1 if case["leader"] is None else case["leader"], case["goal"],
         case["offsets"], first, row, np.array([8], dtype=np.intp), case["centers"],
         case["radii"], wall_first, wall, *case["walls"], case["radius"],
-        potentials.heading_directions(p.headings), term, potential, case["gains"], (0, 1, 2))
+        potentials.heading_directions(p.headings), term, potential, np.zeros(n + 1, np.int64),
+        np.zeros(0, np.int64), term, np.zeros(3), case["gains"], (0, 1, 2))
 
 
 @pytest.mark.parametrize("kind", ["gaussian", "classical"])

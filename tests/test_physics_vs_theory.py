@@ -29,7 +29,7 @@ def linear_scenario(graph_spec, positions, *, alpha, beta, dt, period=None, dura
     return pmform.Scenario.from_dict({
         "agents": agents, "graph": graph_spec,
         "formation": formation or {"shape": "polygon", "size": 3.0},
-        "control": {"alpha": alpha, "beta": beta},
+        "control": {"alpha": alpha, "beta": beta, "team_avoidance": False},  # the linear law
         "simulation": {"dt": dt, "control_period": period or dt, "duration": duration,
                        "runaway_distance": 1e9},
         "goal": {"x": 1e6, "y": 1e6}})

@@ -101,10 +101,19 @@ def check_ring():
     assert unstable.metrics["max_formation_error"] > 2 * unstable.formation_error[0]
 
 
+def check_wedge8():
+    res = run("wedge8.toml")
+    arrives(res, within=110.0)
+    off = run("wedge8.toml", {"control.team_avoidance": False})
+    assert off.contact_count("agent-agent") > 20          # the report's law: teammates collide
+    filtered = run("wedge8.toml", {"control.team_avoidance": False, "control.safety": "cbf"})
+    assert filtered.contact_count() == 0 and filtered.metrics["reached_goal"]
+
+
 CHECKS = {"paper.toml": check_paper, "cluttered.toml": check_cluttered,
           "corridor.py": check_corridor, "crossing.py": check_crossing,
           "goal_near_obstacle.py": check_goal_near_obstacle, "grid100.py": check_grid100,
-          "ring.toml": check_ring}
+          "ring.toml": check_ring, "wedge8.toml": check_wedge8}
 
 
 def test_every_library_file_has_a_check_and_a_description():

@@ -151,7 +151,7 @@ def test_the_venv_imports_its_own_copy_not_the_checkout(venv, elsewhere):
 def test_pmform_scenarios_lists_the_library(venv, elsewhere):
     done = ok(run([venv / "bin" / "pmform", "scenarios"], cwd=elsewhere))
     listed = [line.split()[0] for line in done.stdout.splitlines() if line.strip()]
-    assert listed == library_names() and len(listed) == 7
+    assert listed == library_names() and "paper.toml" in listed and len(listed) > 1
 
 
 def test_pmform_run_writes_runs_paper(venv, elsewhere):

@@ -19,7 +19,7 @@ from typing import Any
 
 from .registry import NumberKey, Registry
 
-__all__ = ["LAWS", "ControlLaw", "NumberKey"]
+__all__ = ["FILTERS", "LAWS", "ControlLaw", "NumberKey", "SafetyFilter"]
 
 
 @dataclass(frozen=True)
@@ -59,3 +59,20 @@ LAWS.register(ControlLaw("paper", "switching planner (§IV)",
                          "pmform.sim.laws.switching:inputs"))
 LAWS.register(ControlLaw("blended", "consensus + potential force",
                          "pmform.sim.laws.blended:inputs"))
+
+
+@dataclass(frozen=True)
+class SafetyFilter(ControlLaw):
+    """A filter of every law's inputs, selected by ``control.safety = name``: ``inputs`` is
+    ``filter(controller, x, v, u) -> u``, applied after the mode's law (see
+    :mod:`pmform.sim.laws.safety`)."""
+
+
+FILTERS: Registry[SafetyFilter] = Registry("control.safety")
+"""Every registered safety filter by name."""
+
+FILTERS.register(SafetyFilter("none", "the law's inputs as they are",
+                              "pmform.sim.laws.safety:unfiltered"))
+FILTERS.register(SafetyFilter(
+    "cbf", "control barrier functions, one QP per period (Ames et al. 2019; Wang et al. 2017)",
+    "pmform.sim.laws.safety:barrier_filter"))

@@ -130,6 +130,11 @@ class PotentialParams:
     rho_floor : float
         Floor applied to the surface distance ``ρ`` in eq. 9 so that the repulsion stays
         finite on contact or penetration (``ρ <= 0``), ``> 0``. An addition to the report.
+    team_weight, team_sigma : float
+        Weight ``>= 0`` and width ``> 0`` of the repulsion between two agents: eq. 21 with
+        both agents' radii (an addition to the report, which avoids obstacles only).
+    team_range : float
+        Surface distance ``> 0`` within which two agents repel.
     options : mapping of str to float
         The parameters of a registered kind that are not fields here, by key name
         (checked against the kind's :class:`pmform.core.registry.NumberKey` ranges).
@@ -159,6 +164,9 @@ class PotentialParams:
     headings: int = 9
     step: float = 1.0
     rho_floor: float = 1e-3
+    team_weight: float = 100.0
+    team_sigma: float = 1.5
+    team_range: float = 3.0
     options: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -176,8 +184,8 @@ class PotentialParams:
                                  "neither a PotentialParams field nor one of its keys")
             options[name] = float(kind.keys[name].default)
         object.__setattr__(self, "options", options)
-        positive = {"sigma", "rho0", "step", "rho_floor"}
-        non_negative = {"w_a", "w2", "eta"}
+        positive = {"sigma", "rho0", "step", "rho_floor", "team_sigma", "team_range"}
+        non_negative = {"w_a", "w2", "eta", "team_weight"}
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name in positive | non_negative:
@@ -199,7 +207,8 @@ class PotentialParams:
 
     def __hash__(self) -> int:
         return hash((self.kind, self.w_a, self.w2, self.sigma, self.eta, self.rho0,
-                     self.headings, self.step, self.rho_floor, tuple(sorted(self.options.items()))))
+                     self.headings, self.step, self.rho_floor, self.team_weight,
+                     self.team_sigma, self.team_range, tuple(sorted(self.options.items()))))
 
     def arguments(self) -> tuple[float, float, float]:
         """The parameters ``a, b, c`` its kind's functions take (zeros fill empty slots)."""

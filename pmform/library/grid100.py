@@ -9,9 +9,10 @@ law (eq. 6, 14).
 
 Should show: the grid stretches into a stream through the field (the formation error peaks
 at about 38 m around t = 80 s, as agents queue round the obstacles and the far corners lag
-the leader), then re-forms at the target: goal reached in formation at about t = 143 s, with
-no contact of any kind (more than 2 m from the obstacles). The simulation of the 14 000
-steps takes a few seconds.
+the leader), then re-forms at the target: goal reached in formation at about t = 145 s
+(143 s with ``control.team_avoidance = false``, the report's law), with no contact of any
+kind (more than 2 m from the obstacles). The simulation of the 14 500 steps takes a few
+seconds.
 """
 
 import pmform

@@ -276,10 +276,27 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "largest acceleration magnitude of any agent (m/s^2)"),
         "obstacle_gain": Key(1.0, _GAIN, _within(0, MAX_GAIN),
                              "blended mode: weight of the potential force -grad U_ob"),
+        "team_avoidance": Key(True, "true or false", lambda v: isinstance(v, bool),
+                              "agents avoid one another (potential.team_*); false: the "
+                              "report's law, which avoids obstacles only"),
+        "safety": None,         # from the registry of safety filters, below
+        "cbf_k0": Key(4.0, "a positive rate up to 1e6 (1/s^2)", _positive_up_to(MAX_GAIN),
+                      "safety = cbf: k0 of h'' + k1 h' + k0 h >= 0"),
+        "cbf_k1": Key(4.0, "a positive rate up to 1e6 (1/s)", _positive_up_to(MAX_GAIN),
+                      "safety = cbf: k1 of h'' + k1 h' + k0 h >= 0"),
+        "cbf_margin": Key(0.1, "a distance in [0, 1e6] m", _within(0, MAX_LENGTH),
+                          "safety = cbf: extra distance kept between surfaces (m)"),
+        "cbf_range": Key(6.0, _LENGTH, _length,
+                         "safety = cbf: surface distance within which pairs are constrained"),
     },
     "potential": {
         "kind": None,           # from the registry of potential kinds, below
         "w_a": Key(0.05, _WEIGHT, _within(0, MAX_WEIGHT), "attraction weight w_a, eq. 20"),
+        "team_weight": Key(100.0, _WEIGHT, _within(0, MAX_WEIGHT),
+                           "teammate repulsion: weight of eq. 21 between two agents"),
+        "team_sigma": Key(1.5, _LENGTH, _length, "teammate repulsion: width sigma of eq. 21"),
+        "team_range": Key(3.0, _LENGTH, _length,
+                          "teammate repulsion: surface distance within which agents repel"),
         "headings": Key(9, f"an integer in [2, {MAX_HEADINGS}]", _int_in(2, MAX_HEADINGS),
                         "planner headings K, 360/K degrees apart, eq. 19"),
         "step": Key(1.0, _LENGTH, _length, "planner look-ahead lambda"),
@@ -329,23 +346,34 @@ def _number_key(key: NumberKey) -> Key:
     return Key(key.default, key.expectation(), key.accepts, key.doc)
 
 
-def _follow(registry: Registry, section: str, choice: str, default: str) -> None:
-    """Keep ``SCHEMA[section]`` in step with ``registry``: the ``choice`` key accepts every
-    registered name, and every entry's own keys are keys of the section (after its own)."""
-    base = dict(SCHEMA[section])
+_FOLLOWED: dict[str, tuple[dict[str, Key], list[tuple[Registry, str, str]]]] = {}
+"""Per section: its own keys, and the registries whose choice key and keys it takes."""
 
-    def rebuild() -> None:
-        summaries = "; ".join(f"{e.name}: {e.summary}" for e in registry)
-        keys = {name: _choice_key(registry, default, summaries) if name == choice else key
-                for name, key in base.items()}
+
+def _rebuild(section: str) -> None:
+    """``SCHEMA[section]`` from its own keys and its registries as they are now: each choice
+    key accepts every registered name, and every entry's keys follow the section's own."""
+    base, followed = _FOLLOWED[section]
+    choices = {choice: _choice_key(registry, default,
+                                   "; ".join(f"{e.name}: {e.summary}" for e in registry))
+               for registry, choice, default in followed}
+    keys = {name: choices.get(name, key) for name, key in base.items()}
+    for registry, _, _ in followed:
         for entry in registry:
             for name, key in entry.keys.items():
                 keys.setdefault(name, _number_key(key))
-        SCHEMA[section] = keys
-    registry.on_change(rebuild)
+    SCHEMA[section] = keys
+
+
+def _follow(registry: Registry, section: str, choice: str, default: str) -> None:
+    """Keep ``SCHEMA[section]`` in step with ``registry`` (see :func:`_rebuild`)."""
+    base, followed = _FOLLOWED.setdefault(section, (dict(SCHEMA[section]), []))
+    followed.append((registry, choice, default))
+    registry.on_change(lambda: _rebuild(section))
 
 
 _follow(laws.LAWS, "control", "mode", "paper")
+_follow(laws.FILTERS, "control", "safety", "none")
 _follow(kinds.KINDS, "potential", "kind", "gaussian")
 """The list sections: ``[[obstacles]]`` and ``[[walls]]`` tables."""
 

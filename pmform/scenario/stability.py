@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core import formation, graph, theory
+from ..core.barriers import gains_suit_period
 from .model import Scenario
 
 METHOD_LABELS = {"pymunk": "as simulated", "zoh": "exact ZOH", "euler": "Euler (report)"}
@@ -246,6 +247,10 @@ def check(scenario: Scenario) -> CheckReport:
                        Condition("sampled loop as simulated", None, reason)]
     if _tracking_applies(scenario):
         conditions.append(_tracking_condition(ctl["track_gain"], period))
+    if ctl["safety"] == "cbf":
+        suits, detail = gains_suit_period(ctl["cbf_k0"], ctl["cbf_k1"], period)
+        conditions.append(Condition("barrier gains for the control period (CBF)", suits,
+                                    detail))
     return CheckReport(
         source=scenario.source, n_agents=scenario.n_agents, leader=scenario.leader,
         roots=roots, source_groups=groups, alpha=alpha, beta=beta, period=period, dt=dt,

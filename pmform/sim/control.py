@@ -52,7 +52,7 @@ import scipy.sparse
 from numpy.typing import ArrayLike
 
 from ..core import graph, potentials
-from ..core.laws import LAWS
+from ..core.laws import FILTERS, LAWS
 from ..core.modes import AVOIDING, FORMATION, LEADER
 from ..core.planar import norm
 from ..core.switching import cruise_speed
@@ -61,6 +61,7 @@ from .proximity import ObstacleNeighbours, Obstacles
 
 if TYPE_CHECKING:
     from ..scenario import Scenario
+    from .laws.safety import SafetyRecord
 
 
 def consensus(laplacian: np.ndarray | scipy.sparse.sparray | scipy.sparse.spmatrix,
@@ -118,6 +119,12 @@ class ControlParams:
     slow_radius: float
     accel_limit: float
     obstacle_gain: float
+    team_avoidance: bool = False
+    safety: str = "none"
+    cbf_k0: float = 4.0
+    cbf_k1: float = 4.0
+    cbf_margin: float = 0.1
+    cbf_range: float = 6.0
     options: dict[str, Any] = field(default_factory=dict)
 
     def __hash__(self) -> int:
@@ -173,6 +180,10 @@ class FormationController:
         self._no_walls = np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)
         if leader is not None:
             self.is_follower[leader] = False
+        self._team: tuple[np.ndarray, ...] | None = None
+        self.safety_record: SafetyRecord | None = None
+        """What the safety filter did (:class:`pmform.sim.laws.safety.SafetyRecord`), None
+        while no filter has run."""
         self.update(offsets=offsets, goal=goal, params=params, potential=potential)
 
     @classmethod
@@ -211,17 +222,76 @@ class FormationController:
             self._influencing = shared
         else:
             self._influencing = ObstacleNeighbours(self.obstacles, self.radius, reach)
-        p = self.params
-        self.term, self.slope = kernels.kind_callbacks(self.potential.kind)
+        p, pot = self.params, self.potential
+        self.term, self.slope = kernels.kind_callbacks(pot.kind)
         self.gains = np.array([p.track_gain, p.max_speed, p.cruise_speed, p.slow_radius])
         self.law = LAWS.get(p.mode).function()
+        self.team_term, self.team_slope = kernels.kind_callbacks("gaussian")
+        self.team_arguments = np.array([pot.team_weight, pot.team_sigma, 0.0])
+        self.safety = FILTERS.get(p.safety).function()
+        if p.safety != "none":
+            from .laws.safety import SafetyRecord, barrier_params
+
+            self.barrier = barrier_params(self)
+            if self.safety_record is None:
+                self.safety_record = SafetyRecord()
+            if self._detected.horizon < p.cbf_range:
+                self._barrier_lists = ObstacleNeighbours(self.obstacles, self.radius,
+                                                         horizon=p.cbf_range)
+            else:
+                self._barrier_lists = self._detected
 
     def __call__(self, x: np.ndarray, v: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Accelerations (N, 2) and modes (N,) (``FORMATION``, ``AVOIDING``, ``LEADER``):
         the mode's law (:mod:`pmform.sim.laws`), then the acceleration limit."""
         near, anyone = self._near_obstacle(x)
+        self.new_state()
         u, modes = self.law(self, x, v, near, anyone)
+        u = self.safety(self, x, v, u)
         return limit_acceleration(u, self.params.accel_limit), modes
+
+    def new_state(self) -> None:
+        """Forget what was found for the last state (the teammates), as every call does."""
+        self._team = None
+
+    def teammates(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                  np.ndarray]:
+        """``(start, other, first, second)``: the pairs of agents whose surfaces are closer
+        than ``potential.team_range`` (:func:`pmform.sim.kernels.close_pairs`, O(N) on a
+        grid) and than half the surface distance between their formation slots, as pairs
+        ``first[k] < second[k]`` and listed by agent (agent i's teammates are
+        ``other[start[i]:start[i+1]]``); none with ``control.team_avoidance`` off. Found
+        once per control period."""
+        if self._team is None:
+            n = len(x)
+            first = second = np.zeros(0, dtype=np.int64)
+            if self.params.team_avoidance and n > 1:
+                first, second, gap, _ = kernels.close_pairs(x, self.radius,
+                                                            self.potential.team_range)
+                # a pair repels only closer than half the gap between its slots: a formation
+                # that holds feels no repulsion, so its equilibrium (eq. 6, 14) is unchanged
+                h, r = self.offsets, self.radius
+                slot_gap = (np.hypot(*(h[first] - h[second]).T) - r[first] - r[second])
+                keep = gap < 0.5 * slot_gap
+                first, second = first[keep], second[keep]
+            start, other = kernels.pairs_by_agent(n, first, second)
+            self._team = start, other, first, second
+        return self._team
+
+    def team_force(self, x: np.ndarray) -> np.ndarray:
+        """``-∇U_team`` at every agent: the repulsion between teammates, eq. 21 with both
+        agents' radii and the weight and width ``potential.team_weight``, ``team_sigma``
+        (:func:`pmform.sim.kernels.team_gradient`)."""
+        _, _, first, second = self.teammates(x)
+        return -kernels.team_gradient(x, first, second, self.radius, self.team_slope,
+                                      self.team_arguments)
+
+    def obstacle_pairs(self, x: np.ndarray,
+                       distance: float) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                 np.ndarray]:
+        """``(agent, row, wall_agent, wall)``: the agent–obstacle and agent–wall pairs closer
+        than ``distance`` (<= ``control.cbf_range``), from the neighbour lists."""
+        return self._barrier_lists.pairs_within(x, distance)
 
     @property
     def walls(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -349,7 +349,9 @@ def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndar
                      centers: np.ndarray, radii: np.ndarray, wall_first: np.ndarray,
                      wall: np.ndarray, starts: np.ndarray, ends: np.ndarray,
                      wall_radii: np.ndarray, agent_radius: np.ndarray, headings: np.ndarray,
-                     term: Any, potential: np.ndarray, gains: np.ndarray,
+                     term: Any, potential: np.ndarray, team_start: np.ndarray,
+                     team_other: np.ndarray, team_term: Any, team: np.ndarray,
+                     gains: np.ndarray,
                      codes: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray]:
     """The inputs of the report's switching scheme (§IV) for the agents that do not run
     consensus, written into ``u`` (N, 2), and every agent's mode into ``modes`` (N,): what
@@ -373,7 +375,9 @@ def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndar
     ``shared`` (rows of ``centers``, ``radii``), and the walls
     ``wall[wall_first[i]:wall_first[i+1]]`` (segments ``starts``-``ends`` of half-thickness
     ``wall_radii``, measured from their nearest point, as
-    :func:`pmform.core.potentials.wall_potential` does).
+    :func:`pmform.core.potentials.wall_potential` does), and its teammates
+    ``team_other[team_start[i]:team_start[i+1]]`` as obstacles of their own radius where they
+    are now, through ``team_term`` (eq. 21 with the teammate weight and width ``team``).
 
     Parameters
     ----------
@@ -382,6 +386,10 @@ def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndar
     potential : (5,) array
         ``step, w_a, a, b, c``: the planner's step, the attraction weight of eq. 20 and the
         kind's parameters (:meth:`pmform.core.potentials.PotentialParams.arguments`).
+    team_start, team_other : int arrays
+        Each agent's teammates within range (:func:`pairs_by_agent`); empty lists for none.
+    team_term : compiled pair potential
+        The Gaussian kind's ``value``; ``team`` (3,) its parameters ``(weight, sigma, 0)``.
     gains : (4,) array
         ``track_gain, max_speed, cruise_speed, slow_radius``.
     codes : tuple of 3 ints
@@ -425,6 +433,13 @@ def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndar
                 dx = x[i, 0] + step * headings[k, 0] - centers[o, 0]
                 dy = x[i, 1] + step * headings[k, 1] - centers[o, 1]
                 total[k] += term(dx * dx + dy * dy, agent_radius[i], radii[o], pa, pb, pc)
+        for q in range(team_start[i], team_start[i + 1]):
+            j = team_other[q]
+            for k in range(n_headings):
+                dx = x[i, 0] + step * headings[k, 0] - x[j, 0]
+                dy = x[i, 1] + step * headings[k, 1] - x[j, 1]
+                total[k] += team_term(dx * dx + dy * dy, agent_radius[i], agent_radius[j],
+                                      team[0], team[1], team[2])
         for q in range(wall_first[i], wall_first[i + 1]):
             w = wall[q]
             ex = ends[w, 0] - starts[w, 0]
@@ -498,6 +513,55 @@ def potential_gradient(x: np.ndarray, first: np.ndarray, obstacle: np.ndarray,
             gy += twice * dy
         grad[i, 0] = gx
         grad[i, 1] = gy
+    return grad
+
+
+@njit(cache=True)
+def pairs_by_agent(n: int, first: np.ndarray,
+                   second: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs ``(first[k], second[k])`` listed by agent, both ways: agent i's partners
+    are ``other[start[i]:start[i+1]]`` (a counting sort, O(N + P)), in pair order."""
+    start = np.zeros(n + 1, np.int64)
+    for k in range(first.shape[0]):
+        start[first[k] + 1] += 1
+        start[second[k] + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    fill = start[:-1].copy()
+    other = np.empty(2 * first.shape[0], np.int64)
+    for k in range(first.shape[0]):
+        a, b = first[k], second[k]
+        other[fill[a]] = b
+        fill[a] += 1
+        other[fill[b]] = a
+        fill[b] += 1
+    return start, other
+
+
+@njit(cache=True)
+def team_gradient(x: np.ndarray, first: np.ndarray, second: np.ndarray,
+                  agent_radius: np.ndarray, slope: Any, arguments: np.ndarray) -> np.ndarray:
+    """Gradient at every agent of the repulsion between teammates: for each pair
+    ``(i, j) = (first[k], second[k])`` the term ``2·slope(d², R_i, R_j, a, b, c)·(x_i -
+    x_j)`` is added to agent i and subtracted from agent j (each agent is the other's
+    obstacle: what :func:`pmform.core.potentials.obstacle_gradient` gives with the other
+    agents as obstacles).
+
+    Returns
+    -------
+    (N, 2) array
+    """
+    pa, pb, pc = arguments[0], arguments[1], arguments[2]
+    grad = np.zeros((x.shape[0], 2))
+    for k in range(first.shape[0]):
+        i, j = first[k], second[k]
+        dx = x[i, 0] - x[j, 0]
+        dy = x[i, 1] - x[j, 1]
+        twice = 2.0 * slope(dx * dx + dy * dy, agent_radius[i], agent_radius[j], pa, pb, pc)
+        grad[i, 0] += twice * dx
+        grad[i, 1] += twice * dy
+        grad[j, 0] -= twice * dx
+        grad[j, 1] -= twice * dy
     return grad
 
 

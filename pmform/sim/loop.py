@@ -217,7 +217,7 @@ class _Scene:
     def after_step(self) -> None:
         """The moving obstacles are where their paths say at the end of the step."""
         where = self._next
-        self.obstacles.move(where[self.present])
+        self.obstacles.move(where[self.present], self.held[self.present])
         self.positions[self.moving_ids[self.present]] = where[self.present]
 
     def apply(self, plan: Plan, t: float) -> None:
@@ -517,6 +517,8 @@ class _Run:
         result.metrics = metrics.summarize(result, status=s.status, reason=s.reason,
                                            time_to_goal=s.time_to_goal, steps=steps,
                                            wall_time=wall_time, goal=s.goal)
+        if self.builtin.safety_record is not None:
+            result.metrics.update(self.builtin.safety_record.metrics())
         return result
 
 

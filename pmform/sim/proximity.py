@@ -71,11 +71,15 @@ class Obstacles:
         self.ids = np.arange(m) if ids is None else np.asarray(ids, dtype=np.intp)
         self.moving_rows = np.flatnonzero(self.moving)
         self.standing_rows = np.flatnonzero(~self.moving)
+        self.velocities = np.zeros_like(self.centers)
         self.version += 1
 
-    def move(self, positions: np.ndarray) -> None:
-        """Current centres of the moving obstacles, in row order."""
+    def move(self, positions: np.ndarray, velocities: np.ndarray | None = None) -> None:
+        """Current centres of the moving obstacles, in row order, and their velocities
+        (what the safety filter's barriers of moving obstacles read)."""
         self.centers[self.moving_rows] = positions
+        if velocities is not None:
+            self.velocities[self.moving_rows] = velocities
         self.moves += 1
 
     @property
@@ -221,6 +225,24 @@ class ObstacleNeighbours:
                                        self._wall_radius_sum)
         self._wall_measured_x, self._wall_measured = x, (self.wall_agent, gap)
         return self._wall_measured
+
+    def pairs_within(self, x: np.ndarray,
+                     distance: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(agent, row, wall_agent, wall)``: every agent–obstacle pair (moving ones
+        included) and agent–wall pair whose surfaces are closer than ``distance`` (<=
+        horizon), as obstacle rows and wall numbers."""
+        agent, row, gap = self.gaps(x)
+        keep = gap < distance
+        agent, row = agent[keep], row[keep]
+        moving = self.obstacles.moving_rows
+        if len(moving):
+            who, which = np.nonzero(self.moving_gaps(x) < distance)
+            agent, row = np.concatenate([agent, who]), np.concatenate([row, moving[which]])
+        if self.obstacles.walls is None:
+            return agent, row, agent[:0], row[:0]
+        wall_agent, gap = self.wall_gaps(x)
+        keep = gap < distance
+        return agent, row, wall_agent[keep], self.wall[keep]
 
     def by_agent(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The lists grouped by agent: ``(first, row, wall_first, wall)``, where agent i's

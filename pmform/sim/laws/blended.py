@@ -5,7 +5,9 @@ Every follower: ``u_i = consensus_i - obstacle_gain·∇U_ob(x_i)``; the leader 
 negative gradient of the total potential (eq. 20 + the obstacle potential) at its cruise
 speed. ``∇U_ob`` sums the registered kind's pair terms over the neighbour lists in the
 compiled :func:`pmform.sim.kernels.potential_gradient`, the same lists and pair functions
-the switching scheme's planner uses.
+the switching scheme's planner uses. With ``control.team_avoidance`` (on by default) every
+agent adds the repulsion from its teammates, ``-∇U_team`` (eq. 21 between two agents, with
+``potential.team_weight`` and ``team_sigma``, within ``team_range``).
 """
 
 from __future__ import annotations
@@ -41,4 +43,6 @@ def inputs(controller: FormationController, x: np.ndarray, v: np.ndarray, near: 
                     + grad[c.leader][None])
         v_des = c.leader_speed(xl) * unit(descent)[0]
         u[c.leader] = velocity_tracking(v[c.leader], v_des, p.track_gain)
+    if len(c.teammates(x)[2]):
+        u += c.team_force(x)
     return u, c.modes_from(near)

@@ -5,6 +5,13 @@ toward the formation slot for the agents inside the detection radius; the cruise
 goal for the clear leader. All but consensus run in the compiled
 :func:`pmform.sim.kernels.switching_inputs`, which computes what
 :func:`pmform.core.switching.switching_scheme` states.
+
+Teammates (``control.team_avoidance``, on by default; an addition to the report): an
+avoiding agent's planner counts the agents within ``potential.team_range`` as obstacles of
+their own radius where they are now (eq. 21 with ``team_weight`` and ``team_sigma``), and
+the agents that are not avoiding (forming up, holding the formation, the cruising leader) add
+the repulsion ``-∇U_team`` to their input, so that consensus does not drive two agents
+through each other while the formation forms.
 """
 
 from __future__ import annotations
@@ -29,10 +36,15 @@ def inputs(controller: FormationController, x: np.ndarray, v: np.ndarray, near: 
     first, row, wall_first, wall = c.influence_lists(x, anyone)
     starts, ends, thickness = c.walls
     pot = c.potential
-    return kernels.switching_inputs(
+    team_start, team_other, pair_first, _ = c.teammates(x)
+    u, modes = kernels.switching_inputs(
         u, np.empty(len(x), dtype=np.int8), x, v, near,
         -1 if c.leader is None else c.leader, c.goal, c.offsets, first, row,
         c.obstacles.moving_rows, c.obstacles.centers, c.obstacles.radii, wall_first, wall,
         starts, ends, thickness, c.radius, potentials.heading_directions(pot.headings),
-        c.term, np.array([pot.step, pot.w_a, *pot.arguments()]), c.gains,
-        (FORMATION, AVOIDING, LEADER))
+        c.term, np.array([pot.step, pot.w_a, *pot.arguments()]), team_start, team_other,
+        c.team_term, c.team_arguments, c.gains, (FORMATION, AVOIDING, LEADER))
+    if len(pair_first):
+        clear = modes != AVOIDING
+        u[clear] += c.team_force(x)[clear]
+    return u, modes

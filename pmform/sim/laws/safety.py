@@ -1,0 +1,109 @@
+"""``control.safety``: filters of every law's inputs, applied after the mode's law.
+
+``"none"`` passes the inputs on. ``"cbf"`` is the control-barrier-function filter of
+:mod:`pmform.sim.safety` (Ames et al. 2019; Wang, Ames & Egerstedt 2017): once per control
+period, every agent–agent pair, agent–obstacle pair (a moving obstacle with its velocity)
+and agent–wall pair whose surfaces are closer than ``control.cbf_range`` gets the barrier
+``h = d² - (r_i + r_j + cbf_margin)²`` with ``h'' + cbf_k1·h' + cbf_k0·h >= 0``, and the
+inputs are the closest to the law's that meet them all, with ``control.accel_limit`` inside
+the problem. The pairs come from the same neighbour lists the laws and the clearance use
+(:func:`pmform.sim.kernels.close_pairs` for agents, the obstacle lists for obstacles and
+walls), so the problem grows with the close pairs, not with N². Each period's outcome is
+added to the controller's :class:`SafetyRecord`, which the run's metrics report.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .. import kernels
+from ..control import limit_acceleration
+from ..safety import BarrierParams, ObstaclePairs, WallPairs, filter_inputs
+
+if TYPE_CHECKING:
+    from ..control import FormationController
+
+
+@dataclass
+class SafetyRecord:
+    """What a safety filter did over a run.
+
+    Attributes
+    ----------
+    periods : int
+        Control periods filtered.
+    interventions : int
+        Periods in which the filter changed some agent's input (beyond the acceleration
+        limit's own scaling).
+    agent_interventions : int
+        Agent-periods whose input was changed.
+    largest_change : float
+        Largest ``|u - u_law|`` of any agent (m/s²).
+    infeasible : int
+        Periods in which the barrier problem had no solution and the agents braked.
+    smallest_barrier : float
+        Smallest barrier value ``h`` seen (m²; negative means a pair was inside its margin).
+    """
+
+    periods: int = 0
+    interventions: int = 0
+    agent_interventions: int = 0
+    largest_change: float = 0.0
+    infeasible: int = 0
+    smallest_barrier: float = math.inf
+
+    def metrics(self) -> dict[str, float | int]:
+        """The record as ``metrics.json`` entries (``safety_*``)."""
+        return {"safety_periods": self.periods, "safety_interventions": self.interventions,
+                "safety_agent_interventions": self.agent_interventions,
+                "safety_largest_change": self.largest_change,
+                "safety_infeasible_periods": self.infeasible,
+                "safety_smallest_barrier": self.smallest_barrier}
+
+
+def unfiltered(controller: FormationController, x: np.ndarray, v: np.ndarray,
+               u: np.ndarray) -> np.ndarray:
+    """``control.safety = "none"``: the law's inputs."""
+    return u
+
+
+def barrier_filter(controller: FormationController, x: np.ndarray, v: np.ndarray,
+                   u: np.ndarray) -> np.ndarray:
+    """``control.safety = "cbf"``: the closest inputs to ``u`` that keep every close pair's
+    barrier condition, and the acceleration limit (:func:`pmform.sim.safety.filter_inputs`)."""
+    c = controller
+    p = c.params
+    reach = p.cbf_range
+    first, second, _, finite = kernels.close_pairs(x, c.radius, reach)
+    if not finite:
+        return u
+    agent, row, wall_agent, wall = c.obstacle_pairs(x, reach)
+    obs = c.obstacles
+    obstacles = ObstaclePairs(agent, obs.centers[row], obs.velocities[row], obs.radii[row])
+    starts, ends, thickness = c.walls
+    walls = WallPairs(wall_agent, starts[wall], ends[wall], thickness[wall])
+    limited = limit_acceleration(u, p.accel_limit)      # the filter's own changes counted
+    outcome = filter_inputs(limited, x, v, c.radius, np.stack([first, second], axis=1),
+                            obstacles, walls, c.barrier)
+    record = c.safety_record
+    record.periods += 1
+    changed = int(np.count_nonzero(np.abs(outcome.u - limited).max(axis=1, initial=0.0)
+                                   > 1e-9))
+    record.interventions += changed > 0
+    record.agent_interventions += changed
+    record.largest_change = max(record.largest_change,
+                                float(np.abs(outcome.u - limited).max(initial=0.0)))
+    record.infeasible += bool(outcome.infeasible)
+    record.smallest_barrier = min(record.smallest_barrier, float(outcome.smallest_barrier))
+    return outcome.u
+
+
+def barrier_params(controller: FormationController) -> BarrierParams:
+    """The :class:`pmform.sim.safety.BarrierParams` of the controller's gains."""
+    p = controller.params
+    return BarrierParams(k0=p.cbf_k0, k1=p.cbf_k1, margin=p.cbf_margin,
+                         accel_limit=p.accel_limit)
