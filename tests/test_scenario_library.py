@@ -110,10 +110,27 @@ def check_wedge8():
     assert filtered.contact_count() == 0 and filtered.metrics["reached_goal"]
 
 
+def check_u_trap():
+    res = run("u_trap.toml")
+    arrives(res, within=260.0)
+    assert res.metrics["escape_episodes"] >= 1
+    trapped = run("u_trap.toml", {"control.escape": "none"})
+    assert trapped.metrics["status"] == "stalled"
+
+
+def check_narrow_gap():
+    res = run("narrow_gap.toml")
+    arrives(res, within=180.0)
+    assert res.metrics["escape_episodes"] >= 1
+    trapped = run("narrow_gap.toml", {"control.escape": "none"})
+    assert trapped.metrics["status"] == "stalled"
+
+
 CHECKS = {"paper.toml": check_paper, "cluttered.toml": check_cluttered,
           "corridor.py": check_corridor, "crossing.py": check_crossing,
           "goal_near_obstacle.py": check_goal_near_obstacle, "grid100.py": check_grid100,
-          "ring.toml": check_ring, "wedge8.toml": check_wedge8}
+          "ring.toml": check_ring, "wedge8.toml": check_wedge8,
+          "u_trap.toml": check_u_trap, "narrow_gap.toml": check_narrow_gap}
 
 
 def test_every_library_file_has_a_check_and_a_description():

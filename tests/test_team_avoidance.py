@@ -89,3 +89,26 @@ def test_a_formation_that_holds_feels_no_repulsion_and_a_squeezed_pair_does():
     away = squeezed[1] - squeezed[0]
     assert force[1] @ away > 0 and force[0] @ away < 0  # pushed apart, equal and opposite
     np.testing.assert_allclose(force[0], -force[1])
+
+
+def test_a_trapped_agent_follows_the_level_set_round_the_obstacle():
+    """Boundary following (control.escape): beside one circle the escape velocity is the
+    circle's tangent (perpendicular to x - c, by hand), on the side toward the target."""
+    from pmform.sim.control import FormationController
+
+    sc = pmform.Scenario.from_dict({
+        "agents": {"count": 1, "leader": 0, "positions": [[0.0, -0.5]]},
+        "graph": {"kind": "complete"}, "formation": {"shape": "line"},
+        "control": {"escape": "boundary", "escape_time": 1.0, "track_gain": 2.0},
+        "obstacles": [{"x": 6.0, "y": 0.0, "radius": 3.0}],
+        "goal": {"x": 40.0, "y": 0.0}})
+    controller = FormationController.from_scenario(sc)
+    x, v = np.array([[0.0, -0.5]]), np.zeros((1, 2))
+    for t in (0.0, 0.5, 1.5):                        # standing still: trapped after 1 s
+        u, _ = controller(x, v, t)
+    assert controller.escaping and controller.escape.episodes == 1
+    radial = (x[0] - [6.0, 0.0]) / np.hypot(*(x[0] - [6.0, 0.0]))
+    direction = u[0] / np.hypot(*u[0])               # v = 0: u = k (speed * direction)
+    assert abs(direction @ radial) < 1e-9            # on the level set: tangent to the circle
+    assert direction[1] < 0                           # the side the goal lies on (below)
+    np.testing.assert_allclose(np.hypot(*u[0]), 2.0 * sc.data["control"]["cruise_speed"])

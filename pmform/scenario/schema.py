@@ -279,6 +279,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "team_avoidance": Key(True, "true or false", lambda v: isinstance(v, bool),
                               "agents avoid one another (potential.team_*); false: the "
                               "report's law, which avoids obstacles only"),
+        "escape": Key("none", '"none" or "boundary"', _one_of("none", "boundary"),
+                      "way out of a local minimum: boundary = the leader follows the level "
+                      "set of the obstacle potential (Bug2, Lumelsky & Stepanov 1987)"),
+        "escape_time": Key(5.0, "a number of seconds in (0, 1e6]", _positive_up_to(1e6),
+                           "escape: the leader is trapped after this long without progress"),
+        "escape_progress": Key(1.0, _LENGTH, _length,
+                               "escape: progress toward the goal that counts (m)"),
+        "escape_limit": Key(120.0, "a number of seconds in (0, 1e6]", _positive_up_to(1e6),
+                            "escape: longest boundary following (s)"),
         "safety": None,         # from the registry of safety filters, below
         "cbf_k0": Key(4.0, "a positive rate up to 1e6 (1/s^2)", _positive_up_to(MAX_GAIN),
                       "safety = cbf: k0 of h'' + k1 h' + k0 h >= 0"),

@@ -57,6 +57,7 @@ from ..core.modes import AVOIDING, FORMATION, LEADER
 from ..core.planar import norm
 from ..core.switching import cruise_speed
 from . import kernels
+from .escape import BoundaryEscape, EscapeParams
 from .proximity import ObstacleNeighbours, Obstacles
 
 if TYPE_CHECKING:
@@ -120,6 +121,10 @@ class ControlParams:
     accel_limit: float
     obstacle_gain: float
     team_avoidance: bool = False
+    escape: str = "none"
+    escape_time: float = 5.0
+    escape_progress: float = 1.0
+    escape_limit: float = 120.0
     safety: str = "none"
     cbf_k0: float = 4.0
     cbf_k1: float = 4.0
@@ -181,6 +186,8 @@ class FormationController:
         if leader is not None:
             self.is_follower[leader] = False
         self._team: tuple[np.ndarray, ...] | None = None
+        self.escape: BoundaryEscape | None = None
+        """The leader's way out of local minima (``control.escape``), None when off."""
         self.safety_record: SafetyRecord | None = None
         """What the safety filter did (:class:`pmform.sim.laws.safety.SafetyRecord`), None
         while no filter has run."""
@@ -229,6 +236,11 @@ class FormationController:
         self.team_term, self.team_slope = kernels.kind_callbacks("gaussian")
         self.team_arguments = np.array([pot.team_weight, pot.team_sigma, 0.0])
         self.safety = FILTERS.get(p.safety).function()
+        if p.escape == "boundary" and self.escape is None:
+            self.escape = BoundaryEscape(EscapeParams(p.escape_time, p.escape_progress,
+                                                      p.escape_limit), len(self.radius))
+        elif p.escape == "none":
+            self.escape = None
         if p.safety != "none":
             from .laws.safety import SafetyRecord, barrier_params
 
@@ -247,8 +259,19 @@ class FormationController:
         near, anyone = self._near_obstacle(x)
         self.new_state()
         u, modes = self.law(self, x, v, near, anyone)
+        if self.escape is not None:
+            u = self.escape.adjust(self, x, v, t, u)
         u = self.safety(self, x, v, u)
         return limit_acceleration(u, self.params.accel_limit), modes
+
+    @property
+    def escaping(self) -> bool:
+        """Whether the leader (any agent, without a leader) is following a boundary out of
+        a local minimum now."""
+        if self.escape is None:
+            return False
+        following = self.escape.following
+        return bool(following.any() if self.leader is None else following[self.leader])
 
     def new_state(self) -> None:
         """Forget what was found for the last state (the teammates), as every call does."""

@@ -445,6 +445,8 @@ class _Run:
                                                         ref_y - goal_y) < s.tolerance:
             s.status, s.time_to_goal = "goal_reached", t
             s.reason = f"goal reached in formation at t = {t:.3f} s"
+        elif self.builtin.escaping:
+            self.stall.retarget(t)             # the leader is on its way out of a trap
         elif (self.leader is not None and step % self.substeps == 0
               and self.stall.stuck(leader_distance, t)):
             s.status = "stalled"
@@ -517,6 +519,8 @@ class _Run:
         result.metrics = metrics.summarize(result, status=s.status, reason=s.reason,
                                            time_to_goal=s.time_to_goal, steps=steps,
                                            wall_time=wall_time, goal=s.goal)
+        if self.builtin.escape is not None:
+            result.metrics["escape_episodes"] = self.builtin.escape.episodes
         if self.builtin.safety_record is not None:
             result.metrics.update(self.builtin.safety_record.metrics())
         return result
