@@ -102,6 +102,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--frames-every", type=_positive_int, metavar="K",
                      help="also draw every K-th recorded sample into OUT/frames/")
     run.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    run.add_argument("--max-contacts", type=_non_negative_int, metavar="N",
+                     help="exit 1 when the run has more than N contact episodes of any kind "
+                          "(a gate for CI jobs; the output is written either way)")
     run.add_argument("--allow-unstable", action="store_true",
                      help="run even when the scenario fails pmform check (to study instability)")
 
@@ -170,14 +173,21 @@ def _sweep_arguments(parser: argparse.ArgumentParser, default_scenario: Path) ->
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1")
-    return value
+def _int_at_least(low: int) -> Callable[[str], int]:
+    """An argument type: an integer ``>= low``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= {low}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= {low}")
+        return value
+    return parse
+
+
+_positive_int = _int_at_least(1)
+_non_negative_int = _int_at_least(0)
 
 
 def _positive_float(text: str) -> float:
@@ -195,21 +205,33 @@ def format_summary(result: Result, folder: Path | None = None) -> str:
     m = result.metrics
     goal = (f"reached at t = {m['time_to_goal']:.2f} s" if m["reached_goal"]
             else "NOT reached")
+    walls = m.get("min_clearance_walls")
     lines = [
         f"status            {m['status']} ({m['reason']})",
         f"goal              {goal}",
         f"contacts          agent-obstacle {m['contacts_agent_obstacle']}, "
-        f"agent-agent {m['contacts_agent_agent']}",
+        f"agent-agent {m['contacts_agent_agent']}, agent-wall {m['contacts_agent_wall']}",
         f"min clearance     {m['min_clearance']:.3f} m "
         f"(obstacles {m['min_clearance_obstacle']:.3f} m, agents "
-        f"{m['min_clearance_agents']:.3f} m)",
+        f"{m['min_clearance_agents']:.3f} m"
+        + ("" if walls is None else f", walls {walls:.3f} m") + ")",
         f"formation error   final {m['final_formation_error']:.3f} m, "
         f"max {m['max_formation_error']:.3f} m",
         f"steps             {m['steps']} ({m['sim_time']:.2f} s simulated in "
         f"{m['wall_time']:.2f} s)",
     ]
+    if "safety_periods" in m:
+        lines.append(f"safety filter     changed inputs in {m['safety_interventions']} of "
+                     f"{m['safety_periods']} periods (largest change "
+                     f"{m['safety_largest_change']:.3f} m/s^2), infeasible in "
+                     f"{m['safety_infeasible_periods']}, smallest barrier "
+                     f"{m['safety_smallest_barrier']:.4g} m^2")
+    if "escape_episodes" in m:
+        lines.append(f"escape            {m['escape_episodes']} boundary followings")
     if folder is not None:
         lines.append(f"output            {folder}")
+        if (folder / "frames").is_dir():
+            lines.append(f"frames            {folder / 'frames'}")
     return "\n".join(lines)
 
 
@@ -249,6 +271,11 @@ def _run(args: argparse.Namespace) -> int:
     result.save(out, frames_every=args.frames_every, progress=progress)
     if not args.quiet:
         print(format_summary(result, out))
+    contacts = result.contact_count()
+    if args.max_contacts is not None and contacts > args.max_contacts:
+        print(f"pmform: {contacts} contact episodes, more than --max-contacts "
+              f"{args.max_contacts}", file=sys.stderr)
+        return EXIT_FAILED
     return EXIT_FAILED if result.metrics["status"] in ("diverged", "stalled") else EXIT_OK
 
 

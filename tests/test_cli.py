@@ -70,3 +70,25 @@ def test_set_changes_the_run(tmp_path, capsys):
     assert "finished" in capsys.readouterr().out
     metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert metrics["sim_time"] == pytest.approx(5.0)
+
+
+def test_max_contacts_gates_the_exit_code_and_the_summary_shows_every_kind(tmp_path, capsys):
+    from pmform.scenario.load import LIBRARY
+
+    wedge = str(LIBRARY / "wedge8.toml")
+    off = ["--set", "control.team_avoidance=false", "--set", "simulation.duration=40"]
+    code = main(["run", wedge, *off, "--out", str(tmp_path / "a"), "--max-contacts", "0"])
+    out = capsys.readouterr()
+    metrics = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    total = (metrics["contacts_agent_agent"] + metrics["contacts_agent_obstacle"]
+             + metrics["contacts_agent_wall"])
+    assert total > 0 and code == 1                     # written, then gated
+    assert f"{total} contact episodes, more than --max-contacts 0" in out.err
+    assert f"agent-wall {metrics['contacts_agent_wall']}" in out.out
+    code = main(["run", wedge, *off, "--out", str(tmp_path / "b"),
+                 "--max-contacts", str(total)])
+    assert code == 0                                   # exactly at the limit passes
+    corridor = str(LIBRARY / "corridor.py")
+    main(["run", corridor, "--out", str(tmp_path / "c"), "--frames-every", "2000"])
+    out = capsys.readouterr().out
+    assert "walls " in out and f"frames            {tmp_path / 'c' / 'frames'}" in out
