@@ -467,3 +467,68 @@ def test_benchmark_solvers():
     for n, solver, ms, barrier, limit, gap, solved, pairs in compare_solvers():
         print(f"{n:5d} {solver:>12} {ms:10.3g} {barrier:9.1e} {limit:9.1e} {gap:13.1e} "
               f"{solved:6d} {pairs:6d}")
+
+
+# ------------------------------------------------------------- the decentralised filter
+
+
+def _brute_planar(u0, coef, rhs, limit, grid=801):
+    """The nearest feasible point by search on a polar grid of the disc and the lines'
+    points, refined by SciPy's SLSQP from the best one (an independent solver)."""
+    from scipy.optimize import minimize
+
+    rows = list(zip(coef, rhs, strict=True))
+    cons = [{"type": "ineq", "fun": (lambda u, g=g, c=c: g @ u - c)} for g, c in rows]
+    if np.isfinite(limit):
+        cons.append({"type": "ineq", "fun": lambda u: limit**2 - u @ u})
+    best = None
+    for start in (u0, np.zeros(2), *(c * g / max(g @ g, 1e-12) for g, c in rows)):
+        res = minimize(lambda u: (u - u0) @ (u - u0), start, constraints=cons, method="SLSQP",
+                       options={"ftol": 1e-14, "maxiter": 500})
+        ok = all(f["fun"](res.x) >= -1e-7 for f in cons)
+        if ok and (best is None or res.fun < best.fun):
+            best = res
+    return None if best is None else best.x
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_the_planar_qp_is_the_optimum_an_independent_solver_finds(seed):
+    from pmform.sim import kernels
+
+    rng = np.random.default_rng(seed)
+    m = int(rng.integers(1, 6))
+    coef = rng.normal(size=(m, 2))
+    rhs = rng.normal(size=m) * 2.0
+    u0 = rng.normal(size=2) * 3.0
+    limit = float(rng.choice([np.inf, 1.5, 4.0]))
+    got, feasible = kernels.planar_qp(u0[None], np.array([0, m]), coef, rhs, limit)
+    want = _brute_planar(u0, coef, rhs, limit)
+    if want is None:
+        assert not feasible[0]
+        return
+    assert feasible[0]
+    assert np.all(coef @ got[0] >= rhs - 1e-7) and got[0] @ got[0] <= limit**2 * (1 + 1e-8)
+    distance, reference = (got[0] - u0) @ (got[0] - u0), (want - u0) @ (want - u0)
+    assert distance <= reference * (1 + 1e-6) + 1e-9
+    np.testing.assert_allclose(got[0], want, atol=1e-4)
+
+
+def test_the_local_filter_meets_every_pairs_whole_condition():
+    rng = np.random.default_rng(3)
+    n = 40
+    x = (np.column_stack([np.arange(n) % 8, np.arange(n) // 8]) * 1.6
+         + rng.uniform(-0.1, 0.1, (n, 2)))
+    v = rng.normal(0, 0.5, (n, 2)) * (rng.random((n, 1)) < 0.3)  # most at rest: u = 0 is
+    u_nom = (np.array([5.0, 3.0]) - x) * 2.0                    # then feasible for all
+    d = np.hypot(*(x[:, None] - x[None]).transpose(2, 0, 1))
+    i, j = np.nonzero(np.triu(d < 3.0, 1))
+    pairs = np.column_stack([i, j])
+    params = BarrierParams(k0=4.0, k1=4.0, margin=0.1, accel_limit=50.0, solver="local")
+    out = filter_inputs(u_nom, x, v, 0.5, pairs, params=params)
+    assert not out.infeasible and out.intervened > 0
+    A, b, _ = barrier_constraints(x, v, 0.5, pairs, params=params)
+    assert np.all(A @ out.u.ravel() >= b - 1e-7 * (1 + np.abs(b)))     # halves add up
+    assert np.all(np.hypot(*out.u.T) <= 50.0 * (1 + 1e-9))
+    # an agent without constraints keeps its input (clipped)
+    alone = filter_inputs(u_nom[:1], x[:1], v[:1], 0.5, None, params=params)
+    np.testing.assert_array_equal(alone.u, u_nom[:1] * min(1.0, 50.0 / np.hypot(*u_nom[0])))

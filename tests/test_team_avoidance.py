@@ -50,8 +50,10 @@ def test_the_wedge_reaches_the_goal_without_contact_and_the_reports_law_does_not
     assert off.contact_count("agent-obstacle") == 0      # obstacles were avoided either way
 
 
-def test_the_barrier_filter_alone_prevents_every_contact(wedge):
-    sc = wedge.with_overrides({"control.team_avoidance": False, "control.safety": "cbf"})
+@pytest.mark.parametrize("solver", ["local", "clarabel"])
+def test_the_barrier_filter_alone_prevents_every_contact(wedge, solver):
+    sc = wedge.with_overrides({"control.team_avoidance": False, "control.safety": "cbf",
+                               "control.cbf_solver": solver})
     res = pmform.simulate(sc)
     m = res.metrics
     assert m["status"] == "goal_reached" and res.contact_count() == 0

@@ -297,6 +297,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                           "safety = cbf: extra distance kept between surfaces (m)"),
         "cbf_range": Key(6.0, _LENGTH, _length,
                          "safety = cbf: surface distance within which pairs are constrained"),
+        "cbf_solver": Key("local", '"clarabel" or "local"', _one_of("clarabel", "local"),
+                          "safety = cbf: one QP for the team (Clarabel), or one per agent "
+                          "with each pair's condition shared (Wang et al. 2017)"),
     },
     "potential": {
         "kind": None,           # from the registry of potential kinds, below

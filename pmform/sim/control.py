@@ -130,6 +130,7 @@ class ControlParams:
     cbf_k1: float = 4.0
     cbf_margin: float = 0.1
     cbf_range: float = 6.0
+    cbf_solver: str = "local"
     options: dict[str, Any] = field(default_factory=dict)
 
     def __hash__(self) -> int:

@@ -566,6 +566,92 @@ def team_gradient(x: np.ndarray, first: np.ndarray, second: np.ndarray,
 
 
 @njit(cache=True)
+def _meets(cx: float, cy: float, coef: np.ndarray, rhs: np.ndarray, a: int, z: int,
+           limit: float) -> bool:
+    """Whether ``(cx, cy)`` meets rows ``a:z`` of ``coef · u >= rhs`` and ``|u| <= limit``
+    (each to a relative tolerance of 1e-9)."""
+    if cx * cx + cy * cy > limit * limit * (1.0 + 1e-9):
+        return False
+    for k in range(a, z):
+        lhs = coef[k, 0] * cx + coef[k, 1] * cy
+        scale = abs(rhs[k]) + abs(coef[k, 0] * cx) + abs(coef[k, 1] * cy) + 1e-12
+        if lhs < rhs[k] - 1e-9 * scale:
+            return False
+    return True
+
+
+@njit(cache=True)
+def planar_qp(u0: np.ndarray, start: np.ndarray, coef: np.ndarray, rhs: np.ndarray,
+              limit: float) -> tuple[np.ndarray, np.ndarray]:
+    """For every agent i the point of the plane nearest to ``u0[i]`` that meets its rows
+    ``coef[k] · u >= rhs[k]``, ``k`` in ``start[i]:start[i+1]``, and ``|u| <= limit``.
+
+    ``min |u - u0_i|²`` subject to those half-planes and the disc: a convex problem in two
+    variables, whose optimum has at most two active constraints, so it is one of the
+    candidates ``u0_i``, its projection onto the circle or onto a line, the meeting point of
+    two lines, or a point where a line meets the circle; the nearest candidate that meets
+    every constraint is the optimum (exact, O(m³) for m rows).
+
+    Returns
+    -------
+    u : (N, 2) array
+        The optima (``u0`` clipped to the disc where an agent has no feasible point).
+    feasible : (N,) bool array
+    """
+    n = u0.shape[0]
+    u = np.empty((n, 2))
+    feasible = np.ones(n, np.bool_)
+    for i in range(n):
+        a, z = start[i], start[i + 1]
+        px, py = u0[i, 0], u0[i, 1]
+        norm0 = math.sqrt(px * px + py * py)
+        sx, sy = px, py                                  # u0 on the disc
+        if math.isfinite(limit) and norm0 > limit:
+            sx, sy = px * limit / norm0, py * limit / norm0
+        if _meets(px, py, coef, rhs, a, z, limit):
+            u[i, 0], u[i, 1] = px, py
+            continue
+        best = np.inf
+        bx, by = sx, sy
+        if _meets(sx, sy, coef, rhs, a, z, limit):
+            best = (sx - px) ** 2 + (sy - py) ** 2
+            bx, by = sx, sy
+        for k in range(a, z):
+            gx, gy = coef[k, 0], coef[k, 1]
+            g2 = gx * gx + gy * gy
+            if g2 == 0.0:
+                continue
+            t = (rhs[k] - gx * px - gy * py) / g2         # projection onto the line
+            cx, cy = px + t * gx, py + t * gy
+            d = (cx - px) ** 2 + (cy - py) ** 2
+            if d < best and _meets(cx, cy, coef, rhs, a, z, limit):
+                best, bx, by = d, cx, cy
+            if math.isfinite(limit):                     # the line meets the circle
+                ox, oy = rhs[k] * gx / g2, rhs[k] * gy / g2   # its point nearest the origin
+                rest = limit * limit - (ox * ox + oy * oy)
+                if rest >= 0.0:
+                    w = math.sqrt(rest / g2)
+                    for sign in (-1.0, 1.0):
+                        cx, cy = ox - sign * w * gy, oy + sign * w * gx
+                        d = (cx - px) ** 2 + (cy - py) ** 2
+                        if d < best and _meets(cx, cy, coef, rhs, a, z, limit):
+                            best, bx, by = d, cx, cy
+            for m in range(k + 1, z):                    # two lines meet
+                hx, hy = coef[m, 0], coef[m, 1]
+                det = gx * hy - gy * hx
+                if det == 0.0:
+                    continue
+                cx = (rhs[k] * hy - gy * rhs[m]) / det
+                cy = (gx * rhs[m] - rhs[k] * hx) / det
+                d = (cx - px) ** 2 + (cy - py) ** 2
+                if d < best and _meets(cx, cy, coef, rhs, a, z, limit):
+                    best, bx, by = d, cx, cy
+        feasible[i] = best < np.inf
+        u[i, 0], u[i, 1] = bx, by
+    return u, feasible
+
+
+@njit(cache=True)
 def formation_summary(x: np.ndarray, h: np.ndarray, leader: int,
                       goal: np.ndarray) -> tuple[float, float, float, float, float]:
     """What the loop checks after every step, in one pass over the agents.

@@ -127,7 +127,7 @@ from numpy.typing import ArrayLike
 from ..core.barriers import gains_suit_period  # noqa: F401 - part of this module's API
 from ..core.potentials import segment_offsets
 
-SOLVERS = ("clarabel", "osqp")
+SOLVERS = ("clarabel", "osqp", "local")
 
 #: Largest violation (m/s^2, on barrier rows divided by their norm, and relative on the
 #: acceleration limit) of a solver's answer still taken as a solution.
@@ -165,7 +165,7 @@ class BarrierParams:
     brake_gain : float
         Gain ``k_b`` (1/s) of the braking law used when the QP is infeasible,
         ``u = -k_b v`` scaled down to ``accel_limit``; positive and finite.
-    solver : {"clarabel", "osqp"}
+    solver : {"clarabel", "osqp", "local"}
     polygon_sides : int
         Sides of the polygon inscribed in the disc ``|u| <= a_max`` (OSQP only), ``>= 3``.
     """
@@ -335,6 +335,37 @@ def barrier_constraints(
     >>> A.toarray().tolist(), b.tolist(), h.tolist()   # dp = (-3, 0), dv = (1, 0): h' = -6
     ([[-6.0, 0.0, 6.0, 0.0]], [2.0], [8.0])
     """
+    n = len(_as_points(x, "x"))
+    first, second, grad, b, h = barrier_rows(x, v, radius, agent_pairs, obstacle_pairs,
+                                             wall_pairs, params)
+    rows, p = len(h), int(np.count_nonzero(second >= 0))
+    pair = second >= 0                                  # agent pairs come first
+    row_ids = np.concatenate([np.repeat(np.arange(rows), 2), np.repeat(np.arange(p), 2)])
+    cols = np.concatenate([(2 * first[:, None] + [0, 1]).ravel(),
+                           (2 * second[pair][:, None] + [0, 1]).ravel()])
+    data = np.concatenate([grad.ravel(), -grad[pair].ravel()])
+    A = sp.csr_array((data, (row_ids, cols)), shape=(rows, 2 * n))
+    return A, b, h
+
+
+def barrier_rows(
+    x: ArrayLike, v: ArrayLike, radius: ArrayLike | float,
+    agent_pairs: ArrayLike | None = None, obstacle_pairs: ObstaclePairs | None = None,
+    wall_pairs: WallPairs | None = None, params: BarrierParams | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The barrier condition of every pair as ``grad . (u_first - u_second) >= b``.
+
+    Returns
+    -------
+    first, second : (R,) int arrays
+        The agents of each row; ``second`` is -1 for obstacles and walls (``u_j = 0``).
+    grad : (R, 2) array
+        ``2 dp``.
+    b : (R,) array
+        ``-(2 |dv_eff|^2 + k1 h' + k0 h)``.
+    h : (R,) array
+        The barriers ``|dp|^2 - D^2``.
+    """
     params = BarrierParams() if params is None else params
     x, v = _as_points(x, "x"), _as_points(v, "v")
     n = len(x)
@@ -361,15 +392,9 @@ def barrier_constraints(
     h = _dot(dp, dp) - reach * reach
     h_dot = 2.0 * _dot(dp, dv)
     b = -(2.0 * _dot(dv_eff, dv_eff) + params.k1 * h_dot + params.k0 * h)
-
-    p, rows = len(pairs), len(h)
     first = np.concatenate([i, ob.agent, wa.agent])
-    row_ids = np.concatenate([np.repeat(np.arange(rows), 2), np.repeat(np.arange(p), 2)])
-    cols = np.concatenate([(2 * first[:, None] + [0, 1]).ravel(),
-                           (2 * j[:, None] + [0, 1]).ravel()])
-    data = np.concatenate([2.0 * dp.ravel(), -2.0 * dp[:p].ravel()])
-    A = sp.csr_array((data, (row_ids, cols)), shape=(rows, 2 * n))
-    return A, b, h
+    second = np.concatenate([j, np.full(len(ob.agent) + len(wa.agent), -1, dtype=j.dtype)])
+    return first, second, 2.0 * dp, b, h
 
 
 def limit_inputs(u: np.ndarray, limit: float) -> np.ndarray:
@@ -511,6 +536,9 @@ def filter_inputs(
     if not (len(u_nom) == len(x) == len(v)):
         raise ValueError(f"u_nominal, x and v must have the same length, got {len(u_nom)}, "
                          f"{len(x)} and {len(v)}")
+    if params.solver == "local":
+        return _local_filter(u_nom, x, v, radius, agent_pairs, obstacle_pairs, wall_pairs,
+                             params)
     A, b, h = barrier_constraints(x, v, radius, agent_pairs, obstacle_pairs, wall_pairs,
                                   params)
     pairs, ob, wa = _pairs(agent_pairs, obstacle_pairs, wall_pairs, len(x))
@@ -533,3 +561,46 @@ def filter_inputs(
         infeasible=status in ("infeasible", "failed"),
         smallest_barrier=float(np.min(h, initial=math.inf)), status=status,
         solver_seconds=seconds)
+
+
+def _local_filter(u_nom: np.ndarray, x: np.ndarray, v: np.ndarray, radius: ArrayLike | float,
+                  agent_pairs: ArrayLike | None, obstacle_pairs: ObstaclePairs | None,
+                  wall_pairs: WallPairs | None, params: BarrierParams) -> SafetyOutcome:
+    """``solver = "local"``: the decentralised filter of Wang, Ames & Egerstedt (2017).
+
+    Each agent solves its own QP in two variables: its obstacle and wall rows whole, and of
+    every agent pair's row ``grad · (u_i - u_j) >= b`` the half ``grad · u_i >= b/2`` (agent
+    j takes ``-grad · u_j >= b/2``), so that two agents meeting their halves meet the pair's
+    condition; with the acceleration limit, the 2-D problem is solved exactly in a compiled
+    loop (:func:`pmform.sim.kernels.planar_qp`). An agent whose problem has no solution
+    brakes (:func:`braking_inputs`); the others keep their optimum. O(N + pairs) work, no
+    solver library.
+    """
+    from . import kernels
+
+    first, second, grad, b, h = barrier_rows(x, v, radius, agent_pairs, obstacle_pairs,
+                                             wall_pairs, params)
+    u = limit_inputs(u_nom, params.accel_limit)
+    if not len(b):
+        status, infeasible = "unconstrained", np.zeros(len(x), dtype=bool)
+    else:
+        pair = second >= 0
+        owner = np.concatenate([first, second[pair]])
+        coef = np.concatenate([grad, -grad[pair]])
+        rhs = np.concatenate([np.where(pair, 0.5 * b, b), 0.5 * b[pair]])
+        order = np.argsort(owner, kind="stable")
+        start = np.searchsorted(owner[order], np.arange(len(x) + 1))
+        z, feasible = kernels.planar_qp(u_nom, start, np.ascontiguousarray(coef[order]),
+                                        np.ascontiguousarray(rhs[order]), params.accel_limit)
+        infeasible = ~feasible
+        u = np.where(infeasible[:, None], braking_inputs(v, params), z)
+        status = "infeasible" if infeasible.any() else (
+            "nominal" if np.array_equal(u, limit_inputs(u_nom, params.accel_limit))
+            else "solved")
+    diff = np.hypot(*(u - u_nom).T)
+    tolerance = INTERVENTION_TOLERANCE * np.maximum(1.0, np.hypot(*u_nom.T))
+    return SafetyOutcome(
+        u=u, intervened=int(np.count_nonzero(diff > tolerance)),
+        change=float(np.max(diff, initial=0.0)), infeasible=bool(infeasible.any()),
+        smallest_barrier=float(np.min(h, initial=math.inf)), status=status)
+

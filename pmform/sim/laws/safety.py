@@ -106,4 +106,4 @@ def barrier_params(controller: FormationController) -> BarrierParams:
     """The :class:`pmform.sim.safety.BarrierParams` of the controller's gains."""
     p = controller.params
     return BarrierParams(k0=p.cbf_k0, k1=p.cbf_k1, margin=p.cbf_margin,
-                         accel_limit=p.accel_limit)
+                         accel_limit=p.accel_limit, solver=p.cbf_solver)
