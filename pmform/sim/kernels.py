@@ -589,8 +589,11 @@ def planar_qp(u0: np.ndarray, start: np.ndarray, coef: np.ndarray, rhs: np.ndarr
     ``min |u - u0_i|²`` subject to those half-planes and the disc: a convex problem in two
     variables, whose optimum has at most two active constraints, so it is one of the
     candidates ``u0_i``, its projection onto the circle or onto a line, the meeting point of
-    two lines, or a point where a line meets the circle; the nearest candidate that meets
-    every constraint is the optimum (exact, O(m³) for m rows).
+    two lines, or a point where a line meets the circle. The optimum is feasible and no
+    feasible point is nearer, so the candidates are tried nearest first and the first that
+    meets every constraint is the optimum. One active constraint of the optimum is violated
+    by ``u0_i``, so only the pairs with such a constraint are listed: exact, in O(v·m) for m
+    rows of which v are violated, plus an O(m) check of each candidate tried.
 
     Returns
     -------
@@ -601,53 +604,77 @@ def planar_qp(u0: np.ndarray, start: np.ndarray, coef: np.ndarray, rhs: np.ndarr
     n = u0.shape[0]
     u = np.empty((n, 2))
     feasible = np.ones(n, np.bool_)
+    finite = math.isfinite(limit)
     for i in range(n):
         a, z = start[i], start[i + 1]
+        m = z - a
         px, py = u0[i, 0], u0[i, 1]
         norm0 = math.sqrt(px * px + py * py)
-        sx, sy = px, py                                  # u0 on the disc
-        if math.isfinite(limit) and norm0 > limit:
-            sx, sy = px * limit / norm0, py * limit / norm0
-        if _meets(px, py, coef, rhs, a, z, limit):
+        outside = finite and norm0 > limit             # u0 violates the disc
+        sx, sy = (px * limit / norm0, py * limit / norm0) if outside else (px, py)
+        violated = np.zeros(m, np.bool_)
+        count = 0
+        for k in range(a, z):
+            if coef[k, 0] * px + coef[k, 1] * py < rhs[k]:
+                violated[k - a] = True
+                count += 1
+        if count == 0 and not outside:
             u[i, 0], u[i, 1] = px, py
             continue
-        best = np.inf
-        bx, by = sx, sy
-        if _meets(sx, sy, coef, rhs, a, z, limit):
-            best = (sx - px) ** 2 + (sy - py) ** 2
-            bx, by = sx, sy
+        # one active constraint at the optimum is violated by u0 (else moving toward u0
+        # from the optimum would stay feasible and come nearer): pairs with one of those
+        size = 1 + 3 * m + (count + 1) * (m + 1)
+        cand = np.empty((size, 2))
+        dist = np.empty(size)
+        c = 0
+        if outside:
+            cand[c, 0], cand[c, 1] = sx, sy
+            dist[c] = (sx - px) ** 2 + (sy - py) ** 2
+            c += 1
         for k in range(a, z):
             gx, gy = coef[k, 0], coef[k, 1]
             g2 = gx * gx + gy * gy
             if g2 == 0.0:
                 continue
-            t = (rhs[k] - gx * px - gy * py) / g2         # projection onto the line
-            cx, cy = px + t * gx, py + t * gy
-            d = (cx - px) ** 2 + (cy - py) ** 2
-            if d < best and _meets(cx, cy, coef, rhs, a, z, limit):
-                best, bx, by = d, cx, cy
-            if math.isfinite(limit):                     # the line meets the circle
+            if violated[k - a]:
+                t = (rhs[k] - gx * px - gy * py) / g2     # projection onto the line
+                cand[c, 0], cand[c, 1] = px + t * gx, py + t * gy
+                dist[c] = t * t * g2
+                c += 1
+            if finite and (outside or violated[k - a]):  # the line meets the circle
                 ox, oy = rhs[k] * gx / g2, rhs[k] * gy / g2   # its point nearest the origin
                 rest = limit * limit - (ox * ox + oy * oy)
                 if rest >= 0.0:
                     w = math.sqrt(rest / g2)
                     for sign in (-1.0, 1.0):
                         cx, cy = ox - sign * w * gy, oy + sign * w * gx
-                        d = (cx - px) ** 2 + (cy - py) ** 2
-                        if d < best and _meets(cx, cy, coef, rhs, a, z, limit):
-                            best, bx, by = d, cx, cy
-            for m in range(k + 1, z):                    # two lines meet
-                hx, hy = coef[m, 0], coef[m, 1]
+                        cand[c, 0], cand[c, 1] = cx, cy
+                        dist[c] = (cx - px) ** 2 + (cy - py) ** 2
+                        c += 1
+            if not violated[k - a]:
+                continue
+            for q in range(a, z):                        # two lines meet
+                if q == k or (violated[q - a] and q < k):
+                    continue
+                hx, hy = coef[q, 0], coef[q, 1]
                 det = gx * hy - gy * hx
                 if det == 0.0:
                     continue
-                cx = (rhs[k] * hy - gy * rhs[m]) / det
-                cy = (gx * rhs[m] - rhs[k] * hx) / det
-                d = (cx - px) ** 2 + (cy - py) ** 2
-                if d < best and _meets(cx, cy, coef, rhs, a, z, limit):
-                    best, bx, by = d, cx, cy
-        feasible[i] = best < np.inf
-        u[i, 0], u[i, 1] = bx, by
+                cx = (rhs[k] * hy - gy * rhs[q]) / det
+                cy = (gx * rhs[q] - rhs[k] * hx) / det
+                cand[c, 0], cand[c, 1] = cx, cy
+                dist[c] = (cx - px) ** 2 + (cy - py) ** 2
+                c += 1
+        best = -1
+        for s in np.argsort(dist[:c]):                   # nearest first
+            if _meets(cand[s, 0], cand[s, 1], coef, rhs, a, z, limit):
+                best = s
+                break
+        feasible[i] = best >= 0
+        if best >= 0:
+            u[i, 0], u[i, 1] = cand[best, 0], cand[best, 1]
+        else:
+            u[i, 0], u[i, 1] = sx, sy
     return u, feasible
 
 

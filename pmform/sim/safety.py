@@ -588,6 +588,11 @@ def _local_filter(u_nom: np.ndarray, x: np.ndarray, v: np.ndarray, radius: Array
         owner = np.concatenate([first, second[pair]])
         coef = np.concatenate([grad, -grad[pair]])
         rhs = np.concatenate([np.where(pair, 0.5 * b, b), 0.5 * b[pair]])
+        if math.isfinite(params.accel_limit):
+            # a half-plane that holds for every |u| <= a_max cannot be active: dropped, the
+            # optimum is the same (far pairs, or pairs moving apart)
+            live = rhs > -np.hypot(*coef.T) * params.accel_limit
+            owner, coef, rhs = owner[live], coef[live], rhs[live]
         order = np.argsort(owner, kind="stable")
         start = np.searchsorted(owner[order], np.arange(len(x) + 1))
         z, feasible = kernels.planar_qp(u_nom, start, np.ascontiguousarray(coef[order]),
