@@ -84,6 +84,76 @@ class Result:
     obstacle_radii: np.ndarray | None = None
     clearance_walls: np.ndarray | None = None
 
+    def __repr__(self) -> str:
+        """One short line: status, agents, simulated time and contacts by kind, e.g.
+        ``<Result goal_reached, N=4, 71.52 s, contacts 0 (obstacle 0, agent 0, wall 0)>``."""
+        status = str(self.metrics.get("status", "unknown"))[:40]
+        end = float(self.t[-1]) if len(self.t) else 0.0
+        counts = [self.contact_count(kind) for kind in CONTACT_KINDS]
+        kinds = ", ".join(f"{kind.split('-')[1]} {n}"
+                          for kind, n in zip(CONTACT_KINDS, counts, strict=True))
+        return (f"<Result {status}, N={self.scenario.n_agents}, {end:.2f} s, "
+                f"contacts {sum(counts)} ({kinds})>")
+
+    def _repr_html_(self) -> str:
+        """The summary a notebook shows: a table of the status, time to goal, contacts by
+        kind, minimum clearance and formation error, beside the trajectory plot (a PNG of
+        5 x 5 inches at 80 dpi, inline as base64)."""
+        import base64
+        import html
+        import io
+
+        from .render import plot_trajectory
+
+        picture = io.BytesIO()
+        figure = plot_trajectory(self, dpi=80, figsize=(5.0, 5.0))
+        figure.savefig(picture, format="png", metadata={"Software": None})
+        figure.clear()
+        image = base64.b64encode(picture.getvalue()).decode("ascii")
+        rows = "".join(f"<tr><th style='text-align:left'>{html.escape(name)}</th>"
+                       f"<td style='text-align:left'>{html.escape(value)}</td></tr>"
+                       for name, value in self._summary_rows())
+        return ("<div style='display:flex;gap:1em;align-items:flex-start'>"
+                f"<table><caption style='text-align:left'>{html.escape(repr(self))}"
+                f"</caption>{rows}</table>"
+                f"<img src='data:image/png;base64,{image}' alt='trajectory' width='400'/>"
+                "</div>")
+
+    def _summary_rows(self) -> list[tuple[str, str]]:
+        """The rows of :meth:`_repr_html_`, from the metrics, or from the arrays for a metric
+        that is missing (a Result built by hand)."""
+        m = self.metrics
+        horizon = float(self.scenario.data["simulation"].get("clearance_horizon", math.inf))
+
+        def value(key: str, fallback: float) -> float:
+            found = m.get(key)
+            return fallback if found is None else float(found)
+
+        def metres(gap: float) -> str:
+            if not math.isfinite(gap):
+                return "none"
+            return f">= {horizon:.3f} m" if gap >= horizon else f"{gap:.3f} m"
+
+        reason = m.get("reason")
+        status = str(m.get("status", "unknown")) + (f" ({reason})" if reason else "")
+        to_goal = m.get("time_to_goal")
+        gaps = {"obstacles": value("min_clearance_obstacle", self.clearance_obstacle.min()),
+                "agents": value("min_clearance_agents", self.clearance_agents.min())}
+        if self.clearance_walls is not None:
+            gaps["walls"] = value("min_clearance_walls", self.clearance_walls.min())
+        clearance = (f"{metres(min(gaps.values()))} ("
+                     + ", ".join(f"{name} {metres(gap)}" for name, gap in gaps.items()) + ")")
+        error = (f"final {value('final_formation_error', self.formation_error[-1]):.3f} m, "
+                 f"max {value('max_formation_error', self.formation_error.max()):.3f} m")
+        contacts = ", ".join(f"{kind} {self.contact_count(kind)}" for kind in CONTACT_KINDS)
+        return [("status", status),
+                ("time to goal", "not reached" if to_goal is None else f"{to_goal:.2f} s"),
+                ("contacts", f"{self.contact_count()} ({contacts})"),
+                ("min clearance", clearance),
+                ("formation error", error),
+                ("agents", str(self.scenario.n_agents)),
+                ("simulated", f"{float(self.t[-1]):.2f} s, {len(self.t)} samples")]
+
     def contact_count(self, kind: str | None = None) -> int:
         """Number of contact episodes of ``kind`` ("agent-obstacle", "agent-agent",
         "agent-wall") or all."""

@@ -90,6 +90,21 @@ class Scenario:
     wall_radii: np.ndarray = field(repr=False, default=None)
     script: Any = field(repr=False, default=None)
 
+    def __repr__(self) -> str:
+        """One short line, whatever the size of the arrays: source file, agents, control
+        mode, obstacles, walls, goal (and the script's presence), e.g.
+        ``<Scenario paper.toml: N=4, mode paper, 1 obstacle, 0 walls, goal (100, 100)>``."""
+        name = Path(self.source).name or self.source
+        if len(name) > 60:
+            name = name[:28] + "..." + name[-29:]
+        obstacles, walls = len(self.obstacle_radii), len(self.wall_radii)
+        x, y = (float(v) for v in self.goal)
+        mode = str(self.data["control"]["mode"])[:30]
+        script = ", scripted" if self.script is not None else ""
+        return (f"<Scenario {name}: N={self.n_agents}, mode {mode}, "
+                f"{obstacles} obstacle{'' if obstacles == 1 else 's'}, "
+                f"{walls} wall{'' if walls == 1 else 's'}, goal ({x:.6g}, {y:.6g}){script}>")
+
     @property
     def n_agents(self) -> int:
         return len(self.positions)

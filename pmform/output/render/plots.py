@@ -1,27 +1,27 @@
 """The summary plots of every run folder (``trajectory.png``, ``metrics.png``) and the
-contact sheet of several frames."""
+contact sheet of several frames.
+
+Each function writes a PNG and returns its path when given one, and returns the
+:class:`~matplotlib.figure.Figure` when not, for a notebook to show or a script to change
+before saving::
+
+    render.plot_trajectory(result, "trajectory.png")      # writes the file, returns its Path
+    fig = render.plot_trajectory(result)                  # a Figure; Jupyter shows it inline
+
+The figures are :class:`~matplotlib.figure.Figure` objects with an Agg canvas of their own
+(:class:`NotebookFigure`, which IPython and Jupyter show as a PNG whatever the Matplotlib
+backend): pyplot never holds them (nothing to close, nothing shown by ``plt.show``), so they
+are freed like any object, and drawing one changes no global Matplotlib state.
+"""
 
 from __future__ import annotations
 
+import io
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, overload
 
-import matplotlib
-
-from .scene import (
-    CONTACT_COLOR,
-    MODE_COLORS,
-    OBSTACLE_COLOR,
-    agent_color,
-    camera,
-    clearance_horizon,
-    draw_obstacles_and_target,
-    modes_shown,
-)
-
-matplotlib.use("Agg")
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import (
@@ -33,25 +33,67 @@ from matplotlib.lines import Line2D
 from PIL import Image
 
 from ...core.modes import MODE_NAMES
+from .scene import (
+    CONTACT_COLOR,
+    MODE_COLORS,
+    OBSTACLE_COLOR,
+    agent_color,
+    camera,
+    clearance_horizon,
+    draw_obstacles_and_target,
+    modes_shown,
+)
 
 if TYPE_CHECKING:
 
     from ..result import Result
 
 
-def plot_trajectory(result: Result, path: str | Path, *, dpi: int = 120) -> Path:
-    """Save a plot of every agent's path with start and end markers, the obstacles at their
-    true radius (detection radius dashed) and the target.
+class NotebookFigure(Figure):
+    """A :class:`~matplotlib.figure.Figure` that IPython and Jupyter show as a PNG
+    (``_repr_png_``), also when pyplot's inline backend was never loaded; drawing and
+    saving are Matplotlib's own."""
+
+    def _repr_png_(self) -> bytes:
+        if not isinstance(self.canvas, FigureCanvasAgg):
+            FigureCanvasAgg(self)
+        picture = io.BytesIO()
+        self.savefig(picture, format="png")
+        return picture.getvalue()
+
+
+@overload
+def plot_trajectory(result: Result, path: None = None, *, dpi: int = 120,
+                    figsize: tuple[float, float] = (6.0, 6.0)) -> Figure: ...
+@overload
+def plot_trajectory(result: Result, path: str | Path, *, dpi: int = 120,
+                    figsize: tuple[float, float] = (6.0, 6.0)) -> Path: ...
+def plot_trajectory(result: Result, path: str | Path | None = None, *, dpi: int = 120,
+                    figsize: tuple[float, float] = (6.0, 6.0)) -> Figure | Path:
+    """Plot every agent's path with start and end markers, the obstacles at their true radius
+    (detection radius dashed) and the target.
 
     Parameters
     ----------
     result : Result
-    path : str or Path
-        PNG file to write.
+    path : str or Path, optional
+        PNG file to write. Without it, nothing is written and the figure is returned.
     dpi : int
+    figsize : (float, float)
+        Width and height in inches.
+
+    Returns
+    -------
+    Path or Figure
+        ``path`` when given (the figure is then closed), else the figure.
+
+    Examples
+    --------
+    >>> fig = plot_trajectory(result)                       # doctest: +SKIP
+    >>> fig.savefig("paths.svg")                            # doctest: +SKIP
     """
     sc = result.scenario
-    fig = Figure(figsize=(6, 6), dpi=dpi)
+    fig = NotebookFigure(figsize=figsize, dpi=dpi)
     ax = fig.add_subplot()
     draw_obstacles_and_target(ax, sc)
     if result.obstacle_positions is not None:          # where moving obstacles went
@@ -78,23 +120,32 @@ def plot_trajectory(result: Result, path: str | Path, *, dpi: int = 120) -> Path
     ax.set_title(f"{Path(sc.source).name}: {result.metrics.get('status', '')}")
     ax.legend(loc="upper left", fontsize=7)
     fig.tight_layout()
-    _save_figure(fig, path)
-    return Path(path)
+    return _finish(fig, path)
 
 
-def plot_metrics(result: Result, path: str | Path, *, dpi: int = 120) -> Path:
-    """Save the run's measurements against time on shared axes: formation error, minimum
+@overload
+def plot_metrics(result: Result, path: None = None, *, dpi: int = 120) -> Figure: ...
+@overload
+def plot_metrics(result: Result, path: str | Path, *, dpi: int = 120) -> Path: ...
+def plot_metrics(result: Result, path: str | Path | None = None, *,
+                 dpi: int = 120) -> Figure | Path:
+    """Plot the run's measurements against time on shared axes: formation error, minimum
     clearance (zero line, contact episodes shaded), speed of every agent, mode timeline.
 
     Parameters
     ----------
     result : Result
-    path : str or Path
-        PNG file to write.
+    path : str or Path, optional
+        PNG file to write. Without it, nothing is written and the figure is returned.
     dpi : int
+
+    Returns
+    -------
+    Path or Figure
+        ``path`` when given (the figure is then closed), else the figure.
     """
     sc, t = result.scenario, result.t
-    fig = Figure(figsize=(8, 9), dpi=dpi)
+    fig = NotebookFigure(figsize=(8, 9), dpi=dpi)
     error_ax, gap_ax, speed_ax, mode_ax = fig.subplots(
         4, 1, sharex=True, gridspec_kw={"height_ratios": [1, 1, 1, 0.8]})
 
@@ -148,29 +199,39 @@ def plot_metrics(result: Result, path: str | Path, *, dpi: int = 120) -> Path:
     error_ax.set_title(f"{Path(sc.source).name}: {result.metrics.get('status', '')}")
     fig.align_ylabels()
     fig.tight_layout()
-    _save_figure(fig, path)
-    return Path(path)
+    return _finish(fig, path)
 
 
+@overload
+def contact_sheet(images: Sequence[str | Path], captions: Sequence[str], path: None = None, *,
+                  columns: int = 5, panel: float = 3.2, dpi: int = 150) -> Figure: ...
+@overload
 def contact_sheet(images: Sequence[str | Path], captions: Sequence[str], path: str | Path, *,
-                  columns: int = 5,
-                  panel: float = 3.2, dpi: int = 150) -> Path:
-    """Save PNG images side by side, each under its caption, as one PNG.
+                  columns: int = 5, panel: float = 3.2, dpi: int = 150) -> Path: ...
+def contact_sheet(images: Sequence[str | Path], captions: Sequence[str],
+                  path: str | Path | None = None, *, columns: int = 5,
+                  panel: float = 3.2, dpi: int = 150) -> Figure | Path:
+    """Put PNG images side by side, each under its caption, in one picture.
 
     Parameters
     ----------
     images : list of str or Path
     captions : list of str
-    path : str or Path
-        PNG file to write.
+    path : str or Path, optional
+        PNG file to write. Without it, nothing is written and the figure is returned.
     columns : int
         Panels per row.
     panel : float
         Width of one panel in inches.
     dpi : int
+
+    Returns
+    -------
+    Path or Figure
+        ``path`` when given (the figure is then closed), else the figure.
     """
     rows = math.ceil(len(images) / columns)
-    fig = Figure(figsize=(columns * panel, rows * (panel + 0.35)), dpi=dpi)
+    fig = NotebookFigure(figsize=(columns * panel, rows * (panel + 0.35)), dpi=dpi)
     axes = np.atleast_1d(fig.subplots(rows, columns, squeeze=False)).ravel()
     for ax in axes:
         ax.set_axis_off()
@@ -179,7 +240,17 @@ def contact_sheet(images: Sequence[str | Path], captions: Sequence[str], path: s
             ax.imshow(np.asarray(picture.convert("RGB")), interpolation="antialiased")
         ax.set_title(caption, fontsize=9)
     fig.tight_layout(pad=0.4)
+    return _finish(fig, path)
+
+
+def _finish(fig: Figure, path: str | Path | None) -> Figure | Path:
+    """Give a finished figure an Agg canvas; write it to ``path`` and close it (returning
+    the path), or return it when there is no path."""
+    if path is None:
+        FigureCanvasAgg(fig)
+        return fig
     _save_figure(fig, path)
+    fig.clear()             # closed: pyplot never held it, so nothing else refers to it
     return Path(path)
 
 
