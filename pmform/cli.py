@@ -236,6 +236,9 @@ def format_summary(result: Result, folder: Path | None = None) -> str:
 
 
 def _load(args: argparse.Namespace) -> Scenario:
+    from .scenario.load import library_file
+
+    args.scenario = str(library_file(args.scenario))     # a library name: its file
     scenario = load_scenario(args.scenario)
     if args.overrides:
         scenario = scenario.with_overrides(dict(parse_override(o) for o in args.overrides))

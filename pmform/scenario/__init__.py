@@ -17,6 +17,7 @@ from .load import (
     SCENARIO_SUFFIXES,
     describe_file,
     library,
+    library_file,
     load_scenario,
     parse_override,
 )
@@ -36,4 +37,4 @@ from .schema import (
 __all__ = ["LIBRARY", "LISTS", "OBSTACLE_KEYS", "PAPER_SCENARIO", "SCENARIO_SUFFIXES", "SCHEMA",
            "WALL_KEYS", "Key", "Scenario", "ScenarioError", "check_control", "check_depth",
            "check_table", "describe_file", "describe_keys", "did_you_mean", "formation_offsets",
-           "library", "load_scenario", "parse_override", "potential_params"]
+           "library", "library_file", "load_scenario", "parse_override", "potential_params"]

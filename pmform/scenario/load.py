@@ -16,13 +16,14 @@ from typing import Any
 
 from ..errors import ScenarioError, ScriptError
 from .model import Scenario
-from .schema import MAX_DEPTH, check_depth
+from .schema import MAX_DEPTH, check_depth, did_you_mean
 
 SCENARIO_SUFFIXES = (".toml", ".py")
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Load a scenario from a TOML file or a Python file defining ``scenario()``.
+    """Load a scenario from a TOML file or a Python file defining ``scenario()``, or one of
+    the library by its name (``"crossing"``, see :func:`library_file`).
 
     The Python function may return a :class:`Scenario` or a raw dict. A Python scenario is
     code: loading it runs it.
@@ -35,7 +36,7 @@ def load_scenario(path: str | Path) -> Scenario:
     ScriptError
         When the code of a Python scenario raises (at import or in ``scenario()``).
     """
-    path = Path(path)
+    path = library_file(path)
     source = str(path)
     if not path.is_file():
         raise ScenarioError(source, "(file)", str(path), "an existing .toml or .py file")
@@ -135,6 +136,32 @@ def describe_file(path: str | Path, width: int = 100) -> str:
     end = words.find(". ")
     sentence = words if end < 0 else words[:end + 1]
     return sentence if len(sentence) <= width else sentence[:width - 3].rstrip() + "..."
+
+
+def library_file(name: str | Path) -> Path:
+    """``name`` as a path, or the library's scenario of that name when no such file exists
+    and the name has no folder part: ``"crossing"`` or ``"crossing.py"`` is
+    ``pmform/library/crossing.py`` from any working folder (a file of that name in the
+    working folder comes first).
+
+    Raises
+    ------
+    ScenarioError
+        For a bare name that is neither a file nor a library scenario, naming the library's
+        scenarios and the nearest one.
+    """
+    path = Path(name)
+    if path.exists() or path.parent != Path("."):
+        return path
+    stems = {p.stem: p for p in sorted(LIBRARY.iterdir()) if p.suffix in SCENARIO_SUFFIXES}
+    found = [p for p in stems.values() if path.name in (p.name, p.stem)]
+    if found:
+        return found[0]
+    if path.suffix and path.suffix not in SCENARIO_SUFFIXES:
+        return path                              # refused for its suffix by the caller
+    raise ScenarioError(str(path), "(file)", str(path),
+                        "an existing .toml or .py file, or a library scenario: "
+                        + ", ".join(stems), did_you_mean(path.stem, list(stems)))
 
 
 def library(folder: str | Path = LIBRARY) -> list[tuple[Path, str]]:
