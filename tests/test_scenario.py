@@ -134,3 +134,18 @@ def test_digest_of_a_scripted_scenario_ignores_how_its_path_is_spelled(monkeypat
     assert plain.script is not None
     assert plain.digest() == roundabout.digest()
     assert plain.digest() != pmform.Scenario.from_dict(plain.data).digest()   # script counts
+
+
+def test_agents_start_on_their_slots_with_the_leader_at_the_box_centre():
+    sc = pmform.Scenario.from_dict({
+        "agents": {"count": 5, "leader": 2, "start": "formation", "box": [10, 20, 30, 60]},
+        "formation": {"shape": "line", "spacing": 3.0}, "graph": {"kind": "complete"}})
+    np.testing.assert_allclose(sc.positions[2], [20.0, 40.0])          # the box's centre
+    np.testing.assert_allclose(sc.positions - sc.positions[2], sc.offsets - sc.offsets[2])
+    free = pmform.Scenario.from_dict({
+        "agents": {"count": 4, "leader": "none", "start": "formation", "box": [0, 0, 10, 10]},
+        "formation": {"shape": "polygon", "size": 3.0}, "graph": {"kind": "complete"}})
+    np.testing.assert_allclose(free.positions.mean(axis=0), [5.0, 5.0])
+    with pytest.raises(pmform.ScenarioError, match="agents.start"):
+        pmform.Scenario.from_dict({"agents": {"count": 2, "leader": 0, "start": "formation",
+                                           "positions": [[0, 0], [5, 5]]}})

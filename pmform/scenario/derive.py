@@ -43,7 +43,15 @@ def derive(data: dict, source: str) -> dict:
     moving, paths = _motion(data["obstacles"], source)
     walls = _walls(data["walls"], source)
 
-    if agents["positions"] is not None:
+    offsets = formation_offsets(data["formation"], n, leader, source)
+    if agents["start"] == "formation":
+        if agents["positions"] is not None:
+            raise ScenarioError(source, "agents.start", "formation",
+                                "no agents.positions beside it (they say where agents start)")
+        x0, y0, x1, y1 = agents["box"]
+        reference = offsets[leader] if leader is not None else offsets.mean(axis=0)
+        positions = offsets - reference + [(x0 + x1) / 2, (y0 + y1) / 2]
+    elif agents["positions"] is not None:
         positions = np.asarray(agents["positions"], dtype=float)
     else:
         _check_room(radius, agents["box"], source)
@@ -66,7 +74,7 @@ def derive(data: dict, source: str) -> dict:
     return dict(
         positions=positions, velocities=velocities, radius=radius, mass=mass, leader=leader,
         adjacency=_adjacency(data["graph"], n, positions, leader, source),
-        offsets=formation_offsets(data["formation"], n, leader, source),
+        offsets=offsets,
         obstacle_centers=centers, obstacle_radii=radii,
         goal=np.array([data["goal"]["x"], data["goal"]["y"]]),
         potential=potential_params(data["potential"], source), substeps=substeps,

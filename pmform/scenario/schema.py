@@ -225,6 +225,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          "initial positions; when absent, drawn at random inside agents.box"),
         "velocities": Key(None, "a list of N [vx, vy] pairs, each in [-1e4, 1e4] m/s",
                           _velocities, "initial velocities (m/s); zero when absent"),
+        "start": Key("box", '"box" or "formation"', _one_of("box", "formation"),
+                     'where agents start without agents.positions: "box", at random inside '
+                     'agents.box; "formation", on their slots, the leader (or the centroid) '
+                     "at the box's centre"),
         "box": Key([0.0, 0.0, 10.0, 10.0], "[xmin, ymin, xmax, ymax] in [-1e6, 1e6] m with "
                    "xmin < xmax and ymin < ymax", _box, "box of the random initial positions"),
         "leader": Key(3, 'an agent index or "none"', _leader,
@@ -263,10 +267,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "beta": Key(2.0, _GAIN, _within(0, MAX_GAIN), "velocity gain beta, eq. 6"),
         "detection_radius": Key(10.0, "a distance in [0, 1e6] m (0 switches avoidance off)",
                                 _within(0, MAX_LENGTH),
-                                "surface distance below which an agent avoids (m), §IV"),
+                                "paper mode: surface distance below which an agent plans round "
+                                "obstacles (m), §IV; blended mode: only the recorded mode"),
         "cruise_speed": Key(2.0, _SPEED, _positive_up_to(MAX_SPEED), "leader cruise speed"),
         "max_speed": Key(4.0, _SPEED, _positive_up_to(MAX_SPEED),
-                         "top speed of an avoiding follower heading to its slot"),
+                         "paper mode: top speed of an avoiding follower heading to its slot"),
         "track_gain": Key(2.0, "a positive rate up to 1e6 (1/s)", _positive_up_to(MAX_GAIN),
                           "velocity-tracking gain k_v: u = k_v (v_desired - v)"),
         "slow_radius": Key(10.0, _LENGTH, _length,
@@ -310,8 +315,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "team_range": Key(3.0, _LENGTH, _length,
                           "teammate repulsion: surface distance within which agents repel"),
         "headings": Key(9, f"an integer in [2, {MAX_HEADINGS}]", _int_in(2, MAX_HEADINGS),
-                        "planner headings K, 360/K degrees apart, eq. 19"),
-        "step": Key(1.0, _LENGTH, _length, "planner look-ahead lambda"),
+                        "paper mode: planner headings K, 360/K degrees apart, eq. 19"),
+        "step": Key(1.0, _LENGTH, _length, "paper mode: planner look-ahead lambda"),
     },
     "goal": {
         "x": Key(100.0, "a number in [-1e6, 1e6]", _finite, "target x (m)"),
