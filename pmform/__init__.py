@@ -47,6 +47,7 @@ _MODULES = {
     "world": "sim.world", "kernels": "sim.kernels", "control": "sim.control",
     "events": "sim.events", "script": "sim.script", "testing": "testing", "errors": "errors",
     "planar": "core.planar", "proximity": "sim.proximity", "executors": "sweeps.executors",
+    "fields": "scenario.fields", "kinds": "core.kinds", "laws": "core.laws",
 }
 """Short names of the modules: as attributes (``pmform.render.render_frames``, ``from pmform
 import graph``) and as the module paths of the flat layout before the subpackages

@@ -129,12 +129,40 @@ def _parser() -> argparse.ArgumentParser:
                            "resumable (locally or on Dask)")
     _sweep_arguments(sweep, PAPER_SCENARIO)
 
+    compare = sub.add_parser("compare", help="avoidance methods side by side on random "
+                             "cluttered fields and the library (parallel, resumable)")
+    _compare_arguments(compare)
+
     sub.add_parser("keys", help="list every scenario key with its default and meaning")
     scenarios = sub.add_parser("scenarios", help="list the scenario library with one-line "
                                "descriptions")
     scenarios.add_argument("folder", nargs="?", default=str(LIBRARY),
                            help="a folder of .toml / .py scenarios (default: the library)")
     return parser
+
+
+def _compare_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``pmform compare`` (see :func:`pmform.sweeps.compare.main`)."""
+    from .scenario.fields import COMPARED_METHODS as methods
+    from .scenario.fields import FORMATIONS
+    parser.add_argument("--methods", default=",".join(methods),
+                        help="comma-separated methods: a mode (paper, blended) and options "
+                             "(+team, +cbf, +escape); default: " + ",".join(methods))
+    parser.add_argument("--fields", type=int, default=30, metavar="N",
+                        help="seeded random cluttered fields (default 30; 0 for none)")
+    parser.add_argument("--seed", type=int, default=0, help="field i is drawn with seed S + i")
+    parser.add_argument("--team", choices=sorted(FORMATIONS), default="hexagon",
+                        help="the fields' team formation")
+    parser.add_argument("--starts", choices=["formation", "random"], default="formation",
+                        help="the fields' agents start on their slots or at random")
+    parser.add_argument("--library", action="store_true",
+                        help="also every scenario of the library")
+    parser.add_argument("--duration", type=float, default=200.0,
+                        help="simulated seconds at most on a field (default 200)")
+    parser.add_argument("--out", default="runs/compare", help="output folder (resumable)")
+    parser.add_argument("--workers", type=int, metavar="N", help="local worker processes")
+    parser.add_argument("--dask", metavar="ADDRESS", help="a Dask scheduler to run on")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar, no table")
 
 
 def _sweep_arguments(parser: argparse.ArgumentParser, default_scenario: Path) -> None:
@@ -360,6 +388,17 @@ def _sweep(args: argparse.Namespace) -> int:
         return EXIT_INTERRUPTED
 
 
+def _compare(args: argparse.Namespace) -> int:
+    from .sweeps.compare import main as compare_main
+
+    try:
+        return EXIT_OK if compare_main(args) else EXIT_FAILED
+    except KeyboardInterrupt:
+        print("pmform: interrupted; finished runs are kept, the same command resumes",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
 def _scenarios(args: argparse.Namespace) -> int:
     folder = Path(args.folder)
     if not folder.is_dir():
@@ -371,7 +410,7 @@ def _scenarios(args: argparse.Namespace) -> int:
 
 
 _COMMANDS = {"run": _run, "check": _check, "render": _render, "sweep": _sweep,
-             "scenarios": _scenarios}
+             "compare": _compare, "scenarios": _scenarios}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -200,7 +200,7 @@ def execute(runs: list[Run], spec: SweepSpec, base: Scenario, out: Path, *,
             tally.skipped = len(runs) - len(pending)
             try:
                 if pending:
-                    _submit_all(chosen, pending, folder, tally, full=full, progress=progress)
+                    submit_all(chosen, pending, folder, tally, full=full, progress=progress)
             finally:
                 tally.seconds = time.perf_counter() - started
                 rows = collect(runs, folder, spec.paths)
@@ -220,8 +220,10 @@ def _load_kernels(base: Scenario) -> None:
     simulate(Scenario.from_dict(data))
 
 
-def _submit_all(executor: Executor, runs: list[Run], folder: Path, tally: Tally, *,
-                full: bool, progress: bool) -> None:
+def submit_all(executor: Executor, runs: list[Run], folder: Path, tally: Tally, *,
+               full: bool, progress: bool) -> None:
+    """Submit ``runs`` to ``executor`` and write each finished run's folder under ``folder``
+    (counted in ``tally``; a run the executor loses is listed in ``tally.lost``)."""
     futures = {executor.submit(run_one, run.scenario, full): run for run in runs}
     bar = tqdm(total=len(runs), unit="run", desc="sweep", disable=not progress,
                dynamic_ncols=True)
