@@ -123,6 +123,8 @@ def _parser() -> argparse.ArgumentParser:
                         help="worker processes (default: the usable cores)")
     render.add_argument("--no-heatmap", action="store_true",
                         help="leave out the potential heat map")
+    render.add_argument("--no-graph", action="store_true",
+                        help="leave out the communication graph's arrows")
     render.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
 
     sweep = sub.add_parser("sweep", help="many runs over a parameter grid, in parallel, "
@@ -184,6 +186,10 @@ def _sweep_arguments(parser: argparse.ArgumentParser, default_scenario: Path) ->
     sweep_args.add_argument("--seeds", type=int, metavar="N",
                             help="repeat every point with simulation.seed = 0..N-1 (changes "
                                  "the random initial positions of agents.box scenarios)")
+    parser.add_argument("--summary", metavar="M1,M2,...",
+                        help="metrics of summary.png, summary.csv and the table, e.g. "
+                             "success,contacts,formation_error,min_clearance "
+                             "(default: success,contacts,min_clearance,time_to_goal)")
     sweep_args.add_argument("--set", dest="overrides", action="append", default=[],
                             metavar="KEY=VALUE", help="a fixed override of every run")
     parser.add_argument("--out", help="output folder (default: the sweep file's out, or "
@@ -367,7 +373,7 @@ def _render(args: argparse.Namespace) -> int:
         folders.check_file(args.video, owner=args.run_dir)
     frames = render.render_frames(
         result, folder, every=args.every, workers=args.workers,
-        style=render.FrameStyle(heatmap=not args.no_heatmap),
+        style=render.FrameStyle(heatmap=not args.no_heatmap), graph=not args.no_graph,
         progress=not args.quiet and sys.stderr.isatty())
     if args.video:
         render.write_video(frames, args.video, fps=args.fps, owner=args.run_dir)

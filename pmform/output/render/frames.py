@@ -4,6 +4,8 @@ picture kept as a pixel buffer; :func:`render_frames` writes every K-th sample a
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -16,7 +18,12 @@ from .png import encode_png
 from .scene import (
     AXES_RECT,
     BACKGROUND,
+    COLORBAR_RECT,
     CONTACT_COLOR,
+    DETECTION_COLOR,
+    FRAME_TEXT_KEY,
+    HEATMAP_AXES_RECT,
+    LEADER_AVOIDING,
     MODE_COLORS,
     OBSTACLE_COLOR,
     TRAIL_COLOR,
@@ -28,6 +35,8 @@ from .scene import (
     edge_arrows,
     fit_aspect,
     graph_edges,
+    leader_avoids,
+    legend_handles,
     modes_shown,
     potential_image,
     segment_paths,
@@ -43,14 +52,13 @@ from matplotlib.collections import (
 from matplotlib.colors import to_rgba_array
 from matplotlib.figure import Figure
 from matplotlib.font_manager import FontProperties
-from matplotlib.lines import Line2D
 from matplotlib.patches import PathPatch
 from matplotlib.path import Path as MplPath
 from matplotlib.textpath import TextPath
 from matplotlib.transforms import IdentityTransform
 from tqdm import tqdm
 
-from ...core.modes import AVOIDING, MODE_NAMES
+from ...core.modes import AVOIDING, LEADER, MODE_NAMES
 from ..folders import write_folder
 
 if TYPE_CHECKING:
@@ -61,6 +69,9 @@ if TYPE_CHECKING:
 
 PROGRESS_ABOVE = 8
 """Renders of more frames than this show a progress bar (when asked to)."""
+
+LEADER_RING_WIDTH = 2.0
+"""Width (points) of the avoiding-orange ring drawn round the leader while it avoids."""
 
 
 class _HeaderLine:
@@ -92,6 +103,18 @@ class FrameRenderer:
     ----------
     result : Result
     style : FrameStyle, optional
+    graph : bool, optional
+        Draw the communication graph's arrows; default: as ``style.graph`` says.
+
+    Attributes
+    ----------
+    colorbar : Colorbar or None
+        The heat map's colour bar (None without the heat map).
+    map_box : (int, int, int, int)
+        Pixel box (left, top, right, bottom) of the map with its ticks, labels and colour
+        bar.
+    legend_labels : list of str
+        The legend's entries.
 
     Examples
     --------
@@ -99,35 +122,46 @@ class FrameRenderer:
     >>> renderer.save(len(result.t) - 1, "last.png")          # doctest: +SKIP
     """
 
-    def __init__(self, result: Result, style: FrameStyle | None = None) -> None:
+    def __init__(self, result: Result, style: FrameStyle | None = None, *,
+                 graph: bool | None = None) -> None:
         self.result = result
-        self.style = style = style or FrameStyle()
+        style = style or FrameStyle()
+        if graph is not None:
+            style = dataclasses.replace(style, graph=graph)
+        self.style = style
         sc = result.scenario
         width, height = style.size
         dpi = style.dpi or min(width, height) / 8
         self.figure = fig = Figure(figsize=(width / dpi, height / dpi), dpi=dpi,
                                    facecolor=BACKGROUND)
         self.canvas = FigureCanvasAgg(fig)
-        self.axes = ax = fig.add_axes(AXES_RECT)
-        box = fit_aspect(camera(result), AXES_RECT[2] * width, AXES_RECT[3] * height)
+        rect = HEATMAP_AXES_RECT if style.heatmap else AXES_RECT
+        self.axes = ax = fig.add_axes(rect)
+        box = fit_aspect(camera(result), rect[2] * width, rect[3] * height)
         ax.set_xlim(box[0], box[1])
         ax.set_ylim(box[2], box[3])
         ax.set_aspect("equal", adjustable="box")
         ax.set_facecolor(BACKGROUND)
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
+        self.colorbar = None
         if style.heatmap:
-            ax.imshow(potential_image(result, box), extent=box, origin="lower",
-                      cmap="viridis", alpha=0.22, interpolation="bilinear", zorder=0)
+            heat = ax.imshow(potential_image(result, box), extent=box, origin="lower",
+                             cmap="viridis", alpha=0.22, interpolation="bilinear", zorder=0)
+            self.colorbar = fig.colorbar(heat, cax=fig.add_axes(COLORBAR_RECT))
+            self.colorbar.set_label("potential  ln(1 + U)", fontsize=8, labelpad=2)
+            self.colorbar.ax.tick_params(labelsize=7, length=2, pad=1)
+            self.colorbar.outline.set_linewidth(0.5)
         moving = result.obstacle_positions is not None
         draw_obstacles_and_target(ax, sc, circles=not moving)
-        self._legend()
+        self.legend_labels = self._legend()
 
         self._palette = to_rgba_array([MODE_COLORS[m] for m in sorted(MODE_COLORS)])
         self._radius = np.asarray(sc.radius, dtype=float)
-        metre = AXES_RECT[2] * width / (box[1] - box[0])                 # pixels per metre
+        metre = rect[2] * width / (box[1] - box[0])                      # pixels per metre
         agent_points = 2 * float(np.median(self._radius)) * metre * 72 / dpi
         self._pixel = 1.0 / metre
+        self._leader = sc.leader
 
         self._trails = PolyCollection([], closed=False, facecolors="none", linewidths=1.6,
                                       zorder=3)
@@ -139,16 +173,22 @@ class FrameRenderer:
                                      facecolors=[(0, 0, 0, 0), edge_color],
                                      edgecolors=[edge_color, (0, 0, 0, 0)],
                                      linewidths=[0.5 if crowded else 1.0, 0.0])
+        self._graph.set_gid("graph")
         self._agents = EllipseCollection(2 * self._radius, 2 * self._radius, 0.0, units="xy",
                                          offsets=result.positions[0],
                                          offset_transform=ax.transData,
                                          edgecolors="k", linewidths=0.6, zorder=5)
+        self._agents.set_gid("agents")
+        self._leader_ring = ax.scatter([], [], marker="o", s=max(agent_points + 5, 10.0) ** 2,
+                                       facecolor="none", edgecolor=MODE_COLORS[AVOIDING],
+                                       linewidths=LEADER_RING_WIDTH, zorder=6)
+        self._leader_ring.set_gid(LEADER_AVOIDING)
         ring = max(1.6 * agent_points, 6.0) ** 2
         self._contacts_past = ax.scatter([], [], marker="x", s=0.4 * ring, color=CONTACT_COLOR,
                                          alpha=0.35, linewidths=1.0, zorder=7)
         self._contacts_now = ax.scatter([], [], marker="o", s=ring, facecolor="none",
                                         edgecolor=CONTACT_COLOR, linewidths=2.0, zorder=7)
-        self._obstacles = None
+        self._obstacles = self._detection = None
         if moving:                          # obstacles that move or come and go, per frame
             size = 2 * result.obstacle_radii
             self._obstacles = EllipseCollection(size, size, 0.0, units="xy",
@@ -156,15 +196,27 @@ class FrameRenderer:
                                                 offset_transform=ax.transData,
                                                 facecolors=OBSTACLE_COLOR,
                                                 edgecolors="#333333", linewidths=0.8, zorder=2)
-        for collection in (self._trails, self._graph, self._agents, self._obstacles):
+            self._obstacles.set_gid("obstacles")
+            detection = sc.data["control"]["detection_radius"]
+            if detection > 0:               # their detection radius, as the standing ones'
+                reach = size + 2 * detection
+                self._detection = EllipseCollection(reach, reach, 0.0, units="xy",
+                                                    offsets=np.zeros((len(size), 2)),
+                                                    offset_transform=ax.transData,
+                                                    facecolors="none",
+                                                    edgecolors=DETECTION_COLOR,
+                                                    linestyles="--", linewidths=0.8, zorder=2)
+                self._detection.set_gid("detection")
+        for collection in (self._trails, self._graph, self._agents, self._obstacles,
+                           self._detection):
             if collection is not None:
                 ax.add_collection(collection)
         self._clock = _HeaderLine(fig, top=0.985, fontsize=11, weight="bold")
         self._status = _HeaderLine(fig, top=0.95, fontsize=9)
-        self._dynamic = [self._trails, self._graph, self._agents, self._contacts_past,
-                         self._contacts_now, self._clock.patch, self._status.patch]
-        if self._obstacles is not None:
-            self._dynamic.insert(0, self._obstacles)
+        self._dynamic = [self._trails, self._graph, self._agents, self._leader_ring,
+                         self._contacts_past, self._contacts_now, self._clock.patch,
+                         self._status.patch]
+        self._dynamic[:0] = [c for c in (self._detection, self._obstacles) if c is not None]
         for artist in self._dynamic:
             artist.set_animated(True)
 
@@ -176,20 +228,43 @@ class FrameRenderer:
 
         self.canvas.draw()
         self._background = self.canvas.copy_from_bbox(fig.bbox)
+        self.map_box = self._map_box()
 
-    def _legend(self) -> None:
-        handles = [Line2D([], [], marker="o", linestyle="", markersize=8,
-                          markerfacecolor=MODE_COLORS[m], markeredgecolor="k",
-                          label=MODE_NAMES[m]) for m in modes_shown(self.result)]
-        handles += [
-            Line2D([], [], marker="o", linestyle="", markersize=8, markerfacecolor="none",
-                   markeredgecolor=CONTACT_COLOR, markeredgewidth=2, label="contact"),
-            Line2D([], [], marker="*", linestyle="", markersize=11, markerfacecolor="gold",
-                   markeredgecolor="k", label="target"),
-            Line2D([], [], color=OBSTACLE_COLOR, linewidth=6, label="obstacle"),
-        ]
+    def _legend(self) -> list[str]:
+        """Draw the legend below the map; return its entries."""
+        labels = [MODE_NAMES[m] for m in modes_shown(self.result)]
+        if leader_avoids(self.result):
+            labels.append(LEADER_AVOIDING)
+        labels += ["contact", "target", "obstacle"]
+        sc = self.result.scenario
+        if sc.data["control"]["detection_radius"] > 0 and (
+                len(sc.obstacle_radii) or self.result.obstacle_positions is not None):
+            labels.append("detection radius")
+        handles = legend_handles(labels)
         self.figure.legend(handles=handles, loc="lower center", ncol=len(handles),
                            frameon=False, fontsize=8, handlelength=1.5, columnspacing=1.2)
+        return labels
+
+    def _map_box(self) -> tuple[int, int, int, int]:
+        """Pixel box (left, top, right, bottom; rows from the top) of the map with its tick
+        labels, axis labels and colour bar: the frame without its header and legend."""
+        renderer = self.canvas.get_renderer()
+        boxes = [self.axes.get_tightbbox(renderer)]
+        if self.colorbar is not None:
+            boxes.append(self.colorbar.ax.get_tightbbox(renderer))
+        width, height = self.canvas.get_width_height()
+        x0 = min(b.x0 for b in boxes) - 2
+        x1 = max(b.x1 for b in boxes) + 2
+        y0 = min(b.y0 for b in boxes) - 2
+        y1 = max(b.y1 for b in boxes) + 2
+        return (max(0, math.floor(x0)), max(0, math.floor(height - y1)),
+                min(width, math.ceil(x1)), min(height, math.ceil(height - y0)))
+
+    def layout(self) -> str:
+        """The frame's layout as the JSON text every PNG frame carries (see
+        :data:`FRAME_TEXT_KEY`)."""
+        return json.dumps({"map": list(self.map_box), "legend": self.legend_labels},
+                          separators=(",", ":"))
 
     def _graph_paths(
         self, k: int,
@@ -250,14 +325,17 @@ class FrameRenderer:
             self._graph.set_verts_and_codes([shafts[0], heads[0]], [shafts[1], heads[1]])
         self._agents.set_offsets(r.positions[k])
         if self._obstacles is not None:     # absent ones (nan) are put far out of view
-            self._obstacles.set_offsets(np.nan_to_num(r.obstacle_positions[k], nan=1e12))
-        self._agents.set_facecolor(self._palette[r.modes[k]])
+            where = np.nan_to_num(r.obstacle_positions[k], nan=1e12)
+            self._obstacles.set_offsets(where)
+            if self._detection is not None:
+                self._detection.set_offsets(where)
+        self._color_agents(r.modes[k], r.positions[k])
         begun = self._contact_begin <= t
         now = begun & (self._contact_end >= t_since)
         self._contacts_now.set_offsets(self._contact_xy[now])
         self._contacts_past.set_offsets(self._contact_xy[begun & ~now])
         words = [f"t = {t:.2f} s"] + ([title] if title else [])
-        if len(self._receivers) < self._edge_total:
+        if self.style.graph and len(self._receivers) < self._edge_total:
             words.append(f"(graph: {len(self._receivers)} of {self._edge_total} edges drawn)")
         self._clock.show("   ".join(words))
         self._status.show(self._status_line(k, int(np.count_nonzero(begun))))
@@ -265,6 +343,17 @@ class FrameRenderer:
         self.canvas.restore_region(self._background)
         for artist in self._dynamic:
             self.figure.draw_artist(artist)
+
+    def _color_agents(self, modes: np.ndarray, x: np.ndarray) -> None:
+        """Faces by mode, except that the leader keeps the leader's red while it avoids,
+        with an avoiding-orange ring round it."""
+        faces = self._palette[modes]
+        leader = self._leader
+        avoiding = leader is not None and modes[leader] == AVOIDING
+        if avoiding:
+            faces[leader] = self._palette[LEADER]
+        self._leader_ring.set_offsets(x[[leader]] if avoiding else np.empty((0, 2)))
+        self._agents.set_facecolor(faces)
 
     def image(self) -> np.ndarray:
         """The frame last drawn, as a ``(height, width, 3)`` uint8 array."""
@@ -277,10 +366,12 @@ class FrameRenderer:
 
     def save(self, k: int, path: str | Path, *, since: int | None = None,
              title: str | None = None) -> Path:
-        """Draw the frame of sample ``k`` (see :meth:`draw`) and write it as a PNG."""
+        """Draw the frame of sample ``k`` (see :meth:`draw`) and write it as a PNG, which
+        carries the frame's layout as a text chunk (see :data:`FRAME_TEXT_KEY`)."""
         self.draw(k, since=since, title=title)
         rgb = np.asarray(self.canvas.buffer_rgba())[..., :3]
-        Path(path).write_bytes(encode_png(rgb, self.style.compress_level))
+        Path(path).write_bytes(encode_png(rgb, self.style.compress_level,
+                                          text={FRAME_TEXT_KEY: self.layout()}))
         return Path(path)
 
 
@@ -324,7 +415,7 @@ def default_workers() -> int:
 
 def render_frames(result: Result, folder: str | Path, *, every: int = 1,
                   style: FrameStyle | None = None, workers: int | None = None,
-                  progress: bool = False) -> list[Path]:
+                  progress: bool = False, graph: bool | None = None) -> list[Path]:
     """Write ``frame_00000.png...`` for every ``every``-th recorded sample into ``folder``.
 
     Parameters
@@ -341,6 +432,9 @@ def render_frames(result: Result, folder: str | Path, *, every: int = 1,
         contiguous chunks of frames and keeps one figure for all of them.
     progress : bool
         Show a progress bar on stderr when there are more than :data:`PROGRESS_ABOVE` frames.
+    graph : bool, optional
+        Draw the communication graph's arrows; default: as ``style.graph`` says
+        (``pmform render --no-graph`` passes False).
 
     Returns
     -------
@@ -348,6 +442,8 @@ def render_frames(result: Result, folder: str | Path, *, every: int = 1,
         The frames, in order.
     """
     style = style or FrameStyle()
+    if graph is not None:
+        style = dataclasses.replace(style, graph=graph)
     n_frames = len(frame_samples(len(result.t), every))
     workers = max(1, min(workers or default_workers(), n_frames))
     chunk = max(1, min(32, math.ceil(n_frames / (4 * workers))))

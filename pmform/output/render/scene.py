@@ -1,10 +1,12 @@
 """What every picture of a run shares: colours, the frame style, the fixed camera over the
-whole run, obstacles and target, the potential heat map, and the communication graph's
-arrows in the direction information flows."""
+whole run, obstacles and target, where each obstacle was and when, the potential heat map,
+the legend entries, and the communication graph's arrows in the direction information
+flows."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -17,10 +19,11 @@ from matplotlib.collections import (
     PatchCollection,
     PolyCollection,
 )
-from matplotlib.patches import Circle
+from matplotlib.lines import Line2D
+from matplotlib.patches import Circle, Patch
 from matplotlib.path import Path as MplPath
 
-from ...core.modes import AVOIDING, CUSTOM, FORMATION, LEADER
+from ...core.modes import AVOIDING, CUSTOM, FORMATION, LEADER, MODE_NAMES
 from ...core.potentials import total_potential
 
 if TYPE_CHECKING:
@@ -49,7 +52,35 @@ BACKGROUND = "white"
 
 
 AXES_RECT = (0.1, 0.1, 0.88, 0.8)
-"""Where the map sits in a frame (left, bottom, width, height as fractions)."""
+"""Where the map sits in a frame without a heat map (left, bottom, width, height as
+fractions)."""
+
+
+HEATMAP_AXES_RECT = (0.1, 0.1, 0.8, 0.8)
+"""Where the map sits in a frame with the heat map, whose colour bar takes the right edge."""
+
+
+COLORBAR_RECT = (0.915, 0.1, 0.018, 0.8)
+"""Where the heat map's colour bar sits in a frame."""
+
+
+DETECTION_COLOR = "#999999"
+"""Edge colour of the dashed detection-radius rings."""
+
+
+LEADER_AVOIDING = "leader avoiding"
+"""Legend label of the leader while it avoids: leader red inside an avoiding-orange ring."""
+
+
+PART_TIME_HATCH = "////"
+"""Hatching of an obstacle that stood somewhere for only part of the run."""
+
+
+FRAME_TEXT_KEY = "pmform-frame"
+"""Keyword of the PNG text chunk of every frame: a JSON table of the frame's layout (the
+pixel box of the map with its ticks and colour bar, ``"map"``: left, top, right, bottom)
+and its legend entries (``"legend"``), which :func:`~pmform.output.render.contact_sheet`
+uses to crop the frames and draw one legend for all of them."""
 
 
 @dataclass(frozen=True)
@@ -67,7 +98,8 @@ class FrameStyle:
     heatmap : bool
         Draw a faint heat map of the total potential (eq. 20 + 21) underneath.
     graph : bool
-        Draw the communication graph, an arrow j -> i for every ``A[i, j] > 0``.
+        Draw the communication graph, an arrow j -> i for every ``A[i, j] > 0``
+        (``pmform render --no-graph`` turns it off).
     max_edges : int
         Draw at most this many graph edges (an evenly spaced selection beyond that).
     trail : float
@@ -91,9 +123,11 @@ class FrameStyle:
 
 def camera(result: Result, margin: float = 0.05) -> tuple[float, float, float, float]:
     """A box ``(xmin, xmax, ymin, ymax)`` that holds the whole run: every agent at every
-    sample (with its radius), every obstacle (where it starts) with its detection radius,
-    every wall, and the target with its tolerance, plus ``margin`` of the larger side all
-    round. Non-finite positions (of a diverged run) are left out."""
+    sample (with its radius), every obstacle wherever it was recorded (moving ones along
+    their whole path, those added by script events too) with its detection radius, every
+    wall, and the target with its tolerance, plus ``margin`` of the larger side all round.
+    Non-finite positions (of a diverged run, or of an obstacle while absent) are left
+    out."""
     sc = result.scenario
     pos, radius = result.positions.reshape(-1, 2), float(np.max(sc.radius))
     pos = pos[np.isfinite(pos).all(axis=1)]
@@ -101,10 +135,18 @@ def camera(result: Result, margin: float = 0.05) -> tuple[float, float, float, f
     tolerance = sc.data["goal"]["tolerance"]
     low = [sc.goal - tolerance, *(pos.min(axis=0, keepdims=True) - radius)]
     high = [sc.goal + tolerance, *(pos.max(axis=0, keepdims=True) + radius)]
-    if len(sc.obstacle_radii):
-        reach = (sc.obstacle_radii + detection)[:, None]
-        low.append((sc.obstacle_centers - reach).min(axis=0))
-        high.append((sc.obstacle_centers + reach).max(axis=0))
+    centers, radii = sc.obstacle_centers, sc.obstacle_radii
+    lowest = highest = centers
+    if result.obstacle_positions is not None and len(result.obstacle_radii):
+        radii = result.obstacle_radii
+        track = result.obstacle_positions               # nan while absent: fmin skips it
+        lowest, highest = np.fmin.reduce(track, axis=0), np.fmax.reduce(track, axis=0)
+        seen = np.isfinite(lowest).all(axis=1) & np.isfinite(highest).all(axis=1)
+        lowest, highest, radii = lowest[seen], highest[seen], radii[seen]
+    if len(radii):
+        reach = (radii + detection)[:, None]
+        low.append((lowest - reach).min(axis=0))
+        high.append((highest + reach).max(axis=0))
     if sc.walls is not None:
         ends = np.concatenate(sc.walls[:2])
         low.append(ends.min(axis=0) - sc.walls[2].max())
@@ -132,6 +174,112 @@ def modes_shown(result: Result) -> list[int]:
     return [m for m in MODE_COLORS if m != CUSTOM or bool((result.modes == CUSTOM).any())]
 
 
+def leader_avoids(result: Result) -> bool:
+    """Whether the leader (if there is one) was avoiding at some recorded sample."""
+    leader = result.scenario.leader
+    return leader is not None and bool((result.modes[:, leader] == AVOIDING).any())
+
+
+def legend_handles(labels: Sequence[str]) -> list[Line2D | Patch]:
+    """Legend handles of the frames' entries, in the order of ``labels``.
+
+    Parameters
+    ----------
+    labels : list of str
+        Entries among the mode names (``MODE_NAMES``), :data:`LEADER_AVOIDING`,
+        ``"contact"``, ``"target"``, ``"obstacle"`` and ``"detection radius"``; others are
+        left out.
+
+    Returns
+    -------
+    list of Line2D or Patch
+    """
+    dot = {"marker": "o", "linestyle": "", "markersize": 8, "markeredgecolor": "k"}
+    known = {name: {**dot, "markerfacecolor": MODE_COLORS[mode]}
+             for mode, name in enumerate(MODE_NAMES) if mode in MODE_COLORS}
+    known[LEADER_AVOIDING] = {**dot, "markerfacecolor": MODE_COLORS[LEADER],
+                              "markeredgecolor": MODE_COLORS[AVOIDING], "markeredgewidth": 2.5}
+    known["contact"] = {**dot, "markerfacecolor": "none", "markeredgecolor": CONTACT_COLOR,
+                        "markeredgewidth": 2}
+    known["target"] = {**dot, "marker": "*", "markersize": 11, "markerfacecolor": "gold"}
+    known["detection radius"] = {"color": DETECTION_COLOR, "linestyle": "--", "linewidth": 1.0}
+    handles: list[Line2D | Patch] = []
+    for label in labels:
+        if label == "obstacle":
+            handles.append(Patch(facecolor=OBSTACLE_COLOR, edgecolor="#333333", label=label))
+        elif label in known:
+            handles.append(Line2D([], [], label=label, **known[label]))
+    return handles
+
+
+@dataclass(frozen=True)
+class ObstacleSpan:
+    """One obstacle over a stretch of the run: standing at one place, or moving.
+
+    Attributes
+    ----------
+    index : int
+        The obstacle's number (the scenario's first, then those script events added).
+    radius : float
+    first, last : int
+        First and last recorded sample of the stretch (inclusive).
+    center : (2,) array or None
+        Where it stood, or None for an obstacle that moves (its path is
+        ``result.obstacle_positions[first:last + 1, index]``).
+    whole_run : bool
+        True when the stretch covers every recorded sample.
+    """
+
+    index: int
+    radius: float
+    first: int
+    last: int
+    center: np.ndarray | None
+    whole_run: bool
+
+
+def obstacle_spans(result: Result) -> list[ObstacleSpan]:
+    """Every obstacle the run ever had, split where it appeared, disappeared or was moved.
+
+    A standing obstacle gives one span per place it stood (a script event may move it), a
+    moving one a span per stretch it was present. Without ``result.obstacle_positions``
+    (every obstacle stood where the scenario puts it all along) there is one whole-run
+    span per obstacle of the scenario.
+
+    Parameters
+    ----------
+    result : Result
+
+    Returns
+    -------
+    list of ObstacleSpan
+        Ordered by obstacle, then time.
+    """
+    sc, end = result.scenario, len(result.t) - 1
+    if result.obstacle_positions is None:
+        return [ObstacleSpan(m, float(r), 0, end, np.asarray(c, dtype=float), True)
+                for m, (c, r) in enumerate(zip(sc.obstacle_centers, sc.obstacle_radii,
+                                               strict=True))]
+    moving = np.zeros(len(result.obstacle_radii), dtype=bool)
+    known = np.asarray(sc.obstacle_moving, dtype=bool)[:len(moving)]
+    moving[:len(known)] = known
+    spans = []
+    for m, radius in enumerate(result.obstacle_radii):
+        track = result.obstacle_positions[:, m]
+        present = np.isfinite(track).all(axis=1)
+        cut = np.flatnonzero(np.diff(present.astype(np.int8)) != 0) + 1
+        if not moving[m]:                       # a standing obstacle moved by an event
+            jumped = present[1:] & present[:-1] & (track[1:] != track[:-1]).any(axis=1)
+            cut = np.union1d(cut, np.flatnonzero(jumped) + 1)
+        for first, stop in zip(np.r_[0, cut], np.r_[cut, end + 1], strict=True):
+            if not present[first]:
+                continue
+            center = None if moving[m] else track[first].astype(float)
+            spans.append(ObstacleSpan(m, float(radius), int(first), int(stop - 1), center,
+                                      bool(first == 0 and stop == end + 1)))
+    return spans
+
+
 def draw_obstacles_and_target(ax: Axes, scenario: Scenario, circles: bool = True) -> None:
     """The static scene: walls and obstacles filled at their true size, the detection radius
     dashed around the obstacles, the target as a star inside its tolerance circle.
@@ -152,12 +300,18 @@ def draw_obstacles_and_target(ax: Axes, scenario: Scenario, circles: bool = True
                                       linewidth=0.8, zorder=2))
     if detection > 0:
         ax.add_collection(PatchCollection([Circle(c, r + detection) for c, r in obstacles],
-                                          facecolor="none", edgecolor="#999999",
+                                          facecolor="none", edgecolor=DETECTION_COLOR,
                                           linestyle="--", linewidth=0.8, zorder=2))
     ax.add_patch(Circle(scenario.goal, scenario.data["goal"]["tolerance"], facecolor="none",
                         edgecolor="#b8860b", linestyle=":", linewidth=0.8, zorder=2))
     ax.scatter(*scenario.goal, marker="*", s=160, color="gold", edgecolor="k", zorder=6,
                label="target")
+
+
+def seconds(t: float) -> str:
+    """A time as a label shows it: to a tenth of a second, without trailing zeros
+    (``"20"``, ``"5.1"``)."""
+    return f"{round(float(t), 1):g}"
 
 
 def clearance_horizon(scenario: Scenario) -> float:
