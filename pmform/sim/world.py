@@ -4,8 +4,10 @@ This is the only module that imports pymunk. Agents are dynamic bodies with infi
 of inertia (point-mass double integrators, ``x'' = F / m``) carrying a circle shape; obstacles
 are static circles, or circles on kinematic bodies when they move (a kinematic body follows
 the velocity it is given and pushes agents with infinite mass); walls are static segments.
-pymunk integrates the bodies and detects contacts; its collision callbacks are the ground
-truth for "did avoidance avoid contact", recorded here as contact *episodes*.
+pymunk integrates the bodies and detects contacts, the ground truth for "did avoidance avoid
+contact", recorded here as contact *episodes*: by default from one ``pymunk.batch`` read of
+all arbiters after each step (:class:`BatchContactRecorder`), or from Python collision
+callbacks per contact (:class:`ContactRecorder`, the reference it is tested against).
 
 State is read and forces are written for all agents at once through ``pymunk.batch`` (marked
 experimental upstream), kept in :class:`BatchIO`; :class:`PerBodyIO` does the same one body at
@@ -25,7 +27,9 @@ Examples
 from __future__ import annotations
 
 import contextlib
+import functools
 import gc
+import operator
 from collections.abc import Iterable, Iterator, Sequence
 from typing import Any
 
@@ -36,6 +40,7 @@ from numpy.typing import ArrayLike
 
 from ..core.contacts import AGENT_AGENT, AGENT_OBSTACLE, AGENT_WALL, ContactEpisode
 from . import kernels
+from .arbiters import OpenPairs, obstacle_code, wall_code
 
 AGENT = 1
 """Collision type of agent shapes."""
@@ -45,6 +50,10 @@ WALL = 3
 """Collision type of wall segments."""
 
 _KIND_OF = {OBSTACLE: AGENT_OBSTACLE, WALL: AGENT_WALL}
+
+CONTACT_RECORDERS = ("batch", "callbacks")
+"""How :class:`World` records contact episodes: :class:`BatchContactRecorder` (the default)
+or :class:`ContactRecorder` (Python callbacks per contact, the reference)."""
 
 
 class ContactRecorder:
@@ -100,6 +109,159 @@ class ContactRecorder:
         if episode is not None:
             episode.end = self.time
 
+    def bind(self, agents: Sequence[pymunk.Body],
+             others: Iterable[tuple[pymunk.Body, int, int]]) -> None:
+        """Nothing to do: callbacks name shapes through ``labels``."""
+
+    def record(self) -> None:
+        """Nothing to do after a step: the callbacks ran inside it."""
+
+    def remove(self, kind: int, index: int) -> None:
+        """Nothing to do: removing the shape calls ``separate`` for its contacts."""
+
+
+class BatchContactRecorder:
+    """Contact episodes from one ``pymunk.batch.get_space_arbiters`` read after each step.
+
+    Gives the episodes of :class:`ContactRecorder`, field for field, bit for bit and in the
+    same list order, without a Python call per touching pair and step:
+
+    * after each step the rows of all arbiters (body ids, contact count, total impulse,
+      normal, contact points) are compared with the pairs touching after the previous step
+      in one compiled pass (:func:`pmform.sim.arbiters.diff_arbiters`): a pair touching now
+      (contact count > 0) and not before has begun; a pair touching before and not now ends
+      at this step's time, where ``separate`` closes it; every touching pair updates
+      ``max_depth`` and ``peak_impulse`` as ``post_solve`` does (``max(-distance)`` over its
+      contact points with ``distance = (point_b - point_a) · normal``, and
+      ``max |total_impulse|`` with the norm of ``Vec2d.length``), written into the episode
+      when they grow, so the episodes are up to date after every step;
+    * a ``begin`` callback still opens each episode (kind, indices, ``begin`` = this step's
+      time), once per episode: the arbiter rows come in the order of Chipmunk's arbiter hash
+      set, hashed from shape addresses and so different from run to run, while the episode
+      list is in the order in which pymunk detects new contacts, which only ``begin`` sees.
+      The first contact point ``x, y`` (on the agent's surface) comes from the rows;
+    * removing an obstacle (:meth:`remove`) ends its open episodes at that moment, as
+      ``separate`` does when a shape leaves the space;
+    * a step after which nothing touched and in which nothing began reads nothing.
+
+    Bodies are told apart by ``Body.id``, so every obstacle and wall has a body of its own
+    (:class:`World` gives them one). The rows give contact points in Chipmunk's order of the
+    two shapes, and body ids in the order the arbiter's ``swapped`` flag makes; no handler
+    is registered with a non-agent collision type first, so an agent's arbiter is never
+    swapped and the two orders agree.
+    """
+
+    _FIELD_ORDER = (pymunk.batch.ArbiterFields.BODY_A_ID, pymunk.batch.ArbiterFields.BODY_B_ID,
+                    pymunk.batch.ArbiterFields.CONTACT_COUNT,
+                    pymunk.batch.ArbiterFields.TOTAL_IMPULSE,
+                    pymunk.batch.ArbiterFields.NORMAL, pymunk.batch.ArbiterFields.POINT_A_1,
+                    pymunk.batch.ArbiterFields.POINT_B_1, pymunk.batch.ArbiterFields.POINT_A_2,
+                    pymunk.batch.ArbiterFields.POINT_B_2)
+    """The fields read, in the column order :func:`pmform.sim.arbiters.diff_arbiters`
+    takes their offsets."""
+    _FIELDS = functools.reduce(operator.or_, _FIELD_ORDER)
+
+    def __init__(self, space: pymunk.Space,
+                 labels: dict[pymunk.Shape, tuple[int, int]]) -> None:
+        self.episodes: list[ContactEpisode] = []
+        self.labels = labels
+        self.time = 0.0
+        self._space = space
+        self._buffer = pymunk.batch.Buffer()
+        layout = pymunk.batch.get_arbiter_layout(self._FIELDS)
+        self._strides = layout.int_stride, layout.float_stride
+        self._cols = np.array([layout[f][0] for f in self._FIELD_ORDER], dtype=np.int64)
+        self._pairs: OpenPairs | None = None
+        self._agent_ids = np.zeros(0, dtype=np.int64)
+        self._begun: dict[tuple[int, int], ContactEpisode] = {}
+        self._slot_episode: list[ContactEpisode | None] = []
+        self._touching = 0
+        for type_b in (OBSTACLE, AGENT, WALL):
+            space.on_collision(AGENT, type_b, begin=self._begin)
+
+    def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: Any) -> None:
+        """Open the episode of a pair that started touching in this step (its point, depth
+        and impulse come from the rows read after the step)."""
+        shape_a, shape_b = arbiter.shapes
+        (type_a, a), (type_b, b) = self.labels[shape_a], self.labels[shape_b]
+        if type_a != AGENT:
+            (type_a, a), (type_b, b) = (type_b, b), (type_a, a)
+        if type_b == AGENT:
+            a, b = min(a, b), max(a, b)
+            kind, other = AGENT_AGENT, b
+        elif type_b == OBSTACLE:
+            kind, other = AGENT_OBSTACLE, obstacle_code(len(self._agent_ids), b)
+        else:
+            kind, other = AGENT_WALL, wall_code(len(self._agent_ids), b)
+        episode = ContactEpisode(kind, a, b, begin=self.time)
+        self.episodes.append(episode)
+        self._begun[a, other] = episode
+
+    def bind(self, agents: Sequence[pymunk.Body],
+             others: Iterable[tuple[pymunk.Body, int, int]]) -> None:
+        """Know bodies by id from now on: ``agents[i]`` is agent ``i`` (read at the first
+        call), each ``(body, kind, index)`` of ``others`` obstacle or wall ``index``."""
+        if self._pairs is None:
+            self._agent_ids = np.array([body.id for body in agents], dtype=np.int64)
+            self._pairs = OpenPairs(len(self._agent_ids), self._cols)
+        n = len(self._agent_ids)
+        others = list(others)
+        ids = np.array([body.id for body, _, _ in others], dtype=np.int64)
+        codes = np.array([obstacle_code(n, j) if kind == OBSTACLE else wall_code(n, j)
+                          for _, kind, j in others], dtype=np.int64)
+        self._pairs.bind(np.concatenate([self._agent_ids, ids]),
+                         np.concatenate([np.arange(n), codes]))
+
+    def record(self) -> None:
+        """Read all arbiters of the step just taken and bring the episodes up to date."""
+        if not self._touching and not self._begun:
+            return
+        buffer = self._buffer
+        buffer.clear()
+        pymunk.batch.get_space_arbiters(self._space, self._FIELDS, buffer)
+        int_stride, float_stride = self._strides
+        ints = np.frombuffer(buffer.int_buf(), dtype=np.int64).reshape(-1, int_stride)
+        floats = np.frombuffer(buffer.float_buf(), dtype=float).reshape(-1, float_stride)
+        pairs = self._pairs
+        new, new_xy, changed, values, closed = pairs.update(ints, floats)
+        episodes = self._slot_episode
+        if len(episodes) < pairs.size:
+            episodes.extend([None] * (pairs.size - len(episodes)))
+        begun = self._begun
+        if len(new):
+            for (slot, a, other), (x, y) in zip(new.tolist(), new_xy.tolist(), strict=True):
+                episode = begun.pop((a, other), None)     # None: begin was not ours
+                if episode is not None:
+                    episode.x, episode.y = x, y
+                episodes[slot] = episode
+        if begun:
+            raise RuntimeError(f"pymunk began contacts {sorted(begun)} that its arbiters do "
+                               "not show as touching")
+        if len(changed):
+            for slot, (peak, depth) in zip(changed[:, 0].tolist(), values.tolist(),
+                                           strict=True):
+                episode = episodes[slot]
+                if episode is not None:
+                    episode.peak_impulse, episode.max_depth = peak, depth
+        if len(closed):
+            self._close(closed)
+        self._touching = pairs.size - int(pairs.counters[0])
+
+    def _close(self, slots: np.ndarray) -> None:
+        """End the episodes of ``slots`` now."""
+        episodes = self._slot_episode
+        for slot in slots.tolist():
+            episode = episodes[slot]
+            if episode is not None:
+                episode.end = self.time
+                episodes[slot] = None
+
+    def remove(self, kind: int, index: int) -> None:
+        """Obstacle ``index`` leaves the space: its open episodes end now."""
+        pairs = self._pairs
+        self._close(pairs.close(obstacle_code(len(self._agent_ids), index)))
+        self._touching = pairs.size - int(pairs.counters[0])
+
 
 class PerBodyIO:
     """Reads state and writes forces one ``pymunk.Body`` at a time (the reference path)."""
@@ -121,7 +283,7 @@ class BatchIO:
     """Reads state and writes forces for all bodies at once through ``pymunk.batch``.
 
     Batch rows come in Chipmunk's internal order (not ``space.bodies`` order) and include
-    bodies that are not agents (``space.static_body`` once obstacle shapes hang on it), so
+    bodies that are not agents (the static and kinematic bodies of obstacles and walls), so
     the row of every agent is looked up once by ``BODY_ID``. Get and set use separate
     buffers; the force buffer is a NumPy array shared with pymunk, so writing forces is an
     in-place array assignment followed by one ``set_space_bodies`` call.
@@ -209,6 +371,17 @@ class World:
         Contact material of every shape (pymunk multiplies the two shapes' values).
     batch : bool
         Use :class:`BatchIO` (default) or the per-body reference :class:`PerBodyIO`.
+    contacts : {"batch", "callbacks"}
+        Record contact episodes with :class:`BatchContactRecorder` (default) or with the
+        per-contact callbacks of :class:`ContactRecorder`; both give the same episodes.
+
+    Notes
+    -----
+    Every static obstacle and every wall hangs on a static body of its own at the origin
+    (the shape placed by its offset or end points, as it would be on ``space.static_body``),
+    so that contacts read by body id tell them apart; Chipmunk's collision and solver only
+    see the shape, whose geometry is the same, and static bodies neither move nor take
+    impulses.
     """
 
     def __init__(self, positions: ArrayLike, velocities: ArrayLike | None = None, *,
@@ -217,7 +390,10 @@ class World:
                  obstacle_radii: ArrayLike | None = None,
                  obstacle_moving: np.ndarray | None = None,
                  walls: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
-                 elasticity: float = 0.5, friction: float = 0.0, batch: bool = True) -> None:
+                 elasticity: float = 0.5, friction: float = 0.0, batch: bool = True,
+                 contacts: str = "batch") -> None:
+        if contacts not in CONTACT_RECORDERS:
+            raise ValueError(f"contacts={contacts!r}: expected one of {CONTACT_RECORDERS}")
         positions = np.asarray(positions, dtype=float).reshape(-1, 2)
         n = len(positions)
         velocities = np.zeros((n, 2)) if velocities is None else np.asarray(velocities, float)
@@ -229,7 +405,8 @@ class World:
         self._material = elasticity, friction
         self._batch = batch
         labels: dict[pymunk.Shape, tuple[int, int]] = {}
-        self.contacts = ContactRecorder(self.space, labels)
+        recorder = BatchContactRecorder if contacts == "batch" else ContactRecorder
+        self.contacts: BatchContactRecorder | ContactRecorder = recorder(self.space, labels)
 
         self.bodies: list[pymunk.Body] = self._add_agents(positions, velocities)
 
@@ -239,15 +416,18 @@ class World:
         moving = np.zeros(len(radii), dtype=bool) if obstacle_moving is None else obstacle_moving
         self._obstacles: dict[int, pymunk.Shape] = {}
         self._moving: dict[int, pymunk.Body] = {}
+        self._walls: dict[int, pymunk.Shape] = {}
         for j, (center, r, moves) in enumerate(zip(centers, radii, moving, strict=True)):
             self._add_obstacle(j, center, r, moves)
         starts, ends, thickness = walls if walls is not None else ((), (), ())
         for w, (a, b, r) in enumerate(zip(starts, ends, thickness, strict=True)):
-            self._add(pymunk.Segment(self.space.static_body, tuple(map(float, a)),
-                                     tuple(map(float, b)), float(r)), WALL, w)
+            body = pymunk.Body(body_type=pymunk.Body.STATIC)
+            self._walls[w] = pymunk.Segment(body, tuple(map(float, a)), tuple(map(float, b)),
+                                            float(r))
+            self._add(self._walls[w], WALL, w, body)
 
-        self._io = (BatchIO if batch else PerBodyIO)(self.space, self.bodies)
         self._forces = np.zeros((n, 2))
+        self._changed()
 
     def _add_agents(self, positions: np.ndarray, velocities: np.ndarray) -> list[pymunk.Body]:
         """The agents' bodies and circles, added to the space in O(N).
@@ -299,14 +479,17 @@ class World:
             shape = pymunk.Circle(body, float(radius))
             self._moving[index] = body
         else:
-            body = None
-            shape = pymunk.Circle(self.space.static_body, float(radius), offset=tuple(center))
+            body = pymunk.Body(body_type=pymunk.Body.STATIC)
+            shape = pymunk.Circle(body, float(radius), offset=tuple(center))
         self._add(shape, OBSTACLE, index, body)
         self._obstacles[index] = shape
 
     def _changed(self) -> None:
-        """Bodies or static shapes came or went: batch rows must be mapped again."""
+        """Bodies or static shapes came or went: batch rows and body ids must be mapped
+        again."""
         self._io = (BatchIO if self._batch else PerBodyIO)(self.space, self.bodies)
+        self.contacts.bind(self.bodies, [(shape.body, kind, j) for kind, shapes in (
+            (OBSTACLE, self._obstacles), (WALL, self._walls)) for j, shape in shapes.items()])
 
     def add_obstacle(self, index: int, center: Sequence[float] | np.ndarray,
                      radius: float) -> None:
@@ -318,8 +501,9 @@ class World:
         """Take obstacle ``index`` (standing or moving) out of the space; its open contact
         episodes end now."""
         shape = self._obstacles.pop(index)
-        body = self._moving.pop(index, None)
-        self.space.remove(*([body] if body is not None else []), shape)
+        self._moving.pop(index, None)
+        self.contacts.remove(OBSTACLE, index)
+        self.space.remove(shape.body, shape)
         self._changed()
 
     def move_obstacle(self, index: int, center: Sequence[float] | np.ndarray) -> None:
@@ -357,3 +541,4 @@ class World:
         self.time += dt
         self.contacts.time = self.time
         self.space.step(dt)
+        self.contacts.record()
