@@ -19,6 +19,7 @@ nav:
   - Tutorial: tutorial.md
   - Scenarios: scenarios.md
   - Scripting: scripting.md
+  - Avoidance: avoidance.md
   - Sweeps: sweeps.md
   - Rendering: rendering.md
   - Theory: theory.md
