@@ -383,26 +383,27 @@ def _render(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _sweep(args: argparse.Namespace) -> int:
-    from .sweeps.command import main as sweep_main
-
+def _resumable(work: Callable[[argparse.Namespace], bool], args: argparse.Namespace) -> int:
+    """Exit code of a command of many runs (``work(args)``: True when all completed); an
+    interruption keeps the finished runs, and the same command resumes."""
     try:
-        return EXIT_OK if sweep_main(args) else EXIT_FAILED
+        return EXIT_OK if work(args) else EXIT_FAILED
     except KeyboardInterrupt:
         print("pmform: interrupted; finished runs are kept, the same command resumes",
               file=sys.stderr)
         return EXIT_INTERRUPTED
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from .sweeps.command import main
+
+    return _resumable(main, args)
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from .sweeps.compare import main as compare_main
+    from .sweeps.compare import main
 
-    try:
-        return EXIT_OK if compare_main(args) else EXIT_FAILED
-    except KeyboardInterrupt:
-        print("pmform: interrupted; finished runs are kept, the same command resumes",
-              file=sys.stderr)
-        return EXIT_INTERRUPTED
+    return _resumable(main, args)
 
 
 def _scenarios(args: argparse.Namespace) -> int:

@@ -110,20 +110,20 @@ def check_wedge8():
     assert filtered.contact_count() == 0 and filtered.metrics["reached_goal"]
 
 
-def check_u_trap():
-    res = run("u_trap.toml")
-    arrives(res, within=260.0)
+def escapes(name, within):
+    """Reached with boundary following (as the file sets it), stalled without."""
+    res = run(name)
+    arrives(res, within=within)
     assert res.metrics["escape_episodes"] >= 1
-    trapped = run("u_trap.toml", {"control.escape": "none"})
-    assert trapped.metrics["status"] == "stalled"
+    assert run(name, {"control.escape": "none"}).metrics["status"] == "stalled"
+
+
+def check_u_trap():
+    escapes("u_trap.toml", within=260.0)
 
 
 def check_narrow_gap():
-    res = run("narrow_gap.toml")
-    arrives(res, within=180.0)
-    assert res.metrics["escape_episodes"] >= 1
-    trapped = run("narrow_gap.toml", {"control.escape": "none"})
-    assert trapped.metrics["status"] == "stalled"
+    escapes("narrow_gap.toml", within=180.0)
 
 
 CHECKS = {"paper.toml": check_paper, "cluttered.toml": check_cluttered,
