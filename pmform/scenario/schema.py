@@ -279,7 +279,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "accel_limit": Key(math.inf, "a positive number (inf for no limit)",
                            lambda v: _is_number(v) and v > 0,
                            "largest acceleration magnitude of any agent (m/s^2)"),
-        "obstacle_gain": Key(1.0, _GAIN, _within(0, MAX_GAIN),
+        "obstacle_gain": Key(2.0, _GAIN, _within(0, MAX_GAIN),
                              "blended mode: weight of the potential force -grad U_ob"),
         "team_avoidance": Key(True, "true or false", lambda v: isinstance(v, bool),
                               "agents avoid one another (potential.team_*); false: the "
