@@ -12,6 +12,12 @@ obstacles, control every physics step, 1000 steps), median seconds per step of
 and the ratios a/b (pmform's overhead over bare pymunk), a/b0 (over pymunk without the
 Python contact callbacks) and c/a (speed-up over the plain loop).
 
+Safety filter, for the same sizes (the loop's scenario with ``control.safety = "cbf"`` and
+an acceleration limit of 20 m/s², 40 recorded control periods): median milliseconds per
+control period of the controller without the filter (the law) and the filter's own cost
+with each solver (``cbf_solver = "local"``, the decentralised exact 2-D QPs, and
+``"clarabel"``, one QP for the team), and their ratios to the law.
+
 Rendering, for N = 4 (the paper run) and N = 1000 (the grid scenario, 240 steps), median
 frames per second of
 
@@ -34,6 +40,7 @@ Usage::
     python scripts/bench.py                 # all sections
     python scripts/bench.py --sizes 4 100   # fewer sizes
     python scripts/bench.py --repeats 7
+    python scripts/bench.py --sections safety --sizes 100 1000 --repeats 3
     python scripts/bench.py --sections render --render-sizes 4 1000 --frames 96
     python scripts/bench.py --sections sweep --sweep-runs 32 --sweep-repeats 3
 """
@@ -216,6 +223,54 @@ def bench_loop(sizes, repeats: int) -> None:
         print(f"{n:>6} {ma * 1e3:>10.3f}ms {mb * 1e3:>10.3f}ms {mb0 * 1e3:>10.3f}ms "
               f"{mc * 1e3:>10.3f}ms {ma / mb:>6.2f} {ma / mb0:>6.2f} {mc / ma:>6.2f}",
               flush=True)
+
+
+# ------------------------------------------------------------------------- safety filter
+
+SAFETY_PERIODS = 40
+
+
+def safety_states(n: int) -> tuple[pmform.Scenario, list[tuple[np.ndarray, np.ndarray]]]:
+    """A team of ``n`` moving in a grid formation through obstacles with the barrier filter
+    on, and the states of its first control periods (recorded once, untimed)."""
+    sc = grid_scenario(n).with_overrides({"control.safety": "cbf", "control.accel_limit": 20.0})
+    world, controller = build_world(sc), FormationController.from_scenario(sc)
+    dt, states = sc.data["simulation"]["dt"], []
+    for step in range(SAFETY_PERIODS):
+        x, v = world.state()
+        states.append((x.copy(), v.copy()))
+        u, _ = controller(x, v, step * dt)
+        world.apply_accelerations(u)
+        world.step(dt)
+    return sc, states
+
+
+def bench_safety(sizes, repeats: int) -> None:
+    """Per control period, median over the recorded states: the controller with the filter
+    off (the law: consensus, detection, planner, teammates) and the filter alone, for both
+    solvers; the filter's cost as a multiple of the law's."""
+    print(f"safety filter: median ms per control period over {SAFETY_PERIODS} states, "
+          f"{repeats} passes (the same states for every column)")
+    print(f"{'N':>6} {'law':>10} {'local':>10} {'clarabel':>10} {'local/law':>10} "
+          f"{'clarabel/law':>13}")
+    for n in sizes:
+        sc, states = safety_states(n)
+        controllers = {name: FormationController.from_scenario(sc.with_overrides(o))
+                       for name, o in (("law", {"control.safety": "none"}),
+                                       ("local", {"control.cbf_solver": "local"}),
+                                       ("clarabel", {"control.cbf_solver": "clarabel"}))}
+        times = {name: [] for name in controllers}
+        for _ in range(repeats):            # interleaved, so drifts in load hit all three
+            for x, v in states:
+                for name, controller in controllers.items():
+                    xs = x.copy()            # a fresh state array, as each step gives
+                    started = time.perf_counter()
+                    controller(xs, v, 0.0)
+                    times[name].append(time.perf_counter() - started)
+        law, local, qp = (statistics.median(times[k]) for k in ("law", "local", "clarabel"))
+        print(f"{n:>6} {law * 1e3:>8.3f}ms {(local - law) * 1e3:>8.3f}ms "
+              f"{(qp - law) * 1e3:>8.3f}ms {(local - law) / law:>10.2f} "
+              f"{(qp - law) / law:>13.2f}", flush=True)
 
 
 # ----------------------------------------------------------------------------- rendering
@@ -403,8 +458,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[4, 100, 1000])
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--sections", nargs="+", choices=["loop", "render", "sweep"],
-                        default=["loop", "render", "sweep"])
+    parser.add_argument("--sections", nargs="+",
+                        choices=["loop", "safety", "render", "sweep"],
+                        default=["loop", "safety", "render", "sweep"])
     parser.add_argument("--render-sizes", type=int, nargs="+", default=[4, 1000])
     parser.add_argument("--render-repeats", type=int, default=3)
     parser.add_argument("--frames", type=int, default=RENDER_FRAMES)
@@ -413,6 +469,8 @@ def main() -> None:
     args = parser.parse_args()
     if "loop" in args.sections:
         bench_loop(args.sizes, args.repeats)
+    if "safety" in args.sections:
+        bench_safety(args.sizes, args.repeats)
     if "render" in args.sections:
         bench_render(args.render_sizes, args.render_repeats, args.frames)
     if "sweep" in args.sections:
