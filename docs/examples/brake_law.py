@@ -6,8 +6,6 @@ A baseline for comparisons, not a method: the team stalls at the first obstacle.
 this module registers it as ``control.mode = "brake"``.
 """
 
-import numpy as np
-
 from pmform.core.laws import LAWS, ControlLaw, NumberKey
 
 

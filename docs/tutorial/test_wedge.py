@@ -8,7 +8,7 @@ from pmform.testing import assert_formation_holds, assert_no_contacts, assert_re
 WEDGE = Path(__file__).with_name("wedge.toml")
 
 
-def test_the_wedge_crosses_without_contact():
+def test_the_wedge_crosses_without_contact() -> None:
     result = pmform.simulate(pmform.load_scenario(WEDGE))
     assert_reaches_goal(result, within=150.0)
     assert_no_contacts(result)
