@@ -116,42 +116,51 @@ def test_agent_clearance_edge_cases():
                                                                       [np.inf, 0.0]])))
 
 
-def test_listed_gaps_and_flags():
-    rng = np.random.default_rng(3)
-    x, centers = rng.uniform(0, 20, (30, 2)), rng.uniform(0, 20, (7, 2))
-    agent, obstacle = rng.integers(0, 30, 50), rng.integers(0, 7, 50)
-    radius_sum = rng.uniform(0.5, 3.0, 50)
-    gap, smallest = kernels.listed_gaps(x, agent, centers, obstacle, radius_sum)
-    expected = np.linalg.norm(x[agent] - centers[obstacle], axis=1) - radius_sum
+def capsule_case(seed):
+    """Random agents, circles (zero-length capsules) and walls, one capsule list of pairs."""
+    rng = np.random.default_rng(seed)
+    x, radius = rng.uniform(-5, 25, (30, 2)), rng.uniform(0.2, 0.8, 30)
+    centers = rng.uniform(0, 20, (7, 2))
+    starts, ends = rng.uniform(0, 20, (4, 2)), rng.uniform(0, 20, (4, 2))
+    ends[3] = starts[3]                                     # a wall of zero length
+    capsule_starts = np.concatenate([centers, starts])
+    capsule_ends = np.concatenate([centers, ends])
+    radii = rng.uniform(0.1, 3.0, 11)
+    is_wall = np.arange(11) >= 7
+    agent, capsule = rng.integers(0, 30, 60), rng.integers(0, 11, 60)
+    every = np.concatenate(                                # the NumPy statements, (30, 11)
+        [potentials.surface_distance(x, centers, radii[:7], radius),
+         potentials.wall_distance(x, starts, ends, radii[7:], radius)], axis=1)
+    return (x, agent, capsule, capsule_starts, capsule_ends, radius[agent] + radii[capsule],
+            is_wall, every[agent, capsule])
+
+
+def test_listed_gaps_of_circles_and_walls_and_flags():
+    x, agent, capsule, starts, ends, radius_sum, is_wall, expected = capsule_case(3)
+    gap, smallest, smallest_wall = kernels.listed_gaps(x, agent, capsule, starts, ends,
+                                                       radius_sum, is_wall)
     np.testing.assert_allclose(gap, expected, rtol=0, atol=1e-12)
-    assert smallest == expected.min()
-    assert kernels.listed_gaps(x, agent[:0], centers, obstacle[:0], radius_sum[:0])[1] == np.inf
+    assert smallest == expected[~is_wall[capsule]].min()
+    assert smallest_wall == expected[is_wall[capsule]].min()
+    assert kernels.listed_gaps(x, agent[:0], capsule[:0], starts, ends, radius_sum[:0],
+                               is_wall)[1:] == (np.inf, np.inf)
     built = x + [0.3, 0.4]                                 # every agent moved 0.5
-    stale, current_gap, current_smallest = kernels.current_listed_gaps(
-        x, built, 0.5 + 1e-9, agent, centers, obstacle, radius_sum)
-    assert not stale and current_smallest == smallest
+    stale, current_gap, *current = kernels.current_listed_gaps(
+        x, built, 0.5 + 1e-9, starts, starts.copy(), agent, capsule, ends, radius_sum, is_wall)
+    assert not stale and current == [smallest, smallest_wall]
     np.testing.assert_array_equal(current_gap, gap)
-    assert kernels.current_listed_gaps(x, built, 0.49, agent, centers, obstacle,
-                                       radius_sum)[0]
+    assert kernels.current_listed_gaps(x, built, 0.49, starts, starts, agent, capsule, ends,
+                                       radius_sum, is_wall)[0]
+    moved = starts.copy()
+    moved[2] += [0.0, 0.6]                                 # an obstacle moved 0.6
+    assert kernels.current_listed_gaps(x, x, 0.5, starts, moved, agent, capsule, ends,
+                                       radius_sum, is_wall)[0]
     for distance in (4.0, -10.0):
         out, anyone = kernels.flag_agents(30, agent, gap, distance)
         truth = np.zeros(30, dtype=bool)
         truth[agent[expected < distance]] = True
         np.testing.assert_array_equal(out, truth)
         assert anyone == truth.any()
-
-
-def test_listed_wall_gaps_match_wall_distance():
-    rng = np.random.default_rng(4)
-    x, radius = rng.uniform(-5, 25, (20, 2)), rng.uniform(0.2, 0.8, 20)
-    starts, ends = rng.uniform(0, 20, (4, 2)), rng.uniform(0, 20, (4, 2))
-    ends[3] = starts[3]                                     # a wall of zero length
-    thickness = rng.uniform(0.1, 0.5, 4)
-    agent, wall = rng.integers(0, 20, 40), rng.integers(0, 4, 40)
-    gap = kernels.listed_wall_gaps(x, agent, starts, ends, wall,
-                                   radius[agent] + thickness[wall])
-    every = potentials.wall_distance(x, starts, ends, thickness, radius)       # (20, 4)
-    np.testing.assert_allclose(gap, every[agent, wall], rtol=0, atol=1e-12)
 
 
 def test_moved_beyond():
@@ -193,7 +202,7 @@ def switching_case(seed, kind, leader):
                rng.uniform(0.1, 0.5, n_walls)),
         gains=np.array([1.5, 3.0, 2.0, 10.0]))   # track_gain, max_speed, cruise, slow radius
     case["near"][0] = True
-    # obstacle 8 is "moving": seen by every planning agent; the others listed per agent
+    # each agent's capsules: some circles, circle 8 for everyone, some walls (rows 9..11)
     case["seen"] = [sorted(o for o in range(8) if rng.random() < 0.6) for _ in range(n)]
     case["seen_walls"] = [sorted(w for w in range(n_walls) if rng.random() < 0.5)
                           for _ in range(n)]
@@ -202,19 +211,22 @@ def switching_case(seed, kind, leader):
 
 def run_switching(case, consensus_rows):
     p, n = case["params"], len(case["x"])
-    first = np.cumsum([0] + [len(s) for s in case["seen"]])
-    wall_first = np.cumsum([0] + [len(s) for s in case["seen_walls"]])
-    row = np.array([o for s in case["seen"] for o in s], dtype=np.intp)
-    wall = np.array([w for s in case["seen_walls"] for w in s], dtype=np.intp)
+    m = len(case["radii"])
+    lists = [seen + [8] + [m + w for w in walls]
+             for seen, walls in zip(case["seen"], case["seen_walls"], strict=True)]
+    first = np.cumsum([0] + [len(c) for c in lists])
+    capsule = np.array([c for listed in lists for c in listed], dtype=np.intp)
+    starts, ends, thickness = case["walls"]
     potential = np.array([p.step, p.w_a, *p.arguments()])
     term, _ = kernels.kind_callbacks(p.kind)
     return kernels.switching_inputs(
         consensus_rows.copy(), np.full(n, -1, dtype=np.int8), case["x"], case["v"],
         case["near"], -1 if case["leader"] is None else case["leader"], case["goal"],
-        case["offsets"], first, row, np.array([8], dtype=np.intp), case["centers"],
-        case["radii"], wall_first, wall, *case["walls"], case["radius"],
-        potentials.heading_directions(p.headings), term, potential, np.zeros(n + 1, np.int64),
-        np.zeros(0, np.int64), term, np.zeros(3), case["gains"], (0, 1, 2))
+        case["offsets"], first, capsule, np.concatenate([case["centers"], starts]),
+        np.concatenate([case["centers"], ends]), np.concatenate([case["radii"], thickness]),
+        case["radius"], potentials.heading_directions(p.headings), term, potential,
+        np.zeros(n + 1, np.int64), np.zeros(0, np.int64), term, np.zeros(3), case["gains"],
+        (0, 1, 2))
 
 
 @pytest.mark.parametrize("kind", ["gaussian", "classical"])
@@ -311,14 +323,12 @@ def test_potential_gradient_over_lists_matches_the_numpy_gradient(kind):
     starts, ends = rng.uniform(-20, 20, (w, 2)), rng.uniform(-20, 20, (w, 2))
     thickness, radius = rng.uniform(0.1, 0.5, w), rng.uniform(0.3, 0.8, n)
     p = potentials.PotentialParams(kind=kind, w2=100.0, sigma=4.0, eta=50.0, rho0=8.0)
-    moving = np.array([m - 1])                          # seen by everyone, as moving ones are
-    standing = np.tile(np.arange(m - 1), n)
-    first = np.arange(n + 1) * (m - 1)
-    wall = np.tile(np.arange(w), n)
-    wall_first = np.arange(n + 1) * w
+    capsule = np.tile(np.arange(m + w), n)               # every capsule listed for everyone
+    first = np.arange(n + 1) * (m + w)
     _, slope = kernels.kind_callbacks(kind)
-    got = kernels.potential_gradient(x, first, standing, moving, centers, radii, wall_first,
-                                     wall, starts, ends, thickness, radius, slope,
+    got = kernels.potential_gradient(x, first, capsule, np.concatenate([centers, starts]),
+                                     np.concatenate([centers, ends]),
+                                     np.concatenate([radii, thickness]), radius, slope,
                                      np.array(p.arguments()))
     want = (potentials.obstacle_gradient(x, centers, radii, radius, p)
             + potentials.wall_gradient(x, starts, ends, thickness, radius, p))

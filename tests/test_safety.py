@@ -20,8 +20,7 @@ from scipy.spatial import cKDTree
 from pmform.sim import safety
 from pmform.sim.safety import (
     BarrierParams,
-    ObstaclePairs,
-    WallPairs,
+    CapsulePairs,
     barrier_constraints,
     braking_inputs,
     filter_inputs,
@@ -51,8 +50,8 @@ def test_two_agent_row_by_hand():
 
 
 def test_moving_obstacle_row_by_hand():
-    obstacles = ObstaclePairs(np.array([0]), np.array([[2.0, 0.5]]), np.array([[-0.5, 0.5]]),
-                              np.array([0.5]))
+    obstacles = CapsulePairs.discs(np.array([0]), np.array([[2.0, 0.5]]), np.array([[-0.5, 0.5]]),
+                                   np.array([0.5]))
     A, b, h = barrier_constraints([[0.0, 0.0]], [[1.0, 0.0]], 0.25, None, obstacles)
     # dp = (-2, -0.5), dv = (1.5, -0.5), D = 0.75: h = 4.25 - 0.5625, h' = 2 (-3 + 0.25),
     # b = -(2 * 2.5 - 2 * 5.5 + 3.6875)
@@ -62,11 +61,11 @@ def test_moving_obstacle_row_by_hand():
 
 
 def test_wall_rows_by_hand_interior_and_end_point():
-    walls = WallPairs(np.array([0, 1]), np.array([[0.0, 0.0]] * 2), np.array([[4.0, 0.0]] * 2),
-                      np.array([0.1, 0.1]))
+    walls = CapsulePairs.segments(np.array([0, 1]), np.array([[0.0, 0.0]] * 2),
+                                  np.array([[4.0, 0.0]] * 2), np.array([0.1, 0.1]))
     x = [[1.0, 1.0], [5.0, 1.0]]
     v = [[2.0, -0.5], [-1.0, -1.0]]
-    A, b, h = barrier_constraints(x, v, 0.4, None, None, walls)
+    A, b, h = barrier_constraints(x, v, 0.4, None, walls)
     # interior: q = (1, 0), dp = (0, 1), D = 0.5, h = 0.75, h' = -1, only the normal
     # velocity counts: b = -(2 * 0.25 - 2 + 0.75) = 0.75.
     # end point: q = (4, 0), dp = (1, 1), h = 1.75, h' = -4, full velocity: b = -(4 - 8 + 1.75)
@@ -76,12 +75,13 @@ def test_wall_rows_by_hand_interior_and_end_point():
 
 
 def test_rows_in_order_agents_obstacles_walls():
-    obstacles = ObstaclePairs(np.array([2]), np.array([[0.0, 5.0]]), np.zeros((1, 2)),
-                              np.array([1.0]))
-    walls = WallPairs(np.array([1]), np.array([[-5.0, -3.0]]), np.array([[5.0, -3.0]]),
-                      np.array([0.0]))
+    obstacles = CapsulePairs.discs(np.array([2]), np.array([[0.0, 5.0]]), np.zeros((1, 2)),
+                                   np.array([1.0]))
+    walls = CapsulePairs.segments(np.array([1]), np.array([[-5.0, -3.0]]),
+                                  np.array([[5.0, -3.0]]), np.array([0.0]))
     x = [[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]]
-    A, b, h = barrier_constraints(x, np.zeros((3, 2)), 0.5, [[0, 1]], obstacles, walls)
+    A, b, h = barrier_constraints(x, np.zeros((3, 2)), 0.5, [[0, 1]],
+                                  obstacles + walls)
     np.testing.assert_allclose(h, [4.0 - 1.0, 9.0 - 2.25, 9.0 - 0.25])
     assert A.shape == (3, 6)
     np.testing.assert_allclose(A.toarray()[1], [0, 0, 0, 0, 0, -6.0])
@@ -96,10 +96,10 @@ def _barriers_along(t, x, v, u, radius, pairs, obstacles, walls, margin):
     for i, j in pairs:
         d = p[i] - p[j]
         out.append(d @ d - (r[i] + r[j] + margin) ** 2)
-    for a, c, w, R in zip(*obstacles, strict=True):
+    for a, c, _, w, R in zip(*obstacles, strict=True):
         d = p[a] - (c + w * t)
         out.append(d @ d - (r[a] + R + margin) ** 2)
-    for a, s, e, R in zip(*walls, strict=True):
+    for a, s, e, _, R in zip(*walls, strict=True):
         seg = e - s
         tau = min(1.0, max(0.0, (p[a] - s) @ seg / (seg @ seg)))
         d = p[a] - (s + tau * seg)
@@ -116,16 +116,16 @@ def test_second_derivative_by_finite_differences(seed):
     u = rng.normal(0, 1, (n, 2))
     radius = rng.uniform(0.1, 0.4, n)
     pairs = np.array([[0, 1], [0, 3], [1, 2], [2, 3]])
-    obstacles = ObstaclePairs(np.array([0, 2]), rng.uniform(-4, 4, (2, 2)),
-                              rng.normal(0, 1, (2, 2)), rng.uniform(0.2, 1.0, 2))
+    obstacles = CapsulePairs.discs(np.array([0, 2]), rng.uniform(-4, 4, (2, 2)),
+                                   rng.normal(0, 1, (2, 2)), rng.uniform(0.2, 1.0, 2))
     # a wall whose nearest point to agent 1 is inside it, one whose nearest point to agent 3
     # is its end point
-    walls = WallPairs(np.array([1, 3]),
-                      np.array([x[1] + [-2.0, -1.0], x[3] + [0.7, 0.9]]),
-                      np.array([x[1] + [3.0, -1.5], x[3] + [3.0, 2.0]]),
-                      np.array([0.1, 0.2]))
+    walls = CapsulePairs.segments(np.array([1, 3]),
+                                  np.array([x[1] + [-2.0, -1.0], x[3] + [0.7, 0.9]]),
+                                  np.array([x[1] + [3.0, -1.5], x[3] + [3.0, 2.0]]),
+                                  np.array([0.1, 0.2]))
     params = BarrierParams(k0=1.7, k1=2.9, margin=0.05)
-    A, b, h = barrier_constraints(x, v, radius, pairs, obstacles, walls, params)
+    A, b, h = barrier_constraints(x, v, radius, pairs, obstacles + walls, params)
 
     def at(t):
         return _barriers_along(t, x, v, u, radius, pairs, obstacles, walls, params.margin)
@@ -161,19 +161,22 @@ def crowd(n, seed, spacing=1.15, radius=0.5, jitter=0.05, speed=0.5, reach=2.0,
         near = cKDTree(x).query_ball_point(centers, reach)
         agent = np.concatenate([np.asarray(k, dtype=int) for k in near])
         which = np.repeat(np.arange(2), [len(k) for k in near])
-        ob = ObstaclePairs(agent, centers[which], np.tile([0.2, 0.1], (len(agent), 1)),
-                           np.full(len(agent), 0.05))
+        ob = CapsulePairs.discs(agent, centers[which], np.tile([0.2, 0.1], (len(agent), 1)),
+                                np.full(len(agent), 0.05))
     if walls:          # a wall below the crowd, 0.1 m clear of the first row
         low = np.flatnonzero(x[:, 1] < spacing)
         y = x[:, 1].min() - radius - 0.15
-        wa = WallPairs(low, np.tile([-1.0, y], (len(low), 1)),
-                       np.tile([side * spacing + 1.0, y], (len(low), 1)), np.full(len(low), 0.05))
-    return u_nom, x, v, radius, pairs, ob, wa
+        wa = CapsulePairs.segments(low, np.tile([-1.0, y], (len(low), 1)),
+                                   np.tile([side * spacing + 1.0, y], (len(low), 1)),
+                                   np.full(len(low), 0.05))
+    capsules = None if ob is None and wa is None else (
+        (ob or CapsulePairs.empty()) + (wa or CapsulePairs.empty()))
+    return u_nom, x, v, radius, pairs, capsules
 
 
-def check_solution(out, u_nom, x, v, radius, pairs, ob, wa, params, tol):
+def check_solution(out, u_nom, x, v, radius, pairs, capsules, params, tol):
     """Every barrier row and the limit hold; agents outside every pair keep clipped u_nom."""
-    A, b, _ = barrier_constraints(x, v, radius, pairs, ob, wa, params)
+    A, b, _ = barrier_constraints(x, v, radius, pairs, capsules, params)
     norms = np.sqrt(np.asarray(A.multiply(A).sum(axis=1)).ravel())
     assert np.all(A @ out.u.ravel() - b >= -tol * norms)
     assert np.all(np.linalg.norm(out.u, axis=1) <= params.accel_limit * (1 + tol))
@@ -204,11 +207,11 @@ def test_filtered_inputs_satisfy_every_constraint(solver, tol):
 
 
 def test_agents_in_no_pair_keep_their_clipped_nominal_input():
-    u_nom, x, v, radius, pairs, ob, wa = crowd(12, 4, obstacles=True)
+    u_nom, x, v, radius, pairs, capsules = crowd(12, 4, obstacles=True)
     far = np.array([[100.0, 0.0], [0.0, 100.0], [-100.0, -100.0]])
     u_far = np.array([[6.0, 8.0], [0.3, -0.4], [0.0, 0.0]])
     case = (np.vstack([u_nom, u_far]), np.vstack([x, far]), np.vstack([v, np.ones((3, 2))]),
-            radius, pairs, ob, wa)
+            radius, pairs, capsules)
     params = BarrierParams(k0=1.0, k1=2.0, margin=0.05, accel_limit=3.0)
     out = filter_inputs(*case, params)
     assert out.status == "solved"
@@ -249,7 +252,7 @@ def test_nominal_inputs_already_safe_are_kept():
 def test_no_pairs_and_no_agents():
     u_nom = np.array([[3.0, 4.0], [0.3, 0.4]])
     x, v = np.array([[0.0, 0.0], [10.0, 0.0]]), np.zeros((2, 2))
-    out = filter_inputs(u_nom, x, v, 0.5, NO_PAIRS, ObstaclePairs.empty(), WallPairs.empty(),
+    out = filter_inputs(u_nom, x, v, 0.5, NO_PAIRS, CapsulePairs.empty(),
                         BarrierParams(accel_limit=1.0))
     assert out.status == "unconstrained" and out.smallest_barrier == math.inf
     np.testing.assert_allclose(out.u, [[0.6, 0.8], [0.3, 0.4]])
@@ -298,11 +301,11 @@ def slsqp(u_nom, A, b, limit):
 @pytest.mark.parametrize("seed", range(6))
 @pytest.mark.parametrize("limit", [math.inf, 1.5])
 def test_same_optimum_as_slsqp(seed, limit):
-    u_nom, x, v, radius, pairs, ob, wa = crowd(6, seed, obstacles=True, walls=True)
+    u_nom, x, v, radius, pairs, capsules = crowd(6, seed, obstacles=True, walls=True)
     params = BarrierParams(k0=1.0, k1=2.0, margin=0.05, accel_limit=limit)
-    out = filter_inputs(u_nom, x, v, radius, pairs, ob, wa, params)
+    out = filter_inputs(u_nom, x, v, radius, pairs, capsules, params)
     assert out.status == "solved"
-    A, b, _ = barrier_constraints(x, v, radius, pairs, ob, wa, params)
+    A, b, _ = barrier_constraints(x, v, radius, pairs, capsules, params)
     np.testing.assert_allclose(out.u, slsqp(u_nom, A, b, limit), atol=1e-5)
 
 

@@ -23,10 +23,12 @@ Reference: *Formation Control and Obstacle Avoidance in Second-Order Multi-agent
   switching.
 
 Obstacles are circles (standing or moving) and walls (segments, whose potential is measured
-from their nearest point); both count for detection, the planner and the blended force. The
-controller reads them from a shared :class:`pmform.sim.proximity.Obstacles`, kept current by the
-simulation loop, and :meth:`FormationController.update` takes the changes an event makes
-(formation, target, gains).
+from their nearest point), both capsules (a segment grown by a radius; a circle is the
+zero-length case) on one neighbour list; both count for detection, the planner and the
+blended force. The controller reads them from a shared
+:class:`pmform.sim.proximity.Obstacles`, kept current by the simulation loop, and
+:meth:`FormationController.update` takes the changes an event makes (formation, target,
+gains).
 
 Accelerations are limited in magnitude per agent (``accel_limit``). Nothing here knows about
 pymunk: the world turns ``u`` into ``force = mass * u``.
@@ -182,8 +184,7 @@ class FormationController:
         n = len(offsets)
         self.is_follower = np.ones(n, dtype=bool)
         nobody = np.zeros(n + 1, dtype=np.intp)
-        self._nothing_listed = nobody, nobody[:0], nobody, nobody[:0]
-        self._no_walls = np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)
+        self._nothing_listed = nobody, nobody[:0]
         if leader is not None:
             self.is_follower[leader] = False
         self._team: tuple[np.ndarray, ...] | None = None
@@ -310,18 +311,11 @@ class FormationController:
         return -kernels.team_gradient(x, first, second, self.radius, self.team_slope,
                                       self.team_arguments)
 
-    def obstacle_pairs(self, x: np.ndarray,
-                       distance: float) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                 np.ndarray]:
-        """``(agent, row, wall_agent, wall)``: the agent–obstacle and agent–wall pairs closer
-        than ``distance`` (<= ``control.cbf_range``), from the neighbour lists."""
+    def obstacle_pairs(self, x: np.ndarray, distance: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(agent, capsule)``: the agent–obstacle and agent–wall pairs closer than
+        ``distance`` (<= ``control.cbf_range``), from the neighbour lists (capsule rows of
+        :class:`pmform.sim.proximity.Obstacles`)."""
         return self._barrier_lists.pairs_within(x, distance)
-
-    @property
-    def walls(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(starts, ends, half_thickness)`` of the walls, empty arrays without walls."""
-        walls = self.obstacles.walls
-        return walls if walls is not None else self._no_walls
 
     def consensus(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         """eq. 6 and 14 with the scenario's formation and gains (:func:`consensus`)."""
@@ -329,18 +323,17 @@ class FormationController:
                          self.params.beta)
 
     def influence_lists(self, x: np.ndarray,
-                        wanted: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                      np.ndarray]:
-        """``(first, row, wall_first, wall)``: the standing obstacles and walls within the
-        potential's reach of each agent (:meth:`pmform.sim.proximity.ObstacleNeighbours.by_agent`;
-        moving obstacles are ``obstacles.moving_rows`` for everyone); empty lists when not
+                        wanted: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """``(first, capsule)``: the obstacles and walls (capsule rows of
+        :class:`pmform.sim.proximity.Obstacles`) within the potential's reach of each agent
+        (:meth:`pmform.sim.proximity.ObstacleNeighbours.by_agent`); empty lists when not
         ``wanted`` (nobody is avoiding)."""
         return self._influencing.by_agent(x) if wanted else self._nothing_listed
 
     def _near_obstacle(self, x: np.ndarray) -> tuple[np.ndarray, bool]:
         """Who is inside the detection radius, and whether anyone is."""
         obs = self.obstacles
-        if (len(obs.radii) == 0 and obs.walls is None) or self.params.detection_radius <= 0:
+        if len(obs.capsule_radii) == 0 or self.params.detection_radius <= 0:
             return np.zeros(len(x), dtype=bool), False
         return self._detected.near(x, self.params.detection_radius)
 

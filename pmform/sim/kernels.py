@@ -109,66 +109,70 @@ def moved_beyond(x: np.ndarray, x0: np.ndarray, limit: float) -> bool:
 
 
 @njit(cache=True)
-def listed_gaps(x: np.ndarray, agent: np.ndarray, centers: np.ndarray, obstacle: np.ndarray,
-                radius_sum: np.ndarray) -> tuple[np.ndarray, float]:
-    """Surface gaps of listed agent-obstacle pairs and their minimum.
+def listed_gaps(x: np.ndarray, agent: np.ndarray, capsule: np.ndarray, starts: np.ndarray,
+                ends: np.ndarray, radius_sum: np.ndarray,
+                is_wall: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Surface gaps of listed agent-capsule pairs, and their minima over obstacles and over
+    walls.
 
-    ``gap = |x[agent] - centers[obstacle]| - radius_sum``, and ``gap.min(initial=inf)``.
+    A capsule is the segment ``starts[c]``-``ends[c]`` grown by a radius (a circle is the
+    zero-length case); ``gap[k]`` is the distance from ``x[agent[k]]`` to the nearest point
+    of segment ``capsule[k]`` (:func:`_segment_offset`, as
+    :func:`pmform.core.potentials.segment_offsets` finds it) minus ``radius_sum[k]``, the
+    two radii. For a circle that is ``|x[agent] - centre| - radius_sum``, computed the same
+    way.
+
+    Returns
+    -------
+    gap : (P,) array
+    smallest_obstacle, smallest_wall : float
+        ``gap[~is_wall[capsule]].min(initial=inf)`` and ``gap[is_wall[capsule]].min(...)``.
     """
     m = agent.shape[0]
     gap = np.empty(m)
-    smallest = np.inf
+    smallest_obstacle = np.inf
+    smallest_wall = np.inf
     for k in range(m):
         a = agent[k]
-        o = obstacle[k]
-        dx = x[a, 0] - centers[o, 0]
-        dy = x[a, 1] - centers[o, 1]
+        c = capsule[k]
+        dx, dy = _segment_offset(x[a, 0] - starts[c, 0], x[a, 1] - starts[c, 1],
+                                 ends[c, 0] - starts[c, 0], ends[c, 1] - starts[c, 1])
         g = math.sqrt(dx * dx + dy * dy) - radius_sum[k]
         gap[k] = g
-        if g < smallest:
-            smallest = g
-    return gap, smallest
-
-
-@njit(cache=True)
-def listed_wall_gaps(x: np.ndarray, agent: np.ndarray, starts: np.ndarray, ends: np.ndarray,
-                     wall: np.ndarray, radius_sum: np.ndarray) -> np.ndarray:
-    """Surface gaps of listed agent-wall pairs: the distance from ``x[agent]`` to the
-    nearest point of segment ``starts[wall]``-``ends[wall]`` (as
-    :func:`pmform.core.potentials.segment_offsets` finds it) minus ``radius_sum``."""
-    m = agent.shape[0]
-    gap = np.empty(m)
-    for k in range(m):
-        a = agent[k]
-        w = wall[k]
-        ex = ends[w, 0] - starts[w, 0]
-        ey = ends[w, 1] - starts[w, 1]
-        dx, dy = _segment_offset(x[a, 0] - starts[w, 0], x[a, 1] - starts[w, 1], ex, ey)
-        gap[k] = math.sqrt(dx * dx + dy * dy) - radius_sum[k]
-    return gap
+        if is_wall[c]:
+            if g < smallest_wall:
+                smallest_wall = g
+        elif g < smallest_obstacle:
+            smallest_obstacle = g
+    return gap, smallest_obstacle, smallest_wall
 
 
 @njit(cache=True)
 def _segment_offset(ax: float, ay: float, ex: float, ey: float) -> tuple[float, float]:
     """Offset of a point from the nearest point of a segment, as
     :func:`pmform.core.potentials.segment_offsets` gives it: ``(ax, ay) = P - A``, ``(ex, ey) =
-    B - A``."""
+    B - A``; for a segment of zero length (a circle's centre) exactly ``(ax, ay)``."""
     length2 = ex * ex + ey * ey
-    t = min(max((ax * ex + ay * ey) / length2, 0.0), 1.0) if length2 > 0 else 0.0
+    if length2 == 0.0:
+        return ax, ay
+    t = min(max((ax * ex + ay * ey) / length2, 0.0), 1.0)
     return ax - t * ex, ay - t * ey
 
 
 @njit(cache=True)
-def current_listed_gaps(x: np.ndarray, x0: np.ndarray, limit: float, agent: np.ndarray,
-                        centers: np.ndarray, obstacle: np.ndarray,
-                        radius_sum: np.ndarray) -> tuple[bool, np.ndarray, float]:
-    """:func:`listed_gaps` of a Verlet list built at ``x0``, with its staleness check in
-    the same call: ``(True, empty, nan)`` when :func:`moved_beyond` ``(x, x0, limit)``,
-    else ``(False, gap, smallest)``."""
-    if moved_beyond(x, x0, limit):
-        return True, np.empty(0), np.nan
-    gap, smallest = listed_gaps(x, agent, centers, obstacle, radius_sum)
-    return False, gap, smallest
+def current_listed_gaps(x: np.ndarray, x0: np.ndarray, limit: float, starts: np.ndarray,
+                        starts0: np.ndarray, agent: np.ndarray, capsule: np.ndarray,
+                        ends: np.ndarray, radius_sum: np.ndarray,
+                        is_wall: np.ndarray) -> tuple[bool, np.ndarray, float, float]:
+    """:func:`listed_gaps` of a Verlet list built with the agents at ``x0`` and the capsules
+    at ``starts0``, with its staleness check in the same call: ``(True, empty, nan, nan)``
+    when :func:`moved_beyond` ``(x, x0, limit)`` or ``(starts, starts0, limit)`` (a moving
+    obstacle went that far), else ``(False, gap, smallest_obstacle, smallest_wall)``."""
+    if moved_beyond(x, x0, limit) or moved_beyond(starts, starts0, limit):
+        return True, np.empty(0), np.nan, np.nan
+    gap, smallest_obstacle, smallest_wall = listed_gaps(x, agent, capsule, starts, ends,
+                                                        radius_sum, is_wall)
+    return False, gap, smallest_obstacle, smallest_wall
 
 
 @njit(cache=True)
@@ -345,10 +349,9 @@ def listed_pair_gaps(x: np.ndarray, x0: np.ndarray, first: np.ndarray, second: n
 @njit(cache=True)
 def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndarray,
                      near: np.ndarray, leader: int, goal: np.ndarray, offsets: np.ndarray,
-                     first: np.ndarray, obstacle: np.ndarray, shared: np.ndarray,
-                     centers: np.ndarray, radii: np.ndarray, wall_first: np.ndarray,
-                     wall: np.ndarray, starts: np.ndarray, ends: np.ndarray,
-                     wall_radii: np.ndarray, agent_radius: np.ndarray, headings: np.ndarray,
+                     first: np.ndarray, capsule: np.ndarray, starts: np.ndarray,
+                     ends: np.ndarray, radii: np.ndarray, agent_radius: np.ndarray,
+                     headings: np.ndarray,
                      term: Any, potential: np.ndarray, team_start: np.ndarray,
                      team_other: np.ndarray, team_term: Any, team: np.ndarray,
                      gains: np.ndarray,
@@ -371,11 +374,11 @@ def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndar
       ``codes[2]``.
     * The other followers keep their row of ``u`` (consensus). Mode ``codes[0]``.
 
-    Agent i sees the circular obstacles ``obstacle[first[i]:first[i+1]]`` and every one in
-    ``shared`` (rows of ``centers``, ``radii``), and the walls
-    ``wall[wall_first[i]:wall_first[i+1]]`` (segments ``starts``-``ends`` of half-thickness
-    ``wall_radii``, measured from their nearest point, as
-    :func:`pmform.core.potentials.wall_potential` does), and its teammates
+    Agent i sees the capsules ``capsule[first[i]:first[i+1]]``: segments ``starts``-``ends``
+    of radius ``radii``, measured from their nearest point (:func:`_segment_offset`), so a
+    circular obstacle (a segment of zero length) from its centre, as
+    :func:`pmform.core.potentials.obstacle_potential` does, and a wall as
+    :func:`pmform.core.potentials.wall_potential` does; and its teammates
     ``team_other[team_start[i]:team_start[i+1]]`` as obstacles of their own radius where they
     are now, through ``team_term`` (eq. 21 with the teammate weight and width ``team``).
 
@@ -427,12 +430,14 @@ def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndar
             cx = x[i, 0] + step * headings[k, 0] - tx
             cy = x[i, 1] + step * headings[k, 1] - ty
             total[k] = w_a * (cx * cx + cy * cy)
-        for q in range(first[i], first[i + 1] + shared.shape[0]):
-            o = obstacle[q] if q < first[i + 1] else shared[q - first[i + 1]]
+        for q in range(first[i], first[i + 1]):
+            c = capsule[q]
+            ex = ends[c, 0] - starts[c, 0]
+            ey = ends[c, 1] - starts[c, 1]
             for k in range(n_headings):
-                dx = x[i, 0] + step * headings[k, 0] - centers[o, 0]
-                dy = x[i, 1] + step * headings[k, 1] - centers[o, 1]
-                total[k] += term(dx * dx + dy * dy, agent_radius[i], radii[o], pa, pb, pc)
+                dx, dy = _segment_offset(x[i, 0] + step * headings[k, 0] - starts[c, 0],
+                                         x[i, 1] + step * headings[k, 1] - starts[c, 1], ex, ey)
+                total[k] += term(dx * dx + dy * dy, agent_radius[i], radii[c], pa, pb, pc)
         for q in range(team_start[i], team_start[i + 1]):
             j = team_other[q]
             for k in range(n_headings):
@@ -440,14 +445,6 @@ def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndar
                 dy = x[i, 1] + step * headings[k, 1] - x[j, 1]
                 total[k] += team_term(dx * dx + dy * dy, agent_radius[i], agent_radius[j],
                                       team[0], team[1], team[2])
-        for q in range(wall_first[i], wall_first[i + 1]):
-            w = wall[q]
-            ex = ends[w, 0] - starts[w, 0]
-            ey = ends[w, 1] - starts[w, 1]
-            for k in range(n_headings):
-                dx, dy = _segment_offset(x[i, 0] + step * headings[k, 0] - starts[w, 0],
-                                         x[i, 1] + step * headings[k, 1] - starts[w, 1], ex, ey)
-                total[k] += term(dx * dx + dy * dy, agent_radius[i], wall_radii[w], pa, pb, pc)
         best = 0
         for k in range(1, n_headings):
             if total[k] < total[best]:
@@ -465,20 +462,18 @@ def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndar
 
 
 @njit(cache=True)
-def potential_gradient(x: np.ndarray, first: np.ndarray, obstacle: np.ndarray,
-                       shared: np.ndarray, centers: np.ndarray, radii: np.ndarray,
-                       wall_first: np.ndarray, wall: np.ndarray, starts: np.ndarray,
-                       ends: np.ndarray, wall_radii: np.ndarray, agent_radius: np.ndarray,
-                       slope: Any, arguments: np.ndarray) -> np.ndarray:
+def potential_gradient(x: np.ndarray, first: np.ndarray, capsule: np.ndarray,
+                       starts: np.ndarray, ends: np.ndarray, radii: np.ndarray,
+                       agent_radius: np.ndarray, slope: Any, arguments: np.ndarray) -> np.ndarray:
     """Gradient of the obstacle potential at every agent, over neighbour lists.
 
     ``obstacle_gradient(x, centers, radii, agent_radius, params) + wall_gradient(x, starts,
     ends, wall_radii, agent_radius, params)`` of :mod:`pmform.core.potentials`, each pair's
-    term ``2·slope(d², R, r, a, b, c)·(P - q)`` (``q`` the centre, or the nearest point of a
-    wall), summed over the pairs agent i is listed with, as :func:`switching_inputs` reads
-    them: the obstacles ``obstacle[first[i]:first[i+1]]`` and every one in ``shared``, the
-    walls ``wall[wall_first[i]:wall_first[i+1]]``. Pairs left off the lists are those beyond
-    the kind's reach, whose terms are zero or negligible.
+    term ``2·slope(d², R, r, a, b, c)·(P - q)`` (``q`` the nearest point of the capsule's
+    segment: a circle's centre, or the nearest point of a wall), summed over the capsules
+    agent i is listed with, ``capsule[first[i]:first[i+1]]``, as :func:`switching_inputs`
+    reads them. Pairs left off the lists are those beyond the kind's reach, whose terms are
+    zero or negligible.
 
     Parameters
     ----------
@@ -497,18 +492,11 @@ def potential_gradient(x: np.ndarray, first: np.ndarray, obstacle: np.ndarray,
     for i in range(n):
         gx = 0.0
         gy = 0.0
-        for q in range(first[i], first[i + 1] + shared.shape[0]):
-            o = obstacle[q] if q < first[i + 1] else shared[q - first[i + 1]]
-            dx = x[i, 0] - centers[o, 0]
-            dy = x[i, 1] - centers[o, 1]
-            twice = 2.0 * slope(dx * dx + dy * dy, agent_radius[i], radii[o], pa, pb, pc)
-            gx += twice * dx
-            gy += twice * dy
-        for q in range(wall_first[i], wall_first[i + 1]):
-            w = wall[q]
-            dx, dy = _segment_offset(x[i, 0] - starts[w, 0], x[i, 1] - starts[w, 1],
-                                     ends[w, 0] - starts[w, 0], ends[w, 1] - starts[w, 1])
-            twice = 2.0 * slope(dx * dx + dy * dy, agent_radius[i], wall_radii[w], pa, pb, pc)
+        for q in range(first[i], first[i + 1]):
+            c = capsule[q]
+            dx, dy = _segment_offset(x[i, 0] - starts[c, 0], x[i, 1] - starts[c, 1],
+                                     ends[c, 0] - starts[c, 0], ends[c, 1] - starts[c, 1])
+            twice = 2.0 * slope(dx * dx + dy * dy, agent_radius[i], radii[c], pa, pb, pc)
             gx += twice * dx
             gy += twice * dy
         grad[i, 0] = gx

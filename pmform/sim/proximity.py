@@ -4,19 +4,19 @@ Surface distances are needed every physics step (minimum clearance) and every co
 (who is inside the detection radius). Computing all N x M agent-obstacle and N^2 / 2
 agent-agent distances each step costs more than the physics itself for large teams.
 
-Agent-obstacle pairs are kept as a Verlet neighbour list: the pairs whose surfaces are within
-``horizon + skin`` are found with a k-d tree, and the list is rebuilt only when some agent has
-moved more than ``skin / 2`` since the last build. Between rebuilds, every pair whose surface
-distance is below ``horizon`` is in the list, so the distances reported below ``horizon`` are
-exact. The closest agent pairs are kept the same way, in a list rebuilt on a grid of cells
-(:class:`AgentClearance`); the measurements themselves are compiled loops in
-:mod:`pmform.sim.kernels`.
+Obstacles and walls are one primitive here, the **capsule**: a segment grown by a radius. A
+wall is a segment of its half-thickness (pymunk's ``Segment``), a circular obstacle, standing
+or moving, the zero-length case (both ends at its centre). :class:`Obstacles` holds them as
+one set of rows, :class:`ObstacleNeighbours` keeps one Verlet list of agent-capsule pairs,
+measured by one gap kernel (:func:`pmform.sim.kernels.listed_gaps`), and the controller's
+laws read the same list.
 
-Verlet lists assume the obstacles stand still. :class:`Obstacles` holds the obstacles as they
-are now: the standing ones and the walls go into the lists (rebuilt when an event adds, moves
-or removes an obstacle), while the moving ones (usually few) are measured densely, against
-every agent, each time they are asked about. With no moving obstacles and no walls, nothing
-but the lists of before runs.
+The pairs whose surfaces are within ``horizon + skin`` are found with a k-d tree over points
+strung along each capsule's segment, and the list is rebuilt only when some agent, or some
+moving obstacle, has moved more than ``skin / 2`` since the last build. Between rebuilds every
+pair whose surface distance is below ``horizon`` is in the list, so the distances reported
+below ``horizon`` are exact. The closest agent pairs are kept the same way, in a list rebuilt
+on a grid of cells (:class:`AgentClearance`).
 """
 
 from __future__ import annotations
@@ -25,20 +25,22 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
-from ..core.potentials import wall_distance
 from . import kernels
 
 
 class Obstacles:
-    """The circular obstacles and walls present now, as the controller and the clearance
-    measurement see them.
+    """The circular obstacles and walls present now, as capsules, as the controller and the
+    clearance measurement see them.
+
+    Capsule rows ``0..M-1`` are the circular obstacles (segments of zero length at their
+    centres), rows ``M..M+W-1`` the walls, in the scenario's order.
 
     Parameters
     ----------
     centers, radii : (M, 2) and (M,) arrays
         Obstacles present now.
     moving : (M,) bool array, optional
-        Which of them move (their rows of ``centers`` are updated with :meth:`move`).
+        Which of them move (their rows are updated with :meth:`move`).
     ids : (M,) int array, optional
         Their numbers in the scenario (default ``0..M-1``): rows are positions in these
         arrays, ids are what contacts and recordings call the obstacles.
@@ -47,6 +49,13 @@ class Obstacles:
 
     Attributes
     ----------
+    starts, ends : (M + W, 2) arrays
+        The capsules' segments.
+    capsule_radii : (M + W,) array
+        Their radii: the obstacles' radii, then the walls' half-thicknesses.
+    capsule_velocities : (M + W, 2) array
+        Their velocities (zero but for the moving obstacles).
+    is_wall : (M + W,) bool array
     version : int
         Goes up whenever the set of obstacles is replaced; neighbour lists rebuild on it.
     moves : int
@@ -64,37 +73,73 @@ class Obstacles:
     def replace(self, centers: ArrayLike, radii: ArrayLike, moving: ArrayLike | None = None,
                 ids: ArrayLike | None = None) -> None:
         """A new set of obstacles (after an event added, moved or removed one)."""
-        self.centers = np.array(centers, dtype=float).reshape(-1, 2)
-        self.radii = np.array(radii, dtype=float).reshape(-1)
-        m = len(self.radii)
+        centers = np.array(centers, dtype=float).reshape(-1, 2)
+        radii = np.array(radii, dtype=float).reshape(-1)
+        m = self.count = len(radii)
         self.moving = np.zeros(m, dtype=bool) if moving is None else np.asarray(moving, bool)
         self.ids = np.arange(m) if ids is None else np.asarray(ids, dtype=np.intp)
         self.moving_rows = np.flatnonzero(self.moving)
-        self.standing_rows = np.flatnonzero(~self.moving)
-        self.velocities = np.zeros_like(self.centers)
+        starts, ends, thickness = ((np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
+                                   if self.walls is None else self.walls)
+        self.starts = np.concatenate([centers, np.asarray(starts, dtype=float)])
+        self.ends = np.concatenate([centers, np.asarray(ends, dtype=float)])
+        self.capsule_radii = np.concatenate([radii, np.asarray(thickness, dtype=float)])
+        self.capsule_velocities = np.zeros_like(self.starts)
+        self.is_wall = np.arange(len(self.capsule_radii)) >= m
         self.version += 1
+
+    @property
+    def centers(self) -> np.ndarray:
+        """(M, 2) centres of the circular obstacles (a view of their capsule rows)."""
+        return self.starts[:self.count]
+
+    @property
+    def radii(self) -> np.ndarray:
+        """(M,) radii of the circular obstacles."""
+        return self.capsule_radii[:self.count]
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """(M, 2) velocities of the circular obstacles."""
+        return self.capsule_velocities[:self.count]
 
     def move(self, positions: np.ndarray, velocities: np.ndarray | None = None) -> None:
         """Current centres of the moving obstacles, in row order, and their velocities
         (what the safety filter's barriers of moving obstacles read)."""
-        self.centers[self.moving_rows] = positions
+        self.starts[self.moving_rows] = positions
+        self.ends[self.moving_rows] = positions
         if velocities is not None:
-            self.velocities[self.moving_rows] = velocities
+            self.capsule_velocities[self.moving_rows] = velocities
         self.moves += 1
 
     @property
     def largest_radius(self) -> float:
         """Largest radius of an obstacle or wall (0 when there is none)."""
-        walls = 0.0 if self.walls is None else float(self.walls[2].max())
-        return max(float(self.radii.max(initial=0.0)), walls)
+        return float(self.capsule_radii.max(initial=0.0))
+
+
+def capsule_points(starts: np.ndarray, ends: np.ndarray,
+                   spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points strung along each capsule's segment, no farther than ``spacing / 2`` from any
+    point of it: the midpoints of ``k = max(1, ceil(length / spacing))`` equal pieces (one
+    point, the centre, for a circle).
+
+    Returns
+    -------
+    points : (P, 2) array
+    owner : (P,) int array
+        The capsule row of each point.
+    """
+    length = np.hypot(*(ends - starts).T)
+    pieces = np.maximum(1, np.ceil(length / spacing)).astype(np.intp)
+    owner = np.repeat(np.arange(len(starts)), pieces)
+    first = np.cumsum(pieces) - pieces
+    t = (np.arange(len(owner)) - first[owner] + 0.5) / pieces[owner]
+    return starts[owner] + t[:, None] * (ends[owner] - starts[owner]), owner
 
 
 class ObstacleNeighbours:
-    """Agent-obstacle and agent-wall surface distances within ``horizon``.
-
-    Standing obstacles and walls: Verlet lists of agent-obstacle and agent-wall pairs (the
-    wall pairs are found by measuring every agent against every wall at a rebuild). Moving
-    obstacles: every agent against every one of them.
+    """Agent-capsule surface distances within ``horizon``, from one Verlet list.
 
     Parameters
     ----------
@@ -110,173 +155,107 @@ class ObstacleNeighbours:
     def __init__(self, obstacles: Obstacles, agent_radius: ArrayLike, horizon: float,
                  skin: float = 8.0) -> None:
         self.horizon, self.skin = float(horizon), float(skin)
-        self._built_at: np.ndarray | None = None
         self.obstacles = obstacles
         self.agent_radius = np.asarray(agent_radius, dtype=float)
         self._version = None
-        self._measured_x = self._measured = self._checked_x = None
-        self._wall_measured_x = self._wall_measured = self._moving_measured = None
-        self.agent = self.obstacle = np.zeros(0, dtype=np.intp)
-        self.first = self.wall_first = np.zeros(len(self.agent_radius) + 1, dtype=np.intp)
-        self.wall_agent = self.wall = np.zeros(0, dtype=np.intp)
-        self._wall_radius_sum = np.zeros(0)
-
-    def _refresh(self) -> None:
-        """Index the standing obstacles again after the set was replaced."""
-        obs = self.obstacles
-        standing = obs.centers[obs.standing_rows]
-        self._tree = cKDTree(standing) if len(standing) else None
-        self._reach = (self.horizon + self.skin + self.agent_radius.max(initial=0.0)
-                       + obs.radii.max(initial=0.0))
-        self._version = obs.version
-        self._built_at = None
-        self.agent = self.obstacle = np.zeros(0, dtype=np.intp)
-        self.first = self.wall_first = np.zeros(len(self.agent_radius) + 1, dtype=np.intp)
+        self._built_at = self._capsules_at = self._checked = None
+        self._measured_for = self._measured = None
+        self.agent = self.capsule = np.zeros(0, dtype=np.intp)
+        self.first = np.zeros(len(self.agent_radius) + 1, dtype=np.intp)
+        self._radius_sum = np.zeros(0)
 
     def _rebuild(self, x: np.ndarray) -> None:
-        if self._tree is not None:
-            pairs = self._tree.sparse_distance_matrix(cKDTree(x), self._reach,
-                                                      output_type="ndarray")
-            by_agent = np.argsort(pairs["j"], kind="stable")
-            self.agent = pairs["j"][by_agent].astype(np.intp)
-            self.obstacle = self.obstacles.standing_rows[pairs["i"][by_agent]]
-            self._radius_sum = (self.agent_radius[self.agent]
-                                + self.obstacles.radii[self.obstacle])
-        if self.obstacles.walls is not None:
-            gap = wall_distance(x, *self.obstacles.walls, self.agent_radius)
-            self.wall_agent, self.wall = np.nonzero(gap < self.horizon + self.skin)
-            self._wall_radius_sum = (self.agent_radius[self.wall_agent]
-                                     + self.obstacles.walls[2][self.wall])
-        everyone = np.arange(len(x) + 1)
-        self.first = np.searchsorted(self.agent, everyone)
-        self.wall_first = np.searchsorted(self.wall_agent, everyone)
-        self._built_at = x.copy()
+        """List every agent-capsule pair whose surfaces are closer than ``horizon + skin``."""
+        obs = self.obstacles
+        self._version = obs.version
+        cutoff = self.horizon + self.skin
+        agent = capsule = np.zeros(0, dtype=np.intp)
+        if len(obs.capsule_radii):
+            # every point of a segment is within skin / 2 of one of its strung points
+            points, owner = capsule_points(obs.starts, obs.ends, self.skin)
+            reach = (cutoff + 0.5 * self.skin + self.agent_radius.max(initial=0.0)
+                     + obs.largest_radius)
+            found = cKDTree(points).sparse_distance_matrix(cKDTree(x), reach,
+                                                           output_type="ndarray")
+            key = np.unique(found["j"].astype(np.int64) * len(obs.capsule_radii)
+                            + owner[found["i"]])         # by agent, then by capsule
+            agent, capsule = np.divmod(key, len(obs.capsule_radii))
+            radius_sum = self.agent_radius[agent] + obs.capsule_radii[capsule]
+            gap = kernels.listed_gaps(x, agent, capsule, obs.starts, obs.ends, radius_sum,
+                                      obs.is_wall)[0]
+            keep = gap < cutoff
+            agent, capsule = agent[keep].astype(np.intp), capsule[keep].astype(np.intp)
+        self.agent, self.capsule = agent, capsule
+        self._radius_sum = self.agent_radius[agent] + obs.capsule_radii[capsule]
+        self.first = np.searchsorted(agent, np.arange(len(x) + 1))
+        self._built_at, self._capsules_at = x.copy(), obs.starts.copy()
 
-    def _stale(self, x: np.ndarray) -> bool:
-        """True when some agent may have moved ``skin / 2`` closer to an obstacle since the
-        build."""
-        if self._built_at is None or self._built_at.shape != x.shape:
-            return True
-        return kernels.moved_beyond(x, self._built_at, 0.5 * self.skin)
+    def _measure(self, x: np.ndarray) -> tuple[np.ndarray, float, float]:
+        """``(gap, smallest obstacle gap, smallest wall gap)`` of the listed pairs, the list
+        brought up to date first.
 
-    def _current(self, x: np.ndarray) -> bool:
-        """Bring the lists up to date for ``x`` (checked once per state array); False when
-        there is no standing obstacle."""
-        if self._version != self.obstacles.version:
-            self._refresh()
-        elif x is self._checked_x:
-            return self._tree is not None
-        if (self._tree is not None or self.obstacles.walls is not None) and self._stale(x):
-            self._rebuild(x)
-        self._checked_x = x
-        return self._tree is not None
-
-    def _measure(self, x: np.ndarray) -> tuple:
-        """``(agent, row, gap, smallest gap)`` of the listed standing-obstacle pairs.
-
-        The answer for the last ``x`` is kept: the loop measures the clearance and the
-        controller detects obstacles on the same state array, so the distances are
-        computed once. (State arrays are fresh each step and never written to.)"""
-        if x is self._measured_x and self._version == self.obstacles.version:
+        The answer for the last ``x`` is kept (until the obstacles move or change): the
+        loop measures the clearance and the controller detects obstacles on the same state
+        array, so the distances are computed once. (State arrays are fresh each step and
+        never written to.)"""
+        obs = self.obstacles
+        now = (obs.version, obs.moves)
+        if x is self._checked and now == self._measured_for:
+            return self._measured
+        if not len(obs.capsule_radii):
+            self.agent = self.capsule = np.zeros(0, dtype=np.intp)
+            self.first = np.zeros(len(x) + 1, dtype=np.intp)
+            self._checked, self._measured_for = x, now
+            self._measured = np.zeros(0), np.inf, np.inf
             return self._measured
         stale = True
-        if self._version == self.obstacles.version and self._built_at is not None and (
-                self._tree is not None and self._built_at.shape == x.shape):
-            # the staleness check and the gaps in one pass
-            stale, gap, smallest = kernels.current_listed_gaps(
-                x, self._built_at, 0.5 * self.skin, self.agent, self.obstacles.centers,
-                self.obstacle, self._radius_sum)
-            if not stale:
-                self._checked_x = x
+        if (self._version == obs.version and self._built_at is not None
+                and self._built_at.shape == x.shape):
+            stale, gap, smallest, smallest_wall = kernels.current_listed_gaps(
+                x, self._built_at, 0.5 * self.skin, obs.starts, self._capsules_at,
+                self.agent, self.capsule, obs.ends, self._radius_sum, obs.is_wall)
         if stale:
-            if not self._current(x):
-                return self.agent, self.obstacle, np.zeros(0), np.inf
-            gap, smallest = kernels.listed_gaps(x, self.agent, self.obstacles.centers,
-                                                self.obstacle, self._radius_sum)
-        self._measured_x, self._measured = x, (self.agent, self.obstacle, gap, smallest)
+            self._rebuild(x)
+            gap, smallest, smallest_wall = kernels.listed_gaps(
+                x, self.agent, self.capsule, obs.starts, obs.ends, self._radius_sum,
+                obs.is_wall)
+        self._checked, self._measured_for = x, now
+        self._measured = gap, smallest, smallest_wall
         return self._measured
 
     def gaps(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(agent, row, gap)`` for the listed pairs with standing obstacles; every such
-        pair with gap < horizon is among them."""
-        return self._measure(x)[:3]
+        """``(agent, capsule, gap)`` for the listed pairs; every pair with gap < horizon is
+        among them."""
+        gap = self._measure(x)[0]
+        return self.agent, self.capsule, gap
 
-    def moving_gaps(self, x: np.ndarray) -> np.ndarray:
-        """(N, K) surface distances to the K moving obstacles where they are now (kept for
-        the last ``x`` until they move)."""
-        obs = self.obstacles
-        kept = self._moving_measured
-        if kept is not None and kept[0] is x and kept[1:3] == (obs.version, obs.moves):
-            return kept[3]
-        c = obs.centers[obs.moving_rows]
-        dx, dy = x[:, 0, None] - c[:, 0], x[:, 1, None] - c[:, 1]
-        gap = np.sqrt(dx * dx + dy * dy) - self.agent_radius[:, None] - obs.radii[obs.moving_rows]
-        self._moving_measured = x, obs.version, obs.moves, gap
-        return gap
-
-    def wall_gaps(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(agent, gap)`` for the listed agent-wall pairs; every pair with gap < horizon
-        is among them. Kept for the last ``x``, like :meth:`gaps`."""
-        if x is self._wall_measured_x:
-            return self._wall_measured
-        self._current(x)
-        starts, ends, _ = self.obstacles.walls
-        gap = kernels.listed_wall_gaps(x, self.wall_agent, starts, ends, self.wall,
-                                       self._wall_radius_sum)
-        self._wall_measured_x, self._wall_measured = x, (self.wall_agent, gap)
-        return self._wall_measured
-
-    def pairs_within(self, x: np.ndarray,
-                     distance: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(agent, row, wall_agent, wall)``: every agent–obstacle pair (moving ones
-        included) and agent–wall pair whose surfaces are closer than ``distance`` (<=
-        horizon), as obstacle rows and wall numbers."""
-        agent, row, gap = self.gaps(x)
+    def pairs_within(self, x: np.ndarray, distance: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(agent, capsule)``: every agent-obstacle and agent-wall pair whose surfaces are
+        closer than ``distance`` (<= horizon)."""
+        agent, capsule, gap = self.gaps(x)
         keep = gap < distance
-        agent, row = agent[keep], row[keep]
-        moving = self.obstacles.moving_rows
-        if len(moving):
-            who, which = np.nonzero(self.moving_gaps(x) < distance)
-            agent, row = np.concatenate([agent, who]), np.concatenate([row, moving[which]])
-        if self.obstacles.walls is None:
-            return agent, row, agent[:0], row[:0]
-        wall_agent, gap = self.wall_gaps(x)
-        keep = gap < distance
-        return agent, row, wall_agent[keep], self.wall[keep]
+        return agent[keep], capsule[keep]
 
-    def by_agent(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The lists grouped by agent: ``(first, row, wall_first, wall)``, where agent i's
-        standing obstacles are ``row[first[i]:first[i + 1]]`` and its walls
-        ``wall[wall_first[i]:wall_first[i + 1]]``; every obstacle and wall whose gap to agent
-        i is below ``horizon`` is among them (moving obstacles are not: see
-        ``Obstacles.moving_rows``)."""
-        self._current(x)
-        return self.first, self.obstacle, self.wall_first, self.wall
+    def by_agent(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The list grouped by agent: ``(first, capsule)``, where agent i's capsules are
+        ``capsule[first[i]:first[i + 1]]``; every obstacle and wall whose gap to agent i is
+        below ``horizon`` is among them."""
+        self._measure(x)
+        return self.first, self.capsule
 
     def near(self, x: np.ndarray, distance: float) -> tuple[np.ndarray, bool]:
         """(N,) bool: agents whose surface is closer than ``distance`` (<= horizon) to an
         obstacle's or a wall's surface; and whether there is any."""
         agent, _, gap = self.gaps(x)
-        near, anyone = kernels.flag_agents(len(x), agent, gap, distance)
-        if len(self.obstacles.moving_rows):
-            near |= (self.moving_gaps(x) < distance).any(axis=1)
-        if self.obstacles.walls is not None:
-            agent, gap = self.wall_gaps(x)
-            near[agent[gap < distance]] = True
-        if len(self.obstacles.moving_rows) or self.obstacles.walls is not None:
-            anyone = bool(near.any())
-        return near, anyone
+        return kernels.flag_agents(len(x), agent, gap, distance)
 
     def min_gap(self, x: np.ndarray) -> float:
         """Smallest agent-obstacle surface distance, or ``horizon`` if none is closer."""
-        smallest = self._measure(x)[3]
-        if len(self.obstacles.moving_rows):
-            smallest = min(smallest, self.moving_gaps(x).min())
-        return float(min(smallest, self.horizon))
+        return float(min(self._measure(x)[1], self.horizon))
 
     def min_wall_gap(self, x: np.ndarray) -> float:
         """Smallest agent-wall surface distance, or ``horizon`` if none is closer."""
-        return float(min(self.wall_gaps(x)[1].min(initial=np.inf), self.horizon))
+        return float(min(self._measure(x)[2], self.horizon))
 
 
 class AgentClearance:

@@ -24,18 +24,19 @@ For a pair the barrier is ``h = |dp|^2 - D^2`` (positive while the discs, grown 
 ``margin``, are apart), with
 
 - two agents: ``dp = p_i - p_j``, ``dv = v_i - v_j``, ``D = r_i + r_j + margin``;
-- an obstacle (a disc of radius ``R`` centred at ``c``, moving at a constant velocity ``w``,
-  which is zero for a standing one): ``dp = p_i - c``, ``dv = v_i - w``,
-  ``D = r_i + R + margin``;
-- a wall, the segment ``A-B`` of half-thickness ``t`` (the radius of pymunk's segment):
-  ``dp = p_i - q`` with ``q`` the nearest point of the segment
-  (:func:`pmform.core.potentials.segment_offsets`), ``D = r_i + t + margin``.
+- an obstacle or a wall, one capsule (:class:`CapsulePairs`): the segment ``A-B`` grown by a
+  radius ``R``, moving at a constant velocity ``w`` (zero but for moving obstacles). A wall
+  is the segment of its half-thickness (the radius of pymunk's segment), a circular
+  obstacle the zero-length case ``A = B = c``. ``dp = p_i - q`` with ``q`` the nearest point
+  of the segment (:func:`pmform.core.potentials.segment_offsets`; ``q = c`` for a disc),
+  ``dv = v_i - w``, ``D = r_i + R + margin``.
 
 Then ``h' = 2 dp . dv`` and ``h'' = 2 |dv_eff|^2 + 2 dp . (u_i - u_j)`` (``u_j = 0`` for
-obstacles and walls), where ``dv_eff = dv`` except for a wall whose nearest point is inside
-the segment: that point slides along the wall, ``dp`` is the normal offset, and
-``dv_eff = (n . v) n`` is the velocity's component across the wall. Near an end point the
-nearest point stands still and ``dv_eff = v``. The exponential CBF condition
+obstacles and walls), where ``dv_eff = dv`` except for a capsule whose nearest point is
+inside its segment: that point slides along it, ``dp`` is the normal offset, and
+``dv_eff = (n . dv) n`` is the relative velocity's component across the segment. At an end
+point (and always for a disc) the nearest point is fixed on the capsule and
+``dv_eff = dv``. The exponential CBF condition
 ``h'' + k1 h' + k0 h >= 0`` (Ames et al. 2019) is linear in the inputs,
 
     2 dp . u_i - 2 dp . u_j  >=  -(2 |dv_eff|^2 + k1 h' + k0 h),
@@ -195,34 +196,49 @@ class BarrierParams:
             raise ValueError(f"polygon_sides must be >= 3, got {self.polygon_sides!r}")
 
 
-class ObstaclePairs(NamedTuple):
-    """Agent-obstacle pairs: agent ``agent[k]`` and the disc ``(centers[k], radii[k])``
-    moving at ``velocities[k]`` (zero for a standing obstacle)."""
+class CapsulePairs(NamedTuple):
+    """Agent-obstacle and agent-wall pairs, one form for both: agent ``agent[k]`` and the
+    capsule ``starts[k]``-``ends[k]`` of radius ``radii[k]`` moving at ``velocities[k]``.
+
+    A circular obstacle is the zero-length capsule at its centre (:meth:`discs`), a wall the
+    segment of its half-thickness, pymunk's segment radius, standing still
+    (:meth:`segments`).
+    """
 
     agent: np.ndarray        #: (Q,) int
-    centers: np.ndarray      #: (Q, 2)
+    starts: np.ndarray       #: (Q, 2)
+    ends: np.ndarray         #: (Q, 2)
     velocities: np.ndarray   #: (Q, 2)
     radii: np.ndarray        #: (Q,)
 
     @classmethod
-    def empty(cls) -> ObstaclePairs:
+    def empty(cls) -> CapsulePairs:
         """No pairs."""
-        return cls(np.empty(0, np.intp), np.empty((0, 2)), np.empty((0, 2)), np.empty(0))
-
-
-class WallPairs(NamedTuple):
-    """Agent-wall pairs: agent ``agent[k]`` and the segment ``starts[k]``-``ends[k]`` of
-    half-thickness ``radii[k]`` (pymunk's segment radius). Walls stand still."""
-
-    agent: np.ndarray        #: (W,) int
-    starts: np.ndarray       #: (W, 2)
-    ends: np.ndarray         #: (W, 2)
-    radii: np.ndarray        #: (W,)
+        return cls(np.empty(0, np.intp), np.empty((0, 2)), np.empty((0, 2)),
+                   np.empty((0, 2)), np.empty(0))
 
     @classmethod
-    def empty(cls) -> WallPairs:
-        """No pairs."""
-        return cls(np.empty(0, np.intp), np.empty((0, 2)), np.empty((0, 2)), np.empty(0))
+    def discs(cls, agent: ArrayLike, centers: ArrayLike, velocities: ArrayLike,
+              radii: ArrayLike) -> CapsulePairs:
+        """Agent-obstacle pairs: the discs ``(centers[k], radii[k])`` moving at
+        ``velocities[k]`` (zero for a standing obstacle)."""
+        centers = np.reshape(np.asarray(centers, dtype=float), (-1, 2))
+        return cls(np.asarray(agent), centers, centers, np.asarray(velocities, dtype=float),
+                   np.asarray(radii, dtype=float))
+
+    @classmethod
+    def segments(cls, agent: ArrayLike, starts: ArrayLike, ends: ArrayLike,
+                 radii: ArrayLike) -> CapsulePairs:
+        """Agent-wall pairs: the standing segments ``starts[k]``-``ends[k]`` of
+        half-thickness ``radii[k]``."""
+        starts = np.reshape(np.asarray(starts, dtype=float), (-1, 2))
+        return cls(np.asarray(agent), starts, np.asarray(ends, dtype=float),
+                   np.zeros_like(starts), np.asarray(radii, dtype=float))
+
+    def __add__(self, other: tuple) -> CapsulePairs:         # type: ignore[override]
+        """Both lists of pairs, ``self``'s first."""
+        return CapsulePairs(*(np.concatenate([np.reshape(a, (-1, *np.shape(b)[1:])), b])
+                              for a, b in zip(self, other, strict=True)))
 
 
 @dataclass(frozen=True)
@@ -273,25 +289,20 @@ def _agent_index(a: ArrayLike, n: int, name: str) -> np.ndarray:
     return a
 
 
-def _pairs(agent_pairs: ArrayLike | None, obstacle_pairs: ObstaclePairs | None,
-           wall_pairs: WallPairs | None,
-           n: int) -> tuple[np.ndarray, ObstaclePairs, WallPairs]:
-    """The three pair inputs as arrays of the documented shapes, checked."""
+def _pairs(agent_pairs: ArrayLike | None, capsule_pairs: CapsulePairs | None,
+           n: int) -> tuple[np.ndarray, CapsulePairs]:
+    """The pair inputs as arrays of the documented shapes, checked."""
     pairs = _agent_index(np.empty((0, 2)) if agent_pairs is None else agent_pairs, n,
                          "agent_pairs").reshape(-1, 2)
     if np.any(pairs[:, 0] == pairs[:, 1]):
         raise ValueError("agent_pairs pairs an agent with itself")
-    ob = ObstaclePairs.empty() if obstacle_pairs is None else obstacle_pairs
-    ob = ObstaclePairs(_agent_index(ob.agent, n, "obstacle_pairs.agent").reshape(-1),
-                       _as_points(np.reshape(ob.centers, (-1, 2)), "obstacle centers"),
-                       _as_points(np.reshape(ob.velocities, (-1, 2)), "obstacle velocities"),
-                       np.asarray(ob.radii, dtype=float).reshape(-1))
-    wa = WallPairs.empty() if wall_pairs is None else wall_pairs
-    wa = WallPairs(_agent_index(wa.agent, n, "wall_pairs.agent").reshape(-1),
-                   _as_points(np.reshape(wa.starts, (-1, 2)), "wall starts"),
-                   _as_points(np.reshape(wa.ends, (-1, 2)), "wall ends"),
-                   np.asarray(wa.radii, dtype=float).reshape(-1))
-    return pairs, ob, wa
+    cp = CapsulePairs.empty() if capsule_pairs is None else capsule_pairs
+    cp = CapsulePairs(_agent_index(cp.agent, n, "capsule_pairs.agent").reshape(-1),
+                      _as_points(np.reshape(cp.starts, (-1, 2)), "capsule starts"),
+                      _as_points(np.reshape(cp.ends, (-1, 2)), "capsule ends"),
+                      _as_points(np.reshape(cp.velocities, (-1, 2)), "capsule velocities"),
+                      np.asarray(cp.radii, dtype=float).reshape(-1))
+    return pairs, cp
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -300,12 +311,12 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def barrier_constraints(
     x: ArrayLike, v: ArrayLike, radius: ArrayLike | float,
-    agent_pairs: ArrayLike | None = None, obstacle_pairs: ObstaclePairs | None = None,
-    wall_pairs: WallPairs | None = None, params: BarrierParams | None = None,
+    agent_pairs: ArrayLike | None = None, capsule_pairs: CapsulePairs | None = None,
+    params: BarrierParams | None = None,
 ) -> tuple[sp.csr_array, np.ndarray, np.ndarray]:
     """The exponential-CBF rows ``A @ u.ravel() >= b`` of every pair, and the barriers.
 
-    Rows come in the order agent pairs, obstacle pairs, wall pairs; row ``k`` reads
+    Rows come in the order agent pairs, capsule pairs; row ``k`` reads
     ``2 dp . (u_i - u_j) >= -(2 |dv_eff|^2 + k1 h' + k0 h)`` (see the module's docstring).
 
     Parameters
@@ -316,16 +327,17 @@ def barrier_constraints(
         Agent radii.
     agent_pairs : (P, 2) int array_like, optional
         Pairs ``(i, j)``, ``i != j`` (by convention ``i < j``).
-    obstacle_pairs : ObstaclePairs, optional
-    wall_pairs : WallPairs, optional
+    capsule_pairs : CapsulePairs, optional
+        Agent-obstacle and agent-wall pairs (:meth:`CapsulePairs.discs`,
+        :meth:`CapsulePairs.segments`, joined with ``+``).
     params : BarrierParams, optional
 
     Returns
     -------
-    A : (P + Q + W, 2 N) scipy.sparse.csr_array
+    A : (P + Q, 2 N) scipy.sparse.csr_array
         Columns ``2 i`` and ``2 i + 1`` are agent ``i``'s ``u_x`` and ``u_y``.
-    b : (P + Q + W,) numpy.ndarray
-    h : (P + Q + W,) numpy.ndarray
+    b : (P + Q,) numpy.ndarray
+    h : (P + Q,) numpy.ndarray
         The barriers ``|dp|^2 - D^2``.
 
     Examples
@@ -336,8 +348,8 @@ def barrier_constraints(
     ([[-6.0, 0.0, 6.0, 0.0]], [2.0], [8.0])
     """
     n = len(_as_points(x, "x"))
-    first, second, grad, b, h = barrier_rows(x, v, radius, agent_pairs, obstacle_pairs,
-                                             wall_pairs, params)
+    first, second, grad, b, h = barrier_rows(x, v, radius, agent_pairs, capsule_pairs,
+                                             params)
     rows, p = len(h), int(np.count_nonzero(second >= 0))
     pair = second >= 0                                  # agent pairs come first
     row_ids = np.concatenate([np.repeat(np.arange(rows), 2), np.repeat(np.arange(p), 2)])
@@ -350,8 +362,8 @@ def barrier_constraints(
 
 def barrier_rows(
     x: ArrayLike, v: ArrayLike, radius: ArrayLike | float,
-    agent_pairs: ArrayLike | None = None, obstacle_pairs: ObstaclePairs | None = None,
-    wall_pairs: WallPairs | None = None, params: BarrierParams | None = None,
+    agent_pairs: ArrayLike | None = None, capsule_pairs: CapsulePairs | None = None,
+    params: BarrierParams | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The barrier condition of every pair as ``grad . (u_first - u_second) >= b``.
 
@@ -370,30 +382,29 @@ def barrier_rows(
     x, v = _as_points(x, "x"), _as_points(v, "v")
     n = len(x)
     r = np.broadcast_to(np.asarray(radius, dtype=float), (n,))
-    pairs, ob, wa = _pairs(agent_pairs, obstacle_pairs, wall_pairs, n)
+    pairs, cp = _pairs(agent_pairs, capsule_pairs, n)
     i, j = pairs[:, 0], pairs[:, 1]
 
-    # one (dp, dv_eff, D) per row: agent pairs, obstacles, walls
-    ax, ay = (x[wa.agent] - wa.starts).T
-    ex, ey = (wa.ends - wa.starts).T
-    wdx, wdy = segment_offsets(ax, ay, ex, ey)
+    # one (dp, dv_eff, D) per row: agent pairs, then obstacles and walls (capsules)
+    ax, ay = (x[cp.agent] - cp.starts).T
+    ex, ey = (cp.ends - cp.starts).T
+    cdx, cdy = segment_offsets(ax, ay, ex, ey)
     along, length2 = ax * ex + ay * ey, ex * ex + ey * ey
     inside = (along > 0) & (along < length2)          # nearest point strictly inside
-    vw = v[wa.agent]
-    slide = np.divide(_dot(vw, wa.ends - wa.starts), length2, out=np.zeros(len(vw)),
+    vc = v[cp.agent] - cp.velocities
+    slide = np.divide(_dot(vc, cp.ends - cp.starts), length2, out=np.zeros(len(vc)),
                       where=inside)
-    vw_eff = vw - slide[:, None] * (wa.ends - wa.starts)   # the tangent part removed
-    dp = np.concatenate([x[i] - x[j], x[ob.agent] - ob.centers, np.stack([wdx, wdy], 1)])
-    dv = np.concatenate([v[i] - v[j], v[ob.agent] - ob.velocities, vw])
-    dv_eff = np.concatenate([dv[:len(pairs) + len(ob.agent)], vw_eff])
-    reach = np.concatenate([r[i] + r[j], r[ob.agent] + ob.radii, r[wa.agent] + wa.radii])
-    reach = reach + params.margin
+    vc_eff = vc - slide[:, None] * (cp.ends - cp.starts)   # the tangent part removed
+    dp = np.concatenate([x[i] - x[j], np.stack([cdx, cdy], 1)])
+    dv = np.concatenate([v[i] - v[j], vc])
+    dv_eff = np.concatenate([dv[:len(pairs)], vc_eff])
+    reach = np.concatenate([r[i] + r[j], r[cp.agent] + cp.radii]) + params.margin
 
     h = _dot(dp, dp) - reach * reach
     h_dot = 2.0 * _dot(dp, dv)
     b = -(2.0 * _dot(dv_eff, dv_eff) + params.k1 * h_dot + params.k0 * h)
-    first = np.concatenate([i, ob.agent, wa.agent])
-    second = np.concatenate([j, np.full(len(ob.agent) + len(wa.agent), -1, dtype=j.dtype)])
+    first = np.concatenate([i, cp.agent])
+    second = np.concatenate([j, np.full(len(cp.agent), -1, dtype=j.dtype)])
     return first, second, 2.0 * dp, b, h
 
 
@@ -503,8 +514,8 @@ def _solve(A: sp.csr_array, b: np.ndarray, u_nom: np.ndarray,
 
 def filter_inputs(
     u_nominal: ArrayLike, x: ArrayLike, v: ArrayLike, radius: ArrayLike | float,
-    agent_pairs: ArrayLike | None = None, obstacle_pairs: ObstaclePairs | None = None,
-    wall_pairs: WallPairs | None = None, params: BarrierParams | None = None,
+    agent_pairs: ArrayLike | None = None, capsule_pairs: CapsulePairs | None = None,
+    params: BarrierParams | None = None,
 ) -> SafetyOutcome:
     """The inputs nearest to ``u_nominal`` that satisfy every barrier and the limit.
 
@@ -516,7 +527,7 @@ def filter_inputs(
     ----------
     u_nominal : (N, 2) array_like
         Nominal accelerations.
-    x, v, radius, agent_pairs, obstacle_pairs, wall_pairs, params
+    x, v, radius, agent_pairs, capsule_pairs, params
         As :func:`barrier_constraints`.
 
     Returns
@@ -537,17 +548,15 @@ def filter_inputs(
         raise ValueError(f"u_nominal, x and v must have the same length, got {len(u_nom)}, "
                          f"{len(x)} and {len(v)}")
     if params.solver == "local":
-        return _local_filter(u_nom, x, v, radius, agent_pairs, obstacle_pairs, wall_pairs,
-                             params)
-    A, b, h = barrier_constraints(x, v, radius, agent_pairs, obstacle_pairs, wall_pairs,
-                                  params)
-    pairs, ob, wa = _pairs(agent_pairs, obstacle_pairs, wall_pairs, len(x))
+        return _local_filter(u_nom, x, v, radius, agent_pairs, capsule_pairs, params)
+    A, b, h = barrier_constraints(x, v, radius, agent_pairs, capsule_pairs, params)
+    pairs, cp = _pairs(agent_pairs, capsule_pairs, len(x))
     u = limit_inputs(u_nom, params.accel_limit)
     status, seconds = "unconstrained", 0.0
     if len(b):
         status = "nominal"
         if np.any(A @ u.ravel() < b):
-            agents = np.unique(np.concatenate([pairs.ravel(), ob.agent, wa.agent]))
+            agents = np.unique(np.concatenate([pairs.ravel(), cp.agent]))
             columns = (2 * agents[:, None] + [0, 1]).ravel()
             start = time.perf_counter()
             z, status = _solve(sp.csr_array(A[:, columns]), b, u_nom[agents], params)
@@ -564,8 +573,8 @@ def filter_inputs(
 
 
 def _local_filter(u_nom: np.ndarray, x: np.ndarray, v: np.ndarray, radius: ArrayLike | float,
-                  agent_pairs: ArrayLike | None, obstacle_pairs: ObstaclePairs | None,
-                  wall_pairs: WallPairs | None, params: BarrierParams) -> SafetyOutcome:
+                  agent_pairs: ArrayLike | None, capsule_pairs: CapsulePairs | None,
+                  params: BarrierParams) -> SafetyOutcome:
     """``solver = "local"``: the decentralised filter of Wang, Ames & Egerstedt (2017).
 
     Each agent solves its own QP in two variables: its obstacle and wall rows whole, and of
@@ -578,8 +587,8 @@ def _local_filter(u_nom: np.ndarray, x: np.ndarray, v: np.ndarray, radius: Array
     """
     from . import kernels
 
-    first, second, grad, b, h = barrier_rows(x, v, radius, agent_pairs, obstacle_pairs,
-                                             wall_pairs, params)
+    first, second, grad, b, h = barrier_rows(x, v, radius, agent_pairs, capsule_pairs,
+                                             params)
     u = limit_inputs(u_nom, params.accel_limit)
     if not len(b):
         status, infeasible = "unconstrained", np.zeros(len(x), dtype=bool)

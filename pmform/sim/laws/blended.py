@@ -31,9 +31,9 @@ def inputs(controller: FormationController, x: np.ndarray, v: np.ndarray, near: 
     c = controller
     p = c.params
     obs = c.obstacles
-    first, row, wall_first, wall = c.influence_lists(x, True)
-    grad = kernels.potential_gradient(x, first, row, obs.moving_rows, obs.centers, obs.radii,
-                                      wall_first, wall, *c.walls, c.radius, c.slope,
+    first, capsule = c.influence_lists(x, True)
+    grad = kernels.potential_gradient(x, first, capsule, obs.starts, obs.ends,
+                                      obs.capsule_radii, c.radius, c.slope,
                                       np.array(c.potential.arguments()))
     u = c.consensus(x, v)
     u[c.is_follower] -= p.obstacle_gain * grad[c.is_follower]

@@ -22,7 +22,7 @@ import numpy as np
 
 from .. import kernels
 from ..control import limit_acceleration
-from ..safety import BarrierParams, ObstaclePairs, WallPairs, filter_inputs
+from ..safety import BarrierParams, CapsulePairs, filter_inputs
 
 if TYPE_CHECKING:
     from ..control import FormationController
@@ -81,14 +81,13 @@ def barrier_filter(controller: FormationController, x: np.ndarray, v: np.ndarray
     first, second, _, finite = kernels.close_pairs(x, c.radius, reach)
     if not finite:
         return u
-    agent, row, wall_agent, wall = c.obstacle_pairs(x, reach)
+    agent, capsule = c.obstacle_pairs(x, reach)
     obs = c.obstacles
-    obstacles = ObstaclePairs(agent, obs.centers[row], obs.velocities[row], obs.radii[row])
-    starts, ends, thickness = c.walls
-    walls = WallPairs(wall_agent, starts[wall], ends[wall], thickness[wall])
+    capsules = CapsulePairs(agent, obs.starts[capsule], obs.ends[capsule],
+                            obs.capsule_velocities[capsule], obs.capsule_radii[capsule])
     limited = limit_acceleration(u, p.accel_limit)      # the filter's own changes counted
     outcome = filter_inputs(limited, x, v, c.radius, np.stack([first, second], axis=1),
-                            obstacles, walls, c.barrier)
+                            capsules, c.barrier)
     record = c.safety_record
     record.periods += 1
     changed = int(np.count_nonzero(np.abs(outcome.u - limited).max(axis=1, initial=0.0)

@@ -33,15 +33,13 @@ def inputs(controller: FormationController, x: np.ndarray, v: np.ndarray, near: 
     """The switching scheme's accelerations and modes (see :class:`pmform.sim.laws.LawInputs`)."""
     c = controller
     u = c.consensus(x, v)
-    first, row, wall_first, wall = c.influence_lists(x, anyone)
-    starts, ends, thickness = c.walls
-    pot = c.potential
+    first, capsule = c.influence_lists(x, anyone)
+    obs, pot = c.obstacles, c.potential
     team_start, team_other, pair_first, _ = c.teammates(x)
     u, modes = kernels.switching_inputs(
         u, np.empty(len(x), dtype=np.int8), x, v, near,
-        -1 if c.leader is None else c.leader, c.goal, c.offsets, first, row,
-        c.obstacles.moving_rows, c.obstacles.centers, c.obstacles.radii, wall_first, wall,
-        starts, ends, thickness, c.radius, potentials.heading_directions(pot.headings),
+        -1 if c.leader is None else c.leader, c.goal, c.offsets, first, capsule, obs.starts,
+        obs.ends, obs.capsule_radii, c.radius, potentials.heading_directions(pot.headings),
         c.term, np.array([pot.step, pot.w_a, *pot.arguments()]), team_start, team_other,
         c.team_term, c.team_arguments, c.gains, (FORMATION, AVOIDING, LEADER))
     if len(pair_first):

@@ -1,0 +1,94 @@
+"""The one neighbour list of obstacles and walls (capsules) against brute force.
+
+The oracle measures every agent against every obstacle (``surface_distance``) and every wall
+(``wall_distance``) of :mod:`pmform.core.potentials`, densely, at every step; the list must
+give the same distances below its horizon while agents, and some obstacles, move.
+"""
+
+import numpy as np
+import pytest
+
+from pmform.core import potentials
+from pmform.sim.proximity import ObstacleNeighbours, Obstacles, capsule_points
+
+
+def brute(x, radius, obstacles):
+    """(N, M + W) surface distances, circles then walls, by the NumPy statements."""
+    parts = [potentials.surface_distance(x, obstacles.centers, obstacles.radii, radius)]
+    if obstacles.walls is not None:
+        parts.append(potentials.wall_distance(x, *obstacles.walls, radius))
+    return np.concatenate(parts, axis=1)
+
+
+def test_capsule_points_cover_each_segment_within_half_the_spacing():
+    rng = np.random.default_rng(0)
+    starts, ends = rng.uniform(0, 50, (6, 2)), rng.uniform(0, 50, (6, 2))
+    ends[0] = starts[0]                                    # a circle: its centre alone
+    points, owner = capsule_points(starts, ends, 4.0)
+    assert (owner == 0).sum() == 1 and np.array_equal(points[owner == 0][0], starts[0])
+    for c in range(6):
+        t = np.linspace(0, 1, 400)[:, None]
+        along = starts[c] + t * (ends[c] - starts[c])
+        mine = points[owner == c]
+        nearest = np.min(np.hypot(*(along[:, None] - mine[None]).transpose(2, 0, 1)), axis=1)
+        assert nearest.max() <= 2.0 + 1e-9
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_list_matches_brute_force_with_moving_obstacles_and_walls(seed):
+    rng = np.random.default_rng(seed)
+    n, m = 60, 12
+    radius = rng.uniform(0.2, 0.8, n)
+    walls = (rng.uniform(0, 60, (5, 2)), rng.uniform(0, 60, (5, 2)), rng.uniform(0.05, 0.4, 5))
+    moving = rng.random(m) < 0.4
+    moving[0] = True
+    obstacles = Obstacles(rng.uniform(0, 60, (m, 2)), rng.uniform(0.5, 3.0, m), moving,
+                          walls=walls)
+    lists = ObstacleNeighbours(obstacles, radius, horizon=6.0, skin=3.0)
+    x = rng.uniform(0, 60, (n, 2))
+    drift = rng.normal(0, 0.03, (n, 2))         # agents slow, some obstacles fast
+    obstacle_velocity = rng.normal(0, 0.6, (int(moving.sum()), 2))
+    rebuilds = 0
+    for step in range(150):
+        x = x + drift + rng.normal(0, 0.02, x.shape)
+        obstacles.move(obstacles.centers[obstacles.moving_rows] + obstacle_velocity,
+                       obstacle_velocity)
+        built = lists._built_at
+        every = brute(x, radius, obstacles)
+        agent, capsule, gap = lists.gaps(x)
+        rebuilds += lists._built_at is not built
+        np.testing.assert_allclose(gap, every[agent, capsule], rtol=0, atol=1e-12)
+        close = np.argwhere(every < lists.horizon)
+        listed = set(zip(agent.tolist(), capsule.tolist(), strict=True))
+        assert {tuple(p) for p in close.tolist()} <= listed      # nothing below horizon lost
+        assert lists.min_gap(x) == pytest.approx(min(every[:, :m].min(), 6.0), abs=1e-12)
+        assert lists.min_wall_gap(x) == pytest.approx(min(every[:, m:].min(), 6.0), abs=1e-12)
+        near, anyone = lists.near(x, 2.5)
+        np.testing.assert_array_equal(near, (every < 2.5).any(axis=1))
+        assert anyone == near.any()
+        who, which = lists.pairs_within(x, 4.0)
+        assert set(zip(who.tolist(), which.tolist(), strict=True)) == {
+            tuple(p) for p in np.argwhere(every < 4.0).tolist()}
+        first, listed_capsule = lists.by_agent(x)
+        for i in (0, n // 2, n - 1):
+            mine = set(listed_capsule[first[i]:first[i + 1]].tolist())
+            assert set(np.flatnonzero(every[i] < lists.horizon).tolist()) <= mine
+        if step == 75:                              # an event replaces the obstacles
+            keep = np.arange(1, m)
+            obstacles.replace(obstacles.centers[keep], obstacles.radii[keep],
+                              moving[keep], keep)
+            m -= 1
+            moving = moving[keep]
+            obstacle_velocity = obstacle_velocity[1:]
+    assert 2 <= rebuilds <= 100                     # rebuilt as things move, not every step
+
+
+def test_no_obstacles_and_a_circle_only():
+    lists = ObstacleNeighbours(Obstacles(np.zeros((0, 2)), np.zeros(0)), [0.5, 0.5], 5.0)
+    x = np.array([[0.0, 0.0], [3.0, 0.0]])
+    assert lists.min_gap(x) == 5.0 and lists.min_wall_gap(x) == 5.0
+    assert not lists.near(x, 5.0)[1]
+    one = ObstacleNeighbours(Obstacles([[0.0, 2.0]], [1.0]), [0.5, 0.5], 5.0)
+    assert one.min_gap(x) == pytest.approx(0.5)
+    assert one.min_wall_gap(x) == 5.0
+    np.testing.assert_array_equal(one.near(x, 1.0)[0], [True, False])
