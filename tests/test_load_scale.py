@@ -3,10 +3,11 @@ the plain O(N²) statements give them.
 
 Random starts are tested against the placement that tries every candidate against every
 placed agent (written out here, drawing the same numbers one call at a time); the grid of
-placed agents, the block screen against obstacles and walls, the chunked start check
-against walls, the sparse edge list and the dense adjacency checks against brute force; the
-batched pymunk build against the agent-by-agent one. The scaling checks count work and
-memory, not time; the last test loads 100 000 agents and takes one step.
+placed agents, the block screen against obstacles and walls, the start check over capsules
+against the dense table of gaps, the sparse edge list and the dense adjacency checks
+against brute force; the batched pymunk build against the agent-by-agent one. The scaling
+checks count work and memory, not time; the last test loads 100 000 agents and takes one
+step.
 """
 
 import dataclasses
@@ -19,7 +20,7 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 import pmform
-from pmform.core import graph
+from pmform.core import capsules, graph
 from pmform.core.potentials import wall_distance
 from pmform.errors import ScenarioError
 from pmform.scenario import derive
@@ -172,7 +173,7 @@ def test_block_screen_is_the_point_by_point_check():
     walls = (rng.uniform(-10, 10, (4, 2)), rng.uniform(-10, 10, (4, 2)),
              rng.uniform(0.05, 0.3, 4))
     reach = 0.8
-    screened = derive._screen(points, centers, radii, walls, reach)
+    screened = derive._screen(points, capsules.as_capsules(centers, radii, walls), reach)
 
     def clear(p, r):
         return bool(np.all(np.linalg.norm(centers - p, axis=1) > radii + r)
@@ -183,22 +184,32 @@ def test_block_screen_is_the_point_by_point_check():
     # clear at the largest radius: clear at any smaller one
     smaller = rng.uniform(0.01, reach, len(points))
     assert all(clear(p, r) for p, r, s in zip(points, smaller, screened, strict=True) if s)
-    assert derive._screen(points, centers[:0], radii[:0], NO_WALLS, reach) == [True] * 3000
+    nothing = capsules.as_capsules(centers[:0], radii[:0], NO_WALLS)
+    assert derive._screen(points, nothing, reach) == [True] * 3000
 
 
-def test_start_check_against_walls_in_chunks_names_the_same_agent_and_wall(monkeypatch):
-    rng = np.random.default_rng(4)
+@pytest.mark.parametrize("seed", range(4))
+def test_start_check_names_the_deepest_overlap_of_the_dense_table(seed):
+    """The start check over capsules (k-d trees) against the plain N x (M + W) table of
+    obstacle and wall gaps: it names the agent and the obstacle or wall of the table's
+    smallest gap (ties to the first in agent-major order, as ``numpy.argmin`` picks)."""
+    rng = np.random.default_rng(seed)
     positions = rng.uniform(0, 10, (503, 2))
     positions[400] = positions[17]                         # ties: the first one counts
     radius = rng.uniform(0.1, 0.3, 503)
     radius[400] = radius[17]
+    centers, radii = rng.uniform(0, 10, (5, 2)), rng.uniform(0.2, 0.6, 5)
     walls = (rng.uniform(0, 10, (9, 2)), rng.uniform(0, 10, (9, 2)), rng.uniform(0.1, 0.2, 9))
-    walls[0][5], walls[1][5], walls[2][5] = walls[0][2], walls[1][2], walls[2][2]
-    table = wall_distance(positions, *walls, radius)
+    table = np.concatenate([np.linalg.norm(positions[:, None] - centers, axis=2)
+                            - radius[:, None] - radii,
+                            wall_distance(positions, *walls, radius)], axis=1)
     i, j = np.unravel_index(np.argmin(table), table.shape)
-    for rows in (10 ** 6, 9 * 50, 9 * 7, 1):
-        monkeypatch.setattr(derive, "_TABLE", rows)
-        assert derive._worst_wall_gap(positions, radius, walls) == (i, j, table.min())
+    assert table[i, j] < 0
+    named = f"wall {j - 5} " if j >= 5 else f"obstacle {j} "
+    with pytest.raises(ScenarioError, match=f"agents\\.positions\\.{i} = .*{named}"):
+        derive._check_start(positions, radius, centers, radii, walls, "test")
+    clear = table.min(axis=1) >= 0                         # the agents that overlap nothing
+    derive._check_start(positions[clear][:1], radius[clear][:1], centers, radii, walls, "test")
 
 
 def test_sparse_edges_hold_the_entries_of_the_dense_matrix():

@@ -5,11 +5,14 @@ The oracle measures every agent against every obstacle (``surface_distance``) an
 give the same distances below its horizon while agents, and some obstacles, move.
 """
 
+import doctest
+
 import numpy as np
 import pytest
 
-from pmform.core import potentials
-from pmform.sim.proximity import ObstacleNeighbours, Obstacles, capsule_points
+from pmform.core import capsules, potentials
+from pmform.core.capsules import capsule_points
+from pmform.sim.proximity import ObstacleNeighbours, Obstacles
 
 
 def brute(x, radius, obstacles):
@@ -18,6 +21,26 @@ def brute(x, radius, obstacles):
     if obstacles.walls is not None:
         parts.append(potentials.wall_distance(x, *obstacles.walls, radius))
     return np.concatenate(parts, axis=1)
+
+
+def test_doctests():
+    assert doctest.testmod(capsules).failed == 0
+
+
+@pytest.mark.parametrize("within", [0.0, 1.5, 12.0])
+def test_close_pairs_match_the_dense_table(within):
+    rng = np.random.default_rng(7)
+    p, radius = rng.uniform(0, 80, (300, 2)), rng.uniform(0.2, 1.0, 300)
+    centers, radii = rng.uniform(0, 80, (40, 2)), rng.uniform(0.5, 4.0, 40)
+    walls = (rng.uniform(0, 80, (6, 2)), rng.uniform(0, 80, (6, 2)), rng.uniform(0.05, 0.5, 6))
+    starts, ends, capsule_radii = capsules.as_capsules(centers, radii, walls)
+    point, capsule, gap = capsules.close_pairs(p, radius, starts, ends, capsule_radii, within)
+    every = np.concatenate([potentials.surface_distance(p, centers, radii, radius),
+                            potentials.wall_distance(p, *walls, radius)], axis=1)
+    want = np.argwhere(every < within)                    # row-major: by point, then capsule
+    np.testing.assert_array_equal(np.stack([point, capsule], axis=1).reshape(-1, 2), want)
+    np.testing.assert_allclose(gap, every[point, capsule], rtol=0, atol=1e-12)
+    assert within == 0.0 or len(want) > 0
 
 
 def test_capsule_points_cover_each_segment_within_half_the_spacing():

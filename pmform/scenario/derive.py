@@ -12,7 +12,7 @@ from dataclasses import fields
 import numpy as np
 import scipy.sparse as sp
 
-from ..core import formation, graph
+from ..core import capsules, formation, graph
 from ..core.motion import Paths
 from ..core.potentials import PotentialParams, wall_distance
 from ..errors import ScenarioError
@@ -219,17 +219,15 @@ def _check_goal(data: dict, positions: np.ndarray, radius: np.ndarray, centers: 
     ``simulation.runaway_distance`` of every start (else the run would end as diverged at
     once)."""
     goal = np.array([data["goal"]["x"], data["goal"]["y"]])
-    inside = np.flatnonzero(np.linalg.norm(centers - goal, axis=1) < radii)
-    if inside.size:
-        j = inside[0]
-        raise ScenarioError(source, "goal", goal.tolist(),
-                            f"a target outside the obstacles (it lies inside one at "
-                            f"{centers[j].tolist()}, radius {radii[j]})")
-    gap = wall_distance(goal[None], *walls, np.zeros(1))
+    starts, ends, capsule_radii = capsules.as_capsules(centers, radii, walls)
+    gap = capsules.pair_gaps(np.tile(goal, (len(capsule_radii), 1)),
+                             np.zeros(len(capsule_radii)), starts, ends, capsule_radii)
     if gap.size and gap.min() < 0:
         j = int(np.argmin(gap))
-        raise ScenarioError(source, "goal", goal.tolist(),
-                            f"a target outside the walls (it lies inside wall {j})")
+        expected = (f"a target outside the obstacles (it lies inside one at "
+                    f"{centers[j].tolist()}, radius {radii[j]})" if j < len(radii) else
+                    f"a target outside the walls (it lies inside wall {j - len(radii)})")
+        raise ScenarioError(source, "goal", goal.tolist(), expected)
     far = np.linalg.norm(positions - goal, axis=1)
     runaway = data["simulation"]["runaway_distance"]
     if far.max() >= runaway:
@@ -242,27 +240,28 @@ def _check_goal(data: dict, positions: np.ndarray, radius: np.ndarray, centers: 
 def _check_start(positions: np.ndarray, radius: np.ndarray, centers: np.ndarray,
                  radii: np.ndarray, walls: tuple[np.ndarray, np.ndarray, np.ndarray],
                  source: str) -> None:
-    """No agent starts inside an obstacle, a wall or another agent; O(N log N) through a
-    k-d tree of the starts (and O(N · W) for W walls, in O(N + W) memory)."""
+    """No agent starts inside an obstacle, a wall or another agent; O((N + C) log) through
+    k-d trees of the starts and of the capsules' points (:func:`pmform.core.capsules.close_pairs`),
+    in memory proportional to the pairs that overlap."""
     from scipy.spatial import cKDTree
 
+    starts, ends, capsule_radii = capsules.as_capsules(centers, radii, walls)
+    agent, capsule, gap = capsules.close_pairs(positions, radius, starts, ends, capsule_radii,
+                                               0.0)
+    if len(gap):
+        worst = int(np.argmin(gap))                 # the deepest overlap
+        i, j = int(agent[worst]), int(capsule[worst])
+        if j < len(radii):
+            what = (f"a start outside obstacle {j} (centre {centers[j].tolist()}, "
+                    f"radius {radii[j]})")
+        else:
+            w = j - len(radii)
+            what = (f"a start clear of wall {w} (from {walls[0][w].tolist()} to "
+                    f"{walls[1][w].tolist()}, radius {walls[2][w]})")
+        raise ScenarioError(source, f"agents.positions.{i}", positions[i].tolist(),
+                            f"{what} for an agent of radius {radius[i]}")
     tree = cKDTree(positions)
     reach = float(radius.max())
-    for j, (center, r) in enumerate(zip(centers, radii, strict=True)):
-        near = tree.query_ball_point(center, r + reach)
-        gap = np.linalg.norm(positions[near] - center, axis=1) - radius[near] - r
-        if gap.size and gap.min() < 0:
-            i = near[int(np.argmin(gap))]
-            raise ScenarioError(source, f"agents.positions.{i}", positions[i].tolist(),
-                                f"a start outside obstacle {j} (centre {center.tolist()}, "
-                                f"radius {r}) for an agent of radius {radius[i]}")
-    if len(walls[2]):
-        i, j, gap = _worst_wall_gap(positions, radius, walls)
-        if gap < 0:
-            raise ScenarioError(source, f"agents.positions.{i}", positions[i].tolist(),
-                                f"a start clear of wall {j} (from {walls[0][j].tolist()} to "
-                                f"{walls[1][j].tolist()}, radius {walls[2][j]}) for an agent "
-                                f"of radius {radius[i]}")
     pairs = tree.query_pairs(2 * reach, output_type="ndarray")
     if len(pairs):
         i, k = pairs[:, 0], pairs[:, 1]
@@ -279,27 +278,6 @@ def _check_start(positions: np.ndarray, radius: np.ndarray, centers: np.ndarray,
 #: :func:`_random_positions` (fewer when there are many obstacles and walls, so that a
 #: block's candidate x obstacle table stays near a million entries).
 _BLOCK = 4096
-
-#: Entries of an agent x wall table computed at a time in :func:`_check_start`.
-_TABLE = 2**20
-
-
-def _worst_wall_gap(positions: np.ndarray, radius: np.ndarray,
-                    walls: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[int, int, float]:
-    """The smallest agent-wall gap and its first agent and wall (in agent-major order, as
-    ``numpy.argmin`` of the whole N x W table picks it), from rows of the table computed a
-    few at a time (:data:`_TABLE` entries), so memory stays O(N + W)."""
-    count = len(walls[2])
-    rows = max(1, _TABLE // count)
-    worst = (0, 0, math.inf)
-    for start in range(0, len(positions), rows):
-        stop = start + rows
-        gap = wall_distance(positions[start:stop], *walls, radius[start:stop])
-        k = int(np.argmin(gap))
-        if gap.flat[k] < worst[2]:
-            worst = (start + k // count, k % count, float(gap.flat[k]))
-    return worst
-
 
 def _random_positions(n: int, radius: np.ndarray, box: list, centers: np.ndarray,
                       radii: np.ndarray, walls: tuple[np.ndarray, np.ndarray, np.ndarray],
@@ -329,7 +307,8 @@ def _random_positions(n: int, radius: np.ndarray, box: list, centers: np.ndarray
     placed = np.empty((n, 2))
     reach = float(radius.max())
     grid = _Grid(reach, low, high)
-    screens = len(radii) + len(walls[2])
+    capsule_rows = capsules.as_capsules(centers, radii, walls)
+    screens = len(capsule_rows[2])
     block = max(1, min(_BLOCK, _BLOCK * 256 // max(screens, 1)))
     points: list[list[float]] = []
     clear: list[bool] = []
@@ -340,16 +319,12 @@ def _random_positions(n: int, radius: np.ndarray, box: list, centers: np.ndarray
         for _ in range(1000):
             if at == len(points):
                 drawn = rng.uniform(low, high, size=(min(block, 16 + 2 * (n - i)), 2))
-                points, clear, at = drawn.tolist(), _screen(drawn, centers, radii, walls,
-                                                            reach), 0
+                points, clear, at = drawn.tolist(), _screen(drawn, capsule_rows, reach), 0
             x, y = points[at]
             surely_clear = clear[at]
             at += 1
-            if not surely_clear:
-                p = np.array([x, y])
-                if not (np.all(np.linalg.norm(centers - p, axis=1) > radii + r)
-                        and np.all(wall_distance(p, *walls, r) > 0)):
-                    continue
+            if not surely_clear and not _screen(np.array([[x, y]]), capsule_rows, r)[0]:
+                continue
             if grid.clear(x, y, r):
                 placed[i] = x, y
                 grid.add(x, y, r)
@@ -361,17 +336,15 @@ def _random_positions(n: int, radius: np.ndarray, box: list, centers: np.ndarray
     return placed
 
 
-def _screen(points: np.ndarray, centers: np.ndarray, radii: np.ndarray,
-            walls: tuple[np.ndarray, np.ndarray, np.ndarray], reach: float) -> list[bool]:
-    """Which of the candidate ``points`` (m, 2) are clear of every obstacle and wall for an
-    agent of radius ``reach``, computed element by element as for a single point."""
-    clear = np.ones(len(points), dtype=bool)
-    if len(radii):
-        distance = np.linalg.norm(centers[None, :, :] - points[:, None, :], axis=2)
-        clear &= np.all(distance > radii + reach, axis=1)
-    if len(walls[2]):
-        clear &= np.all(wall_distance(points, *walls, reach) > 0, axis=1)
-    return clear.tolist()
+def _screen(points: np.ndarray, capsule_rows: tuple[np.ndarray, np.ndarray, np.ndarray],
+            reach: float) -> list[bool]:
+    """Which of the candidate ``points`` (m, 2) are clear of every obstacle and wall (the
+    capsules ``(starts, ends, radii)``) for an agent of radius ``reach``, computed element by
+    element as for a single point."""
+    starts, ends, radii = capsule_rows
+    if not len(radii):
+        return [True] * len(points)
+    return np.all(wall_distance(points, starts, ends, radii, reach) > 0, axis=1).tolist()
 
 
 class _Grid:

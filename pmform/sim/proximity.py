@@ -12,19 +12,20 @@ measured by one gap kernel (:func:`pmform.sim.kernels.listed_gaps`), and the con
 laws read the same list.
 
 The pairs whose surfaces are within ``horizon + skin`` are found with a k-d tree over points
-strung along each capsule's segment, and the list is rebuilt only when some agent, or some
-moving obstacle, has moved more than ``skin / 2`` since the last build. Between rebuilds every
-pair whose surface distance is below ``horizon`` is in the list, so the distances reported
-below ``horizon`` are exact. The closest agent pairs are kept the same way, in a list rebuilt
-on a grid of cells (:class:`AgentClearance`).
+strung along each capsule's segment (:func:`pmform.core.capsules.close_pairs`), and the list
+is rebuilt only when some agent, or some moving obstacle, has moved more than ``skin / 2``
+since the last build. Between rebuilds every pair whose surface distance is below
+``horizon`` is in the list, so the distances reported below ``horizon`` are exact. The
+closest agent pairs are kept the same way, in a list rebuilt on a grid of cells
+(:class:`AgentClearance`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.spatial import cKDTree
 
+from ..core import capsules
 from . import kernels
 
 
@@ -79,11 +80,8 @@ class Obstacles:
         self.moving = np.zeros(m, dtype=bool) if moving is None else np.asarray(moving, bool)
         self.ids = np.arange(m) if ids is None else np.asarray(ids, dtype=np.intp)
         self.moving_rows = np.flatnonzero(self.moving)
-        starts, ends, thickness = ((np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
-                                   if self.walls is None else self.walls)
-        self.starts = np.concatenate([centers, np.asarray(starts, dtype=float)])
-        self.ends = np.concatenate([centers, np.asarray(ends, dtype=float)])
-        self.capsule_radii = np.concatenate([radii, np.asarray(thickness, dtype=float)])
+        self.starts, self.ends, self.capsule_radii = capsules.as_capsules(centers, radii,
+                                                                          self.walls)
         self.capsule_velocities = np.zeros_like(self.starts)
         self.is_wall = np.arange(len(self.capsule_radii)) >= m
         self.version += 1
@@ -118,26 +116,6 @@ class Obstacles:
         return float(self.capsule_radii.max(initial=0.0))
 
 
-def capsule_points(starts: np.ndarray, ends: np.ndarray,
-                   spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    """Points strung along each capsule's segment, no farther than ``spacing / 2`` from any
-    point of it: the midpoints of ``k = max(1, ceil(length / spacing))`` equal pieces (one
-    point, the centre, for a circle).
-
-    Returns
-    -------
-    points : (P, 2) array
-    owner : (P,) int array
-        The capsule row of each point.
-    """
-    length = np.hypot(*(ends - starts).T)
-    pieces = np.maximum(1, np.ceil(length / spacing)).astype(np.intp)
-    owner = np.repeat(np.arange(len(starts)), pieces)
-    first = np.cumsum(pieces) - pieces
-    t = (np.arange(len(owner)) - first[owner] + 0.5) / pieces[owner]
-    return starts[owner] + t[:, None] * (ends[owner] - starts[owner]), owner
-
-
 class ObstacleNeighbours:
     """Agent-capsule surface distances within ``horizon``, from one Verlet list.
 
@@ -168,23 +146,8 @@ class ObstacleNeighbours:
         """List every agent-capsule pair whose surfaces are closer than ``horizon + skin``."""
         obs = self.obstacles
         self._version = obs.version
-        cutoff = self.horizon + self.skin
-        agent = capsule = np.zeros(0, dtype=np.intp)
-        if len(obs.capsule_radii):
-            # every point of a segment is within skin / 2 of one of its strung points
-            points, owner = capsule_points(obs.starts, obs.ends, self.skin)
-            reach = (cutoff + 0.5 * self.skin + self.agent_radius.max(initial=0.0)
-                     + obs.largest_radius)
-            found = cKDTree(points).sparse_distance_matrix(cKDTree(x), reach,
-                                                           output_type="ndarray")
-            key = np.unique(found["j"].astype(np.int64) * len(obs.capsule_radii)
-                            + owner[found["i"]])         # by agent, then by capsule
-            agent, capsule = np.divmod(key, len(obs.capsule_radii))
-            radius_sum = self.agent_radius[agent] + obs.capsule_radii[capsule]
-            gap = kernels.listed_gaps(x, agent, capsule, obs.starts, obs.ends, radius_sum,
-                                      obs.is_wall)[0]
-            keep = gap < cutoff
-            agent, capsule = agent[keep].astype(np.intp), capsule[keep].astype(np.intp)
+        agent, capsule, _ = capsules.close_pairs(x, self.agent_radius, obs.starts, obs.ends,
+                                                 obs.capsule_radii, self.horizon + self.skin)
         self.agent, self.capsule = agent, capsule
         self._radius_sum = self.agent_radius[agent] + obs.capsule_radii[capsule]
         self.first = np.searchsorted(agent, np.arange(len(x) + 1))
