@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import mmap
 import time
 from dataclasses import dataclass
 
@@ -103,18 +104,43 @@ class _RunState:
     time_to_goal: float | None = None
 
 
+#: Arrays of at least this many bytes are mapped with their pages in place
+#: (:func:`_populated_empty`).
+_POPULATE_BYTES = 1 << 20
+
+
+def _populated_empty(shape: tuple[int, ...]) -> np.ndarray:
+    """``numpy.empty(shape)`` of floats whose memory pages are in place before the loop
+    writes them.
+
+    The first write to each 4 KiB page of a fresh array traps to the kernel, which maps and
+    zeroes it; where page faults are slow (virtual machines and sandboxes: about 20 µs a
+    page here, 0.2 ms a step for the two recorded (N, 2) rows at N = 1000, more than a
+    pymunk step) that is the largest cost of recording. A large array is therefore
+    mapped anonymously with ``MAP_POPULATE`` (Linux), which maps every page in one system
+    call, about ten times faster per page; elsewhere, and for small arrays, it is a plain
+    ``numpy.empty``.
+    """
+    size = int(np.prod(shape)) * 8
+    if size < _POPULATE_BYTES or not hasattr(mmap, "MAP_POPULATE"):
+        return np.empty(shape)
+    flags = mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | mmap.MAP_POPULATE
+    return np.frombuffer(mmap.mmap(-1, size, flags=flags), dtype=float).reshape(shape)
+
+
 class _Recorder:
     """Preallocated arrays for the recorded samples; the obstacle positions and the wall
     clearance only when the scenario has something to put there (``scene``, ``walls``).
     Obstacle and wall clearances are recorded capped at ``horizon``, which the shared
     neighbour list may exceed. On a recorded step the physics step reads the state straight
-    into ``positions[size]`` and ``velocities[size]``, the rows the next sample goes to."""
+    into the rows the next sample goes to (:meth:`next_rows`)."""
 
     def __init__(self, capacity: int, n: int, scene: _Scene | None, walls: bool,
                  horizon: float) -> None:
         self.t = np.empty(capacity)
-        self.positions = np.empty((capacity, n, 2))
-        self.velocities = np.empty((capacity, n, 2))
+        self.positions = _populated_empty((capacity, n, 2))
+        self.velocities = _populated_empty((capacity, n, 2))
+        self._lent: np.ndarray | None = None
         self.modes = np.empty((capacity, n), dtype=np.int8)
         self.formation_error = np.empty(capacity)
         self.clearance_obstacle = np.empty(capacity)
@@ -136,7 +162,7 @@ class _Recorder:
         k, horizon = self.size, self.horizon
         self.t[k] = t
         x = s.x
-        if x.base is not self.positions:               # else read into its row already
+        if x is not self._lent:                        # else read into its row already
             self.positions[k] = x
             self.velocities[k] = s.v
         self.modes[k] = s.modes
@@ -149,6 +175,13 @@ class _Recorder:
             self.clearance_walls[k] = min(s.gap_walls, horizon)
         self.size = k + 1
         s.gap_obstacle = s.gap_agents = s.gap_walls = np.inf
+
+    def next_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """The rows of ``positions`` and ``velocities`` the next sample goes to, for the
+        state to be read into (then :meth:`append` copies nothing)."""
+        k = self.size
+        self._lent = self.positions[k]
+        return self._lent, self.velocities[k]
 
     def arrays(self) -> dict:
         k = self.size
@@ -385,8 +418,7 @@ class _Run:
         """
         self.world_step(self.dt)
         if step % self.every == 0:
-            rec = self.rec
-            s.x, s.v = self.world_state(rec.positions[rec.size], rec.velocities[rec.size])
+            s.x, s.v = self.world_state(*self.rec.next_rows())
         else:
             s.x, s.v = self.world_state()
 
