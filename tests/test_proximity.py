@@ -12,6 +12,7 @@ import pytest
 
 from pmform.core import capsules, potentials
 from pmform.core.capsules import capsule_points
+from pmform.sim import kernels
 from pmform.sim.proximity import ObstacleNeighbours, Obstacles
 
 
@@ -41,6 +42,25 @@ def test_close_pairs_match_the_dense_table(within):
     np.testing.assert_array_equal(np.stack([point, capsule], axis=1).reshape(-1, 2), want)
     np.testing.assert_allclose(gap, every[point, capsule], rtol=0, atol=1e-12)
     assert within == 0.0 or len(want) > 0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_compiled_capsule_pairs_find_what_the_k_d_tree_finds(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 400))
+    p, radius = rng.uniform(0, 60, (n, 2)), rng.uniform(0.1, 1.2, n)
+    centers, radii = rng.uniform(-10, 70, (25, 2)), rng.uniform(0.5, 4.0, 25)
+    walls = (rng.uniform(-10, 70, (5, 2)), rng.uniform(-10, 70, (5, 2)),
+             rng.uniform(0.05, 0.5, 5))
+    starts, ends, capsule_radii = capsules.as_capsules(centers, radii, walls)
+    for within in (0.0, 3.0, 20.0):
+        want = capsules.close_pairs(p, radius, starts, ends, capsule_radii, within)
+        got = kernels.capsule_pairs(p, radius, starts, ends, capsule_radii, within)
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1])
+        np.testing.assert_allclose(got[2], want[2], rtol=0, atol=1e-12)
+    p[3 % n, 0] = np.nan
+    assert len(kernels.capsule_pairs(p, radius, starts, ends, capsule_radii, 5.0)[0]) == 0
 
 
 def test_capsule_points_cover_each_segment_within_half_the_spacing():

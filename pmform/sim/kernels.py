@@ -176,6 +176,109 @@ def current_listed_gaps(x: np.ndarray, x0: np.ndarray, limit: float, starts: np.
 
 
 @njit(cache=True)
+def capsule_pairs(x: np.ndarray, agent_radius: np.ndarray, starts: np.ndarray,
+                  ends: np.ndarray, radii: np.ndarray,
+                  within: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every (agent, capsule) pair whose surfaces are closer than ``within``, found on a
+    grid: what :func:`pmform.core.capsules.close_pairs` finds with its k-d tree, in the same
+    order (by agent, then by capsule).
+
+    The agents are sorted into square cells (fewer than about 8N); each capsule is measured
+    against the agents of the cells its segment's bounding box, grown by ``within`` and the
+    largest radii, overlaps, with the gap of :func:`listed_gaps`. O(N + C + pairs) while the
+    capsules are short beside the agents' spread. No pair when a position is not finite.
+
+    Returns
+    -------
+    agent, capsule : (K,) int arrays
+    gap : (K,) array
+    """
+    n, c = x.shape[0], radii.shape[0]
+    rmax = 0.0
+    xmin = ymin = np.inf
+    xmax = ymax = -np.inf
+    for i in range(n):
+        if not (math.isfinite(x[i, 0]) and math.isfinite(x[i, 1])):
+            n = 0
+            break
+        rmax = max(rmax, agent_radius[i])
+        xmin = min(xmin, x[i, 0])
+        xmax = max(xmax, x[i, 0])
+        ymin = min(ymin, x[i, 1])
+        ymax = max(ymax, x[i, 1])
+    if n == 0 or c == 0:
+        return np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0)
+    cell = max(within + rmax, 1.0)
+    while ((xmax - xmin) / cell + 1.0) * ((ymax - ymin) / cell + 1.0) > 8.0 * n:
+        cell *= 1.25
+    nx = int((xmax - xmin) / cell) + 1
+    ny = int((ymax - ymin) / cell) + 1
+    inv = 1.0 / cell
+    start = np.zeros(nx * ny + 1, np.int64)
+    where = np.empty(n, np.int64)
+    for i in range(n):
+        a = min(int((x[i, 0] - xmin) * inv), nx - 1)
+        b = min(int((x[i, 1] - ymin) * inv), ny - 1)
+        where[i] = b * nx + a
+        start[where[i] + 1] += 1
+    for k in range(nx * ny):
+        start[k + 1] += start[k]
+    fill = start[:-1].copy()
+    order = np.empty(n, np.int64)
+    for i in range(n):
+        order[fill[where[i]]] = i
+        fill[where[i]] += 1
+
+    capacity = 4 * n + 16
+    found_agent = np.empty(capacity, np.int64)
+    found_capsule = np.empty(capacity, np.int64)
+    found_gap = np.empty(capacity)
+    found = 0
+    for k in range(c):
+        ex = ends[k, 0] - starts[k, 0]
+        ey = ends[k, 1] - starts[k, 1]
+        reach = within + rmax + radii[k]
+        a0 = max(int(math.floor((min(starts[k, 0], ends[k, 0]) - reach - xmin) * inv)), 0)
+        a1 = min(int(math.floor((max(starts[k, 0], ends[k, 0]) + reach - xmin) * inv)), nx - 1)
+        b0 = max(int(math.floor((min(starts[k, 1], ends[k, 1]) - reach - ymin) * inv)), 0)
+        b1 = min(int(math.floor((max(starts[k, 1], ends[k, 1]) + reach - ymin) * inv)), ny - 1)
+        for b in range(b0, b1 + 1):
+            for a in range(a0, a1 + 1):
+                cell_index = b * nx + a
+                for t in range(start[cell_index], start[cell_index + 1]):
+                    i = order[t]
+                    dx, dy = _segment_offset(x[i, 0] - starts[k, 0], x[i, 1] - starts[k, 1],
+                                             ex, ey)
+                    g = math.sqrt(dx * dx + dy * dy) - (agent_radius[i] + radii[k])
+                    if g < within:
+                        if found == capacity:
+                            capacity *= 2
+                            found_agent = _grown(found_agent, capacity)
+                            found_capsule = _grown(found_capsule, capacity)
+                            found_gap = _grown(found_gap, capacity)
+                        found_agent[found] = i
+                        found_capsule[found] = k
+                        found_gap[found] = g
+                        found += 1
+    # by agent (a stable counting sort keeps each agent's capsules in order)
+    first = np.zeros(x.shape[0] + 1, np.int64)
+    for q in range(found):
+        first[found_agent[q] + 1] += 1
+    for i in range(x.shape[0]):
+        first[i + 1] += first[i]
+    agent = np.empty(found, np.int64)
+    capsule = np.empty(found, np.int64)
+    gap = np.empty(found)
+    for q in range(found):
+        slot = first[found_agent[q]]
+        first[found_agent[q]] += 1
+        agent[slot] = found_agent[q]
+        capsule[slot] = found_capsule[q]
+        gap[slot] = found_gap[q]
+    return agent, capsule, gap
+
+
+@njit(cache=True)
 def flag_agents(n: int, agent: np.ndarray, gap: np.ndarray,
                 distance: float) -> tuple[np.ndarray, bool]:
     """(N,) bool array, True for the agents of the pairs closer than ``distance``:

@@ -11,13 +11,13 @@ one set of rows, :class:`ObstacleNeighbours` keeps one Verlet list of agent-caps
 measured by one gap kernel (:func:`pmform.sim.kernels.listed_gaps`), and the controller's
 laws read the same list.
 
-The pairs whose surfaces are within ``horizon + skin`` are found with a k-d tree over points
-strung along each capsule's segment (:func:`pmform.core.capsules.close_pairs`), and the list
-is rebuilt only when some agent, or some moving obstacle, has moved more than ``skin / 2``
-since the last build. Between rebuilds every pair whose surface distance is below
-``horizon`` is in the list, so the distances reported below ``horizon`` are exact. The
-closest agent pairs are kept the same way, in a list rebuilt on a grid of cells
-(:class:`AgentClearance`).
+The pairs whose surfaces are within ``horizon + skin`` are found on a grid of cells
+(:func:`pmform.sim.kernels.capsule_pairs`, which finds what
+:func:`pmform.core.capsules.close_pairs` states), and the list is rebuilt only when some
+agent, or some moving obstacle, has moved more than ``skin / 2`` since the last build.
+Between rebuilds every pair whose surface distance is below ``horizon`` is in the list, so
+the distances reported below ``horizon`` are exact. The closest agent pairs are kept the
+same way, in a list rebuilt on a grid of cells (:class:`AgentClearance`).
 """
 
 from __future__ import annotations
@@ -146,8 +146,8 @@ class ObstacleNeighbours:
         """List every agent-capsule pair whose surfaces are closer than ``horizon + skin``."""
         obs = self.obstacles
         self._version = obs.version
-        agent, capsule, _ = capsules.close_pairs(x, self.agent_radius, obs.starts, obs.ends,
-                                                 obs.capsule_radii, self.horizon + self.skin)
+        agent, capsule, _ = kernels.capsule_pairs(x, self.agent_radius, obs.starts, obs.ends,
+                                                  obs.capsule_radii, self.horizon + self.skin)
         self.agent, self.capsule = agent, capsule
         self._radius_sum = self.agent_radius[agent] + obs.capsule_radii[capsule]
         self.first = np.searchsorted(agent, np.arange(len(x) + 1))
