@@ -274,8 +274,11 @@ class PerBodyIO:
         v[:] = np.array([tuple(b.velocity) for b in self._bodies], dtype=float).reshape(-1, 2)
         return x, v
 
-    def set_forces(self, forces: np.ndarray) -> None:
-        for body, (fx, fy) in zip(self._bodies, forces.tolist(), strict=True):
+    def hold_forces(self, forces: np.ndarray) -> None:
+        self._held = forces.tolist()
+
+    def push_forces(self) -> None:
+        for body, (fx, fy) in zip(self._bodies, self._held, strict=True):
             body.force = fx, fy
 
 
@@ -285,8 +288,9 @@ class BatchIO:
     Batch rows come in Chipmunk's internal order (not ``space.bodies`` order) and include
     bodies that are not agents (the static and kinematic bodies of obstacles and walls), so
     the row of every agent is looked up once by ``BODY_ID``. Get and set use separate
-    buffers; the force buffer is a NumPy array shared with pymunk, so writing forces is an
-    in-place array assignment followed by one ``set_space_bodies`` call.
+    buffers; the force buffer is a NumPy array shared with pymunk: new forces are an in-place
+    assignment to its rows once per control period (:meth:`hold_forces`), and each step
+    writes them with one ``set_space_bodies`` call (:meth:`push_forces`).
     """
 
     _STATE = pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY
@@ -311,8 +315,12 @@ class BatchIO:
         kernels.gather_state(rows, self._rows, x, v)
         return x, v
 
-    def set_forces(self, forces: np.ndarray) -> None:
+    def hold_forces(self, forces: np.ndarray) -> None:
+        """Forces to write before every step from now on (into the shared buffer's rows)."""
         self._force_rows[self._rows] = forces
+
+    def push_forces(self) -> None:
+        """Write the held forces to pymunk (which clears them after each step)."""
         pymunk.batch.set_space_bodies(self._space, self._FORCE, self._force_buffer)
 
 
@@ -488,6 +496,7 @@ class World:
         """Bodies or static shapes came or went: batch rows and body ids must be mapped
         again."""
         self._io = (BatchIO if self._batch else PerBodyIO)(self.space, self.bodies)
+        self._io.hold_forces(self._forces)
         self.contacts.bind(self.bodies, [(shape.body, kind, j) for kind, shapes in (
             (OBSTACLE, self._obstacles), (WALL, self._walls)) for j, shape in shapes.items()])
 
@@ -534,10 +543,11 @@ class World:
         before every physics step.
         """
         np.multiply(accelerations, self.mass[:, None], out=self._forces)
+        self._io.hold_forces(self._forces)
 
     def step(self, dt: float) -> None:
         """Advance the physics by one step of ``dt`` seconds under the held forces."""
-        self._io.set_forces(self._forces)
+        self._io.push_forces()
         self.time += dt
         self.contacts.time = self.time
         self.space.step(dt)
