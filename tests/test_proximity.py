@@ -135,3 +135,54 @@ def test_no_obstacles_and_a_circle_only():
     assert one.min_gap(x) == pytest.approx(0.5)
     assert one.min_wall_gap(x) == 5.0
     np.testing.assert_array_equal(one.near(x, 1.0)[0], [True, False])
+
+
+def brute_pairs(x, radius, limit_of):
+    """Every pair i < j closer than its limit, by the dense table, in (i, j) order."""
+    d = np.hypot(*(x[:, None] - x[None]).transpose(2, 0, 1)) - radius[:, None] - radius
+    i, j = np.triu_indices(len(x), 1)
+    keep = d[i, j] < limit_of(i, j)
+    return i[keep], j[keep], d[i, j][keep]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_agent_pairs_match_brute_force_while_the_team_moves(seed):
+    from pmform.sim.proximity import AgentPairs
+
+    rng = np.random.default_rng(seed)
+    n = 120
+    radius = rng.uniform(0.2, 0.6, n)
+    slots = rng.uniform(0, 40, (n, 2))
+
+    def limits(i, j):                              # half the slots' gap, as teammates use
+        return 0.5 * (np.hypot(*(slots[i] - slots[j]).T) - radius[i] - radius[j])
+
+    pairs = AgentPairs(radius, reach=3.0, limits=limits, skin=1.0)
+    x = rng.uniform(0, 40, (n, 2))
+    rebuilds = 0
+    for _ in range(120):                           # common motion and a little jitter
+        x = x + [0.3, -0.2] + rng.normal(0, 0.03, x.shape)
+        built = pairs._built_at
+        first, second, gap, finite = pairs.within(x)
+        rebuilds += pairs._built_at is not built
+        want = brute_pairs(x, radius, lambda i, j: np.minimum(3.0, limits(i, j)))
+        assert finite
+        np.testing.assert_array_equal(first, want[0])
+        np.testing.assert_array_equal(second, want[1])
+        np.testing.assert_allclose(gap, want[2], rtol=0, atol=1e-12)
+    assert 2 <= rebuilds <= 60                     # the common motion costs no rebuild
+    x[5] = np.nan
+    assert pairs.within(x)[3] is False
+
+
+def test_sorted_pairs_and_relative_motion_by_hand():
+    first = np.array([3, 0, 3, 0, 1, 3], dtype=np.int64)
+    second = np.array([9, 7, 4, 2, 5, 6], dtype=np.int64)
+    f, s = kernels.sorted_pairs(10, first, second)
+    order = np.lexsort((second, first))
+    np.testing.assert_array_equal(f, first[order])
+    np.testing.assert_array_equal(s, second[order])
+    x0 = np.zeros((3, 2))
+    x = np.array([[1.0, 0.0], [1.0, 0.0], [4.0, 0.0]])          # mean (2, 0): worst is 2
+    assert kernels.relative_motion(x, x0) == pytest.approx(2.0)
+    assert kernels.relative_motion(x0 + [5.0, 5.0], x0) == 0.0  # a team moving together

@@ -60,7 +60,7 @@ from ..core.planar import norm
 from ..core.switching import cruise_speed
 from . import kernels
 from .escape import BoundaryEscape, EscapeParams
-from .proximity import ObstacleNeighbours, Obstacles
+from .proximity import AgentPairs, ObstacleNeighbours, Obstacles
 
 if TYPE_CHECKING:
     from ..scenario import Scenario
@@ -236,6 +236,7 @@ class FormationController:
         self.gains = np.array([p.track_gain, p.max_speed, p.cruise_speed, p.slow_radius])
         self.law = LAWS.get(p.mode).function()
         self.team_term, self.team_slope = kernels.kind_callbacks("gaussian")
+        self._team_pairs = AgentPairs(self.radius, pot.team_range, self._slot_limits)
         self.team_arguments = np.array([pot.team_weight, pot.team_sigma, 0.0])
         self.safety = FILTERS.get(p.safety).function()
         if p.escape == "boundary" and self.escape is None:
@@ -282,8 +283,8 @@ class FormationController:
     def teammates(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                   np.ndarray]:
         """``(start, other, first, second)``: the pairs of agents whose surfaces are closer
-        than ``potential.team_range`` (:func:`pmform.sim.kernels.close_pairs`, O(N) on a
-        grid) and than half the surface distance between their formation slots, as pairs
+        than ``potential.team_range`` and than half the surface distance between their
+        formation slots (a Verlet list, :class:`pmform.sim.proximity.AgentPairs`), as pairs
         ``first[k] < second[k]`` and listed by agent (agent i's teammates are
         ``other[start[i]:start[i+1]]``); none with ``control.team_avoidance`` off. Found
         once per control period."""
@@ -291,17 +292,17 @@ class FormationController:
             n = len(x)
             first = second = np.zeros(0, dtype=np.int64)
             if self.params.team_avoidance and n > 1:
-                first, second, gap, _ = kernels.close_pairs(x, self.radius,
-                                                            self.potential.team_range)
-                # a pair repels only closer than half the gap between its slots: a formation
-                # that holds feels no repulsion, so its equilibrium (eq. 6, 14) is unchanged
-                h, r = self.offsets, self.radius
-                slot_gap = (np.hypot(*(h[first] - h[second]).T) - r[first] - r[second])
-                keep = gap < 0.5 * slot_gap
-                first, second = first[keep], second[keep]
+                first, second, _, _ = self._team_pairs.within(x)
             start, other = kernels.pairs_by_agent(n, first, second)
             self._team = start, other, first, second
         return self._team
+
+    def _slot_limits(self, first: np.ndarray, second: np.ndarray) -> np.ndarray:
+        """Half the surface distance between the formation slots of each pair: a pair
+        repels only closer than that, so a formation that holds feels no repulsion and its
+        equilibrium (eq. 6, 14) is unchanged."""
+        h, r = self.offsets, self.radius
+        return 0.5 * (np.hypot(*(h[first] - h[second]).T) - r[first] - r[second])
 
     def team_force(self, x: np.ndarray) -> np.ndarray:
         """``-∇U_team`` at every agent: the repulsion between teammates, eq. 21 with both

@@ -410,20 +410,10 @@ def _grown(a: np.ndarray, capacity: int) -> np.ndarray:
 
 
 @njit(cache=True)
-def listed_pair_gaps(x: np.ndarray, x0: np.ndarray, first: np.ndarray, second: np.ndarray,
-                     radius_sum: np.ndarray) -> tuple[float, float]:
-    """The smallest gap of a list of agent pairs now, and how far the agents have moved
-    relative to one another since ``x0``.
-
-    Returns
-    -------
-    smallest : float
-        ``min(|x[first] - x[second]| - radius_sum)``, inf for an empty list, nan when a
-        gap is not finite.
-    moved : float
-        ``max_i |d_i - mean(d)|`` for the displacements ``d = x - x0``: no pair's gap has
-        changed by more than twice this since ``x0`` (nan when not finite).
-    """
+def relative_motion(x: np.ndarray, x0: np.ndarray) -> float:
+    """How far the agents have moved relative to one another since ``x0``:
+    ``max_i |d_i - mean(d)|`` for the displacements ``d = x - x0`` (nan when not finite). No
+    pair's gap has changed by more than twice this since ``x0``."""
     n = x.shape[0]
     mx = 0.0
     my = 0.0
@@ -439,6 +429,23 @@ def listed_pair_gaps(x: np.ndarray, x0: np.ndarray, first: np.ndarray, second: n
         d2 = dx * dx + dy * dy
         if not d2 <= moved2:
             moved2 = d2 if d2 > moved2 else np.nan
+    return math.sqrt(moved2)
+
+
+@njit(cache=True)
+def listed_pair_gaps(x: np.ndarray, x0: np.ndarray, first: np.ndarray, second: np.ndarray,
+                     radius_sum: np.ndarray) -> tuple[float, float]:
+    """The smallest gap of a list of agent pairs now, and how far the agents have moved
+    relative to one another since ``x0``.
+
+    Returns
+    -------
+    smallest : float
+        ``min(|x[first] - x[second]| - radius_sum)``, inf for an empty list, nan when a
+        gap is not finite.
+    moved : float
+        :func:`relative_motion` ``(x, x0)``.
+    """
     smallest = np.inf
     for k in range(first.shape[0]):
         dx = x[first[k], 0] - x[second[k], 0]
@@ -446,7 +453,29 @@ def listed_pair_gaps(x: np.ndarray, x0: np.ndarray, first: np.ndarray, second: n
         g = math.sqrt(dx * dx + dy * dy) - radius_sum[k]
         if not g >= smallest:
             smallest = g if g < smallest else np.nan
-    return smallest, math.sqrt(moved2)
+    return smallest, relative_motion(x, x0)
+
+
+@njit(cache=True)
+def listed_pairs_within(x: np.ndarray, first: np.ndarray, second: np.ndarray,
+                        radius_sum: np.ndarray,
+                        limit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs of a list closer than their own limits: the indices ``k`` with
+    ``|x[first[k]] - x[second[k]]| - radius_sum[k] < limit[k]``, in list order, and those
+    gaps."""
+    m = first.shape[0]
+    keep = np.empty(m, np.int64)
+    gaps = np.empty(m)
+    found = 0
+    for k in range(m):
+        dx = x[first[k], 0] - x[second[k], 0]
+        dy = x[first[k], 1] - x[second[k], 1]
+        g = math.sqrt(dx * dx + dy * dy) - radius_sum[k]
+        if g < limit[k]:
+            keep[found] = k
+            gaps[found] = g
+            found += 1
+    return keep[:found], gaps[:found]
 
 
 @njit(cache=True)
@@ -627,6 +656,36 @@ def pairs_by_agent(n: int, first: np.ndarray,
         other[fill[b]] = a
         fill[b] += 1
     return start, other
+
+
+@njit(cache=True)
+def sorted_pairs(n: int, first: np.ndarray,
+                 second: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs ``(first[k], second[k])`` ordered by ``first``, then by ``second``:
+    ``numpy.lexsort((second, first))`` applied to both, in O(N + P) for the short runs of
+    pairs that share a ``first`` (a counting sort, then an insertion sort of each run)."""
+    start = np.zeros(n + 1, np.int64)
+    for k in range(first.shape[0]):
+        start[first[k] + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    fill = start[:-1].copy()
+    out_first = np.empty_like(first)
+    out_second = np.empty_like(second)
+    for k in range(first.shape[0]):
+        slot = fill[first[k]]
+        fill[first[k]] += 1
+        out_first[slot] = first[k]
+        out_second[slot] = second[k]
+    for i in range(n):
+        for a in range(start[i] + 1, start[i + 1]):
+            value = out_second[a]
+            b = a - 1
+            while b >= start[i] and out_second[b] > value:
+                out_second[b + 1] = out_second[b]
+                b -= 1
+            out_second[b + 1] = value
+    return out_first, out_second
 
 
 @njit(cache=True)

@@ -22,6 +22,8 @@ same way, in a list rebuilt on a grid of cells (:class:`AgentClearance`).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -273,3 +275,63 @@ class AgentClearance:
                 return answer
         self._last = self._rebuild(x)
         return self._last
+
+
+class AgentPairs:
+    """The agent pairs closer than their limits, exactly, from a Verlet list.
+
+    The list holds every pair whose surfaces were closer than ``reach + skin`` when it was
+    built (:func:`pmform.sim.kernels.close_pairs`, on a grid); once the agents have moved by
+    at most ``D`` relative to one another (:func:`pmform.sim.kernels.relative_motion`: a
+    team moving together moves by nothing), an unlisted pair's gap is still at least
+    ``reach + skin - 2D``, so while ``2D <= skin`` every pair closer than ``reach`` is
+    listed, and the list is built again otherwise. A formation that holds rebuilds it
+    rarely; each query is then O(N + pairs) instead of a new grid search.
+
+    Parameters
+    ----------
+    agent_radius : (N,) array
+    reach : float
+        No pair's limit exceeds it.
+    limits : callable, optional
+        ``limits(first, second) -> (P,) array``: each listed pair's limit (at most
+        ``reach``), computed when the list is built; ``reach`` for every pair by default.
+    skin : float
+    """
+
+    def __init__(self, agent_radius: ArrayLike, reach: float,
+                 limits: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+                 skin: float = 2.0) -> None:
+        self.agent_radius = np.ascontiguousarray(agent_radius, dtype=float)
+        self.reach, self.skin = float(reach), float(skin)
+        self._limits = limits
+        self._built_at: np.ndarray | None = None
+
+    def _rebuild(self, x: np.ndarray) -> bool:
+        """List the pairs within ``reach + skin``; False when ``x`` is not finite."""
+        first, second, _, finite = kernels.close_pairs(x, self.agent_radius,
+                                                       self.reach + self.skin)
+        if not finite:
+            self._built_at = None
+            return False
+        first, second = kernels.sorted_pairs(len(x), first, second)     # a fixed order
+        self._first, self._second = first, second
+        self._radius_sum = self.agent_radius[first] + self.agent_radius[second]
+        self._limit = (np.full(len(first), self.reach) if self._limits is None
+                       else np.minimum(self._limits(first, second), self.reach))
+        self._built_at = x.copy()
+        return True
+
+    def within(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+        """``(first, second, gap, finite)``: every pair ``first[k] < second[k]`` whose gap is
+        below its limit, ordered by ``first`` then ``second`` (however the list was found),
+        with those gaps; all empty and ``finite`` False when a position is not finite."""
+        moved = np.nan
+        if self._built_at is not None and len(x) == len(self._built_at):
+            moved = kernels.relative_motion(x, self._built_at)
+        if not 2.0 * moved <= self.skin and not self._rebuild(x):     # nan: rebuild
+            empty = np.zeros(0, dtype=np.int64)
+            return empty, empty, np.zeros(0), False
+        keep, gap = kernels.listed_pairs_within(x, self._first, self._second,
+                                                self._radius_sum, self._limit)
+        return self._first[keep], self._second[keep], gap, True
