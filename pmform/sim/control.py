@@ -255,6 +255,7 @@ class FormationController:
                                                          horizon=p.cbf_range)
             else:
                 self._barrier_lists = self._detected
+            self._barrier_pairs = AgentPairs(self.radius, p.cbf_range)
 
     def __call__(self, x: np.ndarray, v: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Accelerations (N, 2) and modes (N,) (``FORMATION``, ``AVOIDING``, ``LEADER``):
@@ -311,6 +312,13 @@ class FormationController:
         _, _, first, second = self.teammates(x)
         return -kernels.team_gradient(x, first, second, self.radius, self.team_slope,
                                       self.team_arguments)
+
+    def agent_pairs(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+        """``(first, second, finite)``: the agent pairs closer than ``control.cbf_range``
+        (a Verlet list, :class:`pmform.sim.proximity.AgentPairs`), ordered by ``first`` then
+        ``second``; ``finite`` False when a position is not."""
+        first, second, _, finite = self._barrier_pairs.within(x)
+        return first, second, finite
 
     def obstacle_pairs(self, x: np.ndarray, distance: float) -> tuple[np.ndarray, np.ndarray]:
         """``(agent, capsule)``: the agent–obstacle and agent–wall pairs closer than

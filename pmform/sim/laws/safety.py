@@ -6,10 +6,10 @@ period, every agent–agent pair, agent–obstacle pair (a moving obstacle with 
 and agent–wall pair whose surfaces are closer than ``control.cbf_range`` gets the barrier
 ``h = d² - (r_i + r_j + cbf_margin)²`` with ``h'' + cbf_k1·h' + cbf_k0·h >= 0``, and the
 inputs are the closest to the law's that meet them all, with ``control.accel_limit`` inside
-the problem. The pairs come from the same neighbour lists the laws and the clearance use
-(:func:`pmform.sim.kernels.close_pairs` for agents, the obstacle lists for obstacles and
-walls), so the problem grows with the close pairs, not with N². Each period's outcome is
-added to the controller's :class:`SafetyRecord`, which the run's metrics report.
+the problem. The pairs come from Verlet lists (agents: :class:`pmform.sim.proximity.AgentPairs`;
+obstacles and walls: the lists the laws and the clearance use), so the problem grows with
+the close pairs, not with N². Each period's outcome is added to the controller's
+:class:`SafetyRecord`, which the run's metrics report.
 """
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import kernels
 from ..control import limit_acceleration
 from ..safety import BarrierParams, CapsulePairs, filter_inputs
 
@@ -78,7 +77,7 @@ def barrier_filter(controller: FormationController, x: np.ndarray, v: np.ndarray
     c = controller
     p = c.params
     reach = p.cbf_range
-    first, second, _, finite = kernels.close_pairs(x, c.radius, reach)
+    first, second, finite = c.agent_pairs(x)
     if not finite:
         return u
     agent, capsule = c.obstacle_pairs(x, reach)
