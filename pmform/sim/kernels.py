@@ -739,11 +739,14 @@ def planar_qp(u0: np.ndarray, start: np.ndarray, coef: np.ndarray, rhs: np.ndarr
     ``min |u - u0_i|²`` subject to those half-planes and the disc: a convex problem in two
     variables, whose optimum has at most two active constraints, so it is one of the
     candidates ``u0_i``, its projection onto the circle or onto a line, the meeting point of
-    two lines, or a point where a line meets the circle. The optimum is feasible and no
-    feasible point is nearer, so the candidates are tried nearest first and the first that
-    meets every constraint is the optimum. One active constraint of the optimum is violated
-    by ``u0_i``, so only the pairs with such a constraint are listed: exact, in O(v·m) for m
-    rows of which v are violated, plus an O(m) check of each candidate tried.
+    two lines, or a point where a line meets the circle. One active constraint of the
+    optimum is violated by ``u0_i``. The projection onto a violated constraint is no farther
+    than the optimum (which meets that constraint too), so a projection that meets every
+    constraint is the optimum: these are tried first. Otherwise two constraints are active,
+    and the meeting points of a violated one with another are tried nearest first, the
+    first that meets every constraint being the optimum. Exact, in O(v·m) for m rows of
+    which v are violated, plus an O(m) check of each candidate tried; the work space is
+    allocated once.
 
     Returns
     -------
@@ -755,71 +758,82 @@ def planar_qp(u0: np.ndarray, start: np.ndarray, coef: np.ndarray, rhs: np.ndarr
     u = np.empty((n, 2))
     feasible = np.ones(n, np.bool_)
     finite = math.isfinite(limit)
+    widest = 0
+    for i in range(n):
+        widest = max(widest, start[i + 1] - start[i])
+    # work space for the agent with the most rows, allocated once
+    violated = np.zeros(widest, np.bool_)
+    cand = np.empty((1 + 3 * widest + (widest + 1) * (widest + 1), 2))
+    dist = np.empty(cand.shape[0])
     for i in range(n):
         a, z = start[i], start[i + 1]
-        m = z - a
         px, py = u0[i, 0], u0[i, 1]
         norm0 = math.sqrt(px * px + py * py)
         outside = finite and norm0 > limit             # u0 violates the disc
         sx, sy = (px * limit / norm0, py * limit / norm0) if outside else (px, py)
-        violated = np.zeros(m, np.bool_)
         count = 0
         for k in range(a, z):
-            if coef[k, 0] * px + coef[k, 1] * py < rhs[k]:
-                violated[k - a] = True
-                count += 1
+            violated[k - a] = coef[k, 0] * px + coef[k, 1] * py < rhs[k]
+            count += violated[k - a]
         if count == 0 and not outside:
             u[i, 0], u[i, 1] = px, py
             continue
         # one active constraint at the optimum is violated by u0 (else moving toward u0
-        # from the optimum would stay feasible and come nearer): pairs with one of those
-        size = 1 + 3 * m + (count + 1) * (m + 1)
-        cand = np.empty((size, 2))
-        dist = np.empty(size)
+        # from the optimum would stay feasible and come nearer). The nearest point of a
+        # violated constraint's set bounds the distance from below, so when it is feasible
+        # it is the optimum: try those first, in any order.
+        best = -1
         c = 0
         if outside:
             cand[c, 0], cand[c, 1] = sx, sy
-            dist[c] = (sx - px) ** 2 + (sy - py) ** 2
             c += 1
         for k in range(a, z):
-            gx, gy = coef[k, 0], coef[k, 1]
-            g2 = gx * gx + gy * gy
-            if g2 == 0.0:
-                continue
-            if violated[k - a]:
-                t = (rhs[k] - gx * px - gy * py) / g2     # projection onto the line
-                cand[c, 0], cand[c, 1] = px + t * gx, py + t * gy
-                dist[c] = t * t * g2
+            g2 = coef[k, 0] * coef[k, 0] + coef[k, 1] * coef[k, 1]
+            if violated[k - a] and g2 > 0.0:
+                t = (rhs[k] - coef[k, 0] * px - coef[k, 1] * py) / g2   # onto the line
+                cand[c, 0], cand[c, 1] = px + t * coef[k, 0], py + t * coef[k, 1]
                 c += 1
-            if finite and (outside or violated[k - a]):  # the line meets the circle
-                ox, oy = rhs[k] * gx / g2, rhs[k] * gy / g2   # its point nearest the origin
-                rest = limit * limit - (ox * ox + oy * oy)
-                if rest >= 0.0:
-                    w = math.sqrt(rest / g2)
-                    for sign in (-1.0, 1.0):
-                        cx, cy = ox - sign * w * gy, oy + sign * w * gx
-                        cand[c, 0], cand[c, 1] = cx, cy
-                        dist[c] = (cx - px) ** 2 + (cy - py) ** 2
-                        c += 1
-            if not violated[k - a]:
-                continue
-            for q in range(a, z):                        # two lines meet
-                if q == k or (violated[q - a] and q < k):
-                    continue
-                hx, hy = coef[q, 0], coef[q, 1]
-                det = gx * hy - gy * hx
-                if det == 0.0:
-                    continue
-                cx = (rhs[k] * hy - gy * rhs[q]) / det
-                cy = (gx * rhs[q] - rhs[k] * hx) / det
-                cand[c, 0], cand[c, 1] = cx, cy
-                dist[c] = (cx - px) ** 2 + (cy - py) ** 2
-                c += 1
-        best = -1
-        for s in np.argsort(dist[:c]):                   # nearest first
+        for s in range(c):
             if _meets(cand[s, 0], cand[s, 1], coef, rhs, a, z, limit):
                 best = s
                 break
+        if best < 0:
+            # else two constraints are active: the nearest feasible meeting point of a
+            # violated line with the circle or with another line
+            c = 0
+            for k in range(a, z):
+                gx, gy = coef[k, 0], coef[k, 1]
+                g2 = gx * gx + gy * gy
+                if g2 == 0.0:
+                    continue
+                if finite and (outside or violated[k - a]):   # the line meets the circle
+                    ox, oy = rhs[k] * gx / g2, rhs[k] * gy / g2   # its point nearest 0
+                    rest = limit * limit - (ox * ox + oy * oy)
+                    if rest >= 0.0:
+                        w = math.sqrt(rest / g2)
+                        for sign in (-1.0, 1.0):
+                            cx, cy = ox - sign * w * gy, oy + sign * w * gx
+                            cand[c, 0], cand[c, 1] = cx, cy
+                            dist[c] = (cx - px) ** 2 + (cy - py) ** 2
+                            c += 1
+                if not violated[k - a]:
+                    continue
+                for q in range(a, z):                    # two lines meet
+                    if q == k or (violated[q - a] and q < k):
+                        continue
+                    hx, hy = coef[q, 0], coef[q, 1]
+                    det = gx * hy - gy * hx
+                    if det == 0.0:
+                        continue
+                    cx = (rhs[k] * hy - gy * rhs[q]) / det
+                    cy = (gx * rhs[q] - rhs[k] * hx) / det
+                    cand[c, 0], cand[c, 1] = cx, cy
+                    dist[c] = (cx - px) ** 2 + (cy - py) ** 2
+                    c += 1
+            for s in np.argsort(dist[:c]):               # nearest first
+                if _meets(cand[s, 0], cand[s, 1], coef, rhs, a, z, limit):
+                    best = s
+                    break
         feasible[i] = best >= 0
         if best >= 0:
             u[i, 0], u[i, 1] = cand[best, 0], cand[best, 1]
