@@ -535,3 +535,30 @@ def test_the_local_filter_meets_every_pairs_whole_condition():
     # an agent without constraints keeps its input (clipped)
     alone = filter_inputs(u_nom[:1], x[:1], v[:1], 0.5, None, params=params)
     np.testing.assert_array_equal(alone.u, u_nom[:1] * min(1.0, 50.0 / np.hypot(*u_nom[0])))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_compiled_rows_and_split_are_the_numpy_statements(seed):
+    """kernels.barrier_rows and kernels.agent_rows, which the local filter runs, against
+    barrier_rows and local_rows of pmform.sim.safety (the NumPy statements)."""
+    from pmform.sim import kernels
+
+    u_nom, x, v, radius, pairs, capsules = crowd(40, seed, obstacles=True, walls=True)
+    radius = np.full(len(x), radius)
+    params = BarrierParams(k0=1.3, k1=2.7, margin=0.05, accel_limit=3.0)
+    first, second, grad, b, h = safety.barrier_rows(x, v, radius, pairs, capsules, params)
+    cp = safety._pairs(pairs, capsules, len(x))[1]
+    got = kernels.barrier_rows(x, v, radius, pairs[:, 0], pairs[:, 1], cp.agent, cp.starts,
+                               cp.ends, cp.velocities, cp.radii, 1.3, 2.7, 0.05)
+    for compiled, plain in zip(got, (grad, b, h), strict=True):
+        np.testing.assert_allclose(compiled, plain, rtol=1e-13, atol=1e-12)
+    assert len(pairs) and len(cp.agent)
+    for limit in (3.0, math.inf):
+        want = safety.local_rows(len(x), first, second, grad, b, limit)
+        owner = np.concatenate([pairs[:, 0], cp.agent, pairs[:, 1]])
+        split = kernels.agent_rows(len(x), owner, len(pairs), grad, b, limit)
+        np.testing.assert_array_equal(split[0], want[0])
+        np.testing.assert_array_equal(split[1], want[1])
+        np.testing.assert_array_equal(split[2], want[2])
+        dropped = len(b) + len(pairs) - len(want[2])
+        assert dropped > 0 if limit == 3.0 else dropped == 0     # rows that cannot bind

@@ -716,6 +716,104 @@ def team_gradient(x: np.ndarray, first: np.ndarray, second: np.ndarray,
 
 
 @njit(cache=True)
+def barrier_rows(x: np.ndarray, v: np.ndarray, radius: np.ndarray, first: np.ndarray,
+                 second: np.ndarray, agent: np.ndarray, starts: np.ndarray, ends: np.ndarray,
+                 velocities: np.ndarray, radii: np.ndarray, k0: float, k1: float,
+                 margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The exponential-CBF rows of :func:`pmform.sim.safety.barrier_rows`, in one pass:
+    the agent pairs ``(first[k], second[k])``, then the capsule pairs (agent ``agent[q]``
+    and the capsule ``starts[q]``-``ends[q]`` of radius ``radii[q]`` moving at
+    ``velocities[q]``), each row ``grad · (u_i - u_j) >= b`` with ``grad = 2 dp``,
+    ``b = -(2 |dv_eff|² + k1 h' + k0 h)`` and the barrier ``h = |dp|² - D²``.
+
+    Returns
+    -------
+    grad : (R, 2) array
+    b, h : (R,) arrays
+    """
+    p, q = first.shape[0], agent.shape[0]
+    grad = np.empty((p + q, 2))
+    b = np.empty(p + q)
+    h = np.empty(p + q)
+    for k in range(p + q):
+        if k < p:
+            i, j = first[k], second[k]
+            dx, dy = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
+            vx, vy = v[i, 0] - v[j, 0], v[i, 1] - v[j, 1]
+            ex_vx, ex_vy = vx, vy
+            reach = radius[i] + radius[j] + margin
+        else:
+            c = k - p
+            i = agent[c]
+            ex, ey = ends[c, 0] - starts[c, 0], ends[c, 1] - starts[c, 1]
+            ax, ay = x[i, 0] - starts[c, 0], x[i, 1] - starts[c, 1]
+            dx, dy = _segment_offset(ax, ay, ex, ey)
+            vx, vy = v[i, 0] - velocities[c, 0], v[i, 1] - velocities[c, 1]
+            along, length2 = ax * ex + ay * ey, ex * ex + ey * ey
+            ex_vx, ex_vy = vx, vy
+            if 0.0 < along < length2:       # the nearest point slides: tangent part removed
+                slide = (vx * ex + vy * ey) / length2
+                ex_vx, ex_vy = vx - slide * ex, vy - slide * ey
+            reach = radius[i] + radii[c] + margin
+        barrier = dx * dx + dy * dy - reach * reach
+        rate = 2.0 * (dx * vx + dy * vy)
+        grad[k, 0], grad[k, 1] = 2.0 * dx, 2.0 * dy
+        b[k] = -(2.0 * (ex_vx * ex_vx + ex_vy * ex_vy) + k1 * rate + k0 * barrier)
+        h[k] = barrier
+    return grad, b, h
+
+
+@njit(cache=True)
+def agent_rows(n: int, owner: np.ndarray, pairs: int, grad: np.ndarray, b: np.ndarray,
+               limit: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each agent's own rows of the decentralised filter, grouped by agent for
+    :func:`planar_qp`.
+
+    Row ``k`` of ``grad · (u_i - u_j) >= b`` belongs to agent ``owner[k]``; the first
+    ``pairs`` rows are agent pairs, whose second agents are ``owner[len(b) + k]``. Of a
+    pair's row each agent takes half, ``grad · u_i >= b/2`` and ``-grad · u_j >= b/2``; an
+    obstacle or wall row is its agent's whole. A row that holds for every ``|u| <= limit``
+    (``rhs <= -|coef| limit``) cannot be active and is left out. As the NumPy statement in
+    :func:`pmform.sim.safety.local_rows` orders them: by agent, each agent's own rows in row
+    order, then its mirrored halves.
+
+    Returns
+    -------
+    start : (n + 1,) int array
+        Agent i's rows are ``start[i]:start[i+1]``.
+    coef : (M, 2) array
+    rhs : (M,) array
+    """
+    rows = b.shape[0]
+    total = rows + pairs
+    keep = np.empty(total, np.bool_)
+    start = np.zeros(n + 1, np.int64)
+    finite = math.isfinite(limit)
+    for s in range(total):
+        k = s if s < rows else s - rows
+        half = 0.5 * b[k] if (s >= rows or k < pairs) else b[k]
+        norm = math.sqrt(grad[k, 0] * grad[k, 0] + grad[k, 1] * grad[k, 1])
+        keep[s] = not finite or half > -norm * limit
+        if keep[s]:
+            start[owner[s] + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    fill = start[:-1].copy()
+    coef = np.empty((start[n], 2))
+    rhs = np.empty(start[n])
+    for s in range(total):
+        if not keep[s]:
+            continue
+        k = s if s < rows else s - rows
+        sign = -1.0 if s >= rows else 1.0
+        slot = fill[owner[s]]
+        fill[owner[s]] += 1
+        coef[slot, 0], coef[slot, 1] = sign * grad[k, 0], sign * grad[k, 1]
+        rhs[slot] = 0.5 * b[k] if (s >= rows or k < pairs) else b[k]
+    return start, coef, rhs
+
+
+@njit(cache=True)
 def _meets(cx: float, cy: float, coef: np.ndarray, rhs: np.ndarray, a: int, z: int,
            limit: float) -> bool:
     """Whether ``(cx, cy)`` meets rows ``a:z`` of ``coef · u >= rhs`` and ``|u| <= limit``

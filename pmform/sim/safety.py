@@ -572,6 +572,35 @@ def filter_inputs(
         solver_seconds=seconds)
 
 
+def local_rows(n: int, first: np.ndarray, second: np.ndarray, grad: np.ndarray,
+               b: np.ndarray, limit: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each agent's own rows of the decentralised filter (Wang, Ames & Egerstedt 2017).
+
+    Of every agent pair's row ``grad · (u_i - u_j) >= b`` (``second >= 0``) agent ``i``
+    takes ``grad · u_i >= b/2`` and agent ``j`` ``-grad · u_j >= b/2``; an obstacle or wall
+    row is its agent's whole. A half-plane that holds for every ``|u| <= limit`` cannot be
+    active and is dropped (the optimum is the same: far pairs, or pairs moving apart).
+
+    Returns
+    -------
+    start : (n + 1,) int array
+        Agent i's rows are ``start[i]:start[i+1]``: its own rows in row order, then the
+        halves it takes as a pair's second agent.
+    coef : (M, 2) array
+    rhs : (M,) array
+    """
+    pair = second >= 0
+    owner = np.concatenate([first, second[pair]])
+    coef = np.concatenate([grad, -grad[pair]])
+    rhs = np.concatenate([np.where(pair, 0.5 * b, b), 0.5 * b[pair]])
+    if math.isfinite(limit):
+        live = rhs > -np.hypot(*coef.T) * limit
+        owner, coef, rhs = owner[live], coef[live], rhs[live]
+    order = np.argsort(owner, kind="stable")
+    start = np.searchsorted(owner[order], np.arange(n + 1))
+    return start, coef[order], rhs[order]
+
+
 def _local_filter(u_nom: np.ndarray, x: np.ndarray, v: np.ndarray, radius: ArrayLike | float,
                   agent_pairs: ArrayLike | None, capsule_pairs: CapsulePairs | None,
                   params: BarrierParams) -> SafetyOutcome:
@@ -580,32 +609,30 @@ def _local_filter(u_nom: np.ndarray, x: np.ndarray, v: np.ndarray, radius: Array
     Each agent solves its own QP in two variables: its obstacle and wall rows whole, and of
     every agent pair's row ``grad · (u_i - u_j) >= b`` the half ``grad · u_i >= b/2`` (agent
     j takes ``-grad · u_j >= b/2``), so that two agents meeting their halves meet the pair's
-    condition; with the acceleration limit, the 2-D problem is solved exactly in a compiled
-    loop (:func:`pmform.sim.kernels.planar_qp`). An agent whose problem has no solution
+    condition (:func:`local_rows`); with the acceleration limit, the 2-D problem is solved
+    exactly in a compiled loop (:func:`pmform.sim.kernels.planar_qp`). The rows and their
+    split are compiled too (:func:`pmform.sim.kernels.barrier_rows`,
+    :func:`pmform.sim.kernels.agent_rows`, which compute what :func:`barrier_rows` and
+    :func:`local_rows` state). An agent whose problem has no solution
     brakes (:func:`braking_inputs`); the others keep their optimum. O(N + pairs) work, no
     solver library.
     """
     from . import kernels
 
-    first, second, grad, b, h = barrier_rows(x, v, radius, agent_pairs, capsule_pairs,
-                                             params)
+    n = len(x)
+    pairs, cp = _pairs(agent_pairs, capsule_pairs, n)
+    r = np.ascontiguousarray(np.broadcast_to(np.asarray(radius, dtype=float), (n,)))
+    grad, b, h = kernels.barrier_rows(x, v, r, pairs[:, 0], pairs[:, 1], cp.agent, cp.starts,
+                                      cp.ends, cp.velocities, cp.radii, params.k0,
+                                      params.k1, params.margin)
     u = limit_inputs(u_nom, params.accel_limit)
     if not len(b):
-        status, infeasible = "unconstrained", np.zeros(len(x), dtype=bool)
+        status, infeasible = "unconstrained", np.zeros(n, dtype=bool)
     else:
-        pair = second >= 0
-        owner = np.concatenate([first, second[pair]])
-        coef = np.concatenate([grad, -grad[pair]])
-        rhs = np.concatenate([np.where(pair, 0.5 * b, b), 0.5 * b[pair]])
-        if math.isfinite(params.accel_limit):
-            # a half-plane that holds for every |u| <= a_max cannot be active: dropped, the
-            # optimum is the same (far pairs, or pairs moving apart)
-            live = rhs > -np.hypot(*coef.T) * params.accel_limit
-            owner, coef, rhs = owner[live], coef[live], rhs[live]
-        order = np.argsort(owner, kind="stable")
-        start = np.searchsorted(owner[order], np.arange(len(x) + 1))
-        z, feasible = kernels.planar_qp(u_nom, start, np.ascontiguousarray(coef[order]),
-                                        np.ascontiguousarray(rhs[order]), params.accel_limit)
+        owner = np.concatenate([pairs[:, 0], cp.agent, pairs[:, 1]])
+        start, coef, rhs = kernels.agent_rows(n, owner, len(pairs), grad, b,
+                                              params.accel_limit)
+        z, feasible = kernels.planar_qp(u_nom, start, coef, rhs, params.accel_limit)
         infeasible = ~feasible
         u = np.where(infeasible[:, None], braking_inputs(v, params), z)
         status = "infeasible" if infeasible.any() else (
