@@ -36,7 +36,7 @@ def inputs(controller: FormationController, x: np.ndarray, v: np.ndarray, near: 
                                       obs.capsule_radii, c.radius, c.slope,
                                       np.array(c.potential.arguments()))
     u = c.consensus(x, v)
-    u[c.is_follower] -= p.obstacle_gain * grad[c.is_follower]
+    u -= p.obstacle_gain * grad             # the leader's row is replaced below
     if c.leader is not None:
         xl = x[c.leader]
         descent = -(potentials.attraction_gradient(xl[None], c.goal, c.potential.w_a)
