@@ -39,7 +39,8 @@ import pymunk.batch
 from numpy.typing import ArrayLike
 
 from ..core.contacts import AGENT_AGENT, AGENT_OBSTACLE, AGENT_WALL, ContactEpisode
-from . import kernels
+from ..core.unicycle import UnicycleParams, control_points
+from . import kernels, unicycle
 from .arbiters import OpenPairs, obstacle_code, wall_code
 
 AGENT = 1
@@ -316,6 +317,90 @@ class BatchIO:
         pymunk.batch.set_space_bodies(self._space, self._FORCE, self._force_buffer)
 
 
+class UnicycleIO:
+    """State and drive of unicycle robots for all bodies at once through ``pymunk.batch``.
+
+    After each step one read of every body's angle, position, velocity and turn rate gives
+    the robots' state (:func:`pmform.sim.unicycle.read_state`): the velocity along the
+    heading only, and within the wheel-speed limit. Before each step one write sets every
+    body's velocity (the robots' as read, so no sideways velocity is carried into the step:
+    the impulse ``-m (v·n) n`` of wheels that do not slip; the other bodies' as they are) and
+    the robots' forward force and torque (:func:`pmform.sim.unicycle.drive`) for the held
+    accelerations of their points ahead. The write buffer is a NumPy array shared with
+    pymunk, as :class:`BatchIO`'s.
+
+    Parameters
+    ----------
+    space : pymunk.Space
+    bodies : list of pymunk.Body
+        The robots, in agent order.
+    params : pmform.core.unicycle.UnicycleParams
+    dt : float
+        The physics step, for the velocity of the points ahead (eq. U2).
+    """
+
+    _STATE = (pymunk.batch.BodyFields.ANGLE | pymunk.batch.BodyFields.POSITION
+              | pymunk.batch.BodyFields.VELOCITY | pymunk.batch.BodyFields.ANGULAR_VELOCITY)
+    _DRIVE = (pymunk.batch.BodyFields.VELOCITY | pymunk.batch.BodyFields.ANGULAR_VELOCITY
+              | pymunk.batch.BodyFields.FORCE | pymunk.batch.BodyFields.TORQUE)
+
+    def __init__(self, space: pymunk.Space, bodies: list[pymunk.Body], params: UnicycleParams,
+                 dt: float) -> None:
+        self._space, self.params, self.dt = space, params, dt
+        ids = pymunk.batch.Buffer()
+        pymunk.batch.get_space_bodies(space, pymunk.batch.BodyFields.BODY_ID, ids)
+        self.row_of_id = {body_id: row for row, body_id in
+                          enumerate(memoryview(ids.int_buf()).cast("P"))}
+        self._rows = np.array([self.row_of_id[b.id] for b in bodies], dtype=np.intp)
+        n = len(bodies)
+        self.mass = np.array([b.mass for b in bodies], dtype=float)
+        self.inertia = np.array([b.moment for b in bodies], dtype=float)
+        self.x, self.v = np.zeros((n, 2)), np.zeros((n, 2))
+        self.heading, self.speed, self.turn_rate = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.wheel_speeds = np.zeros((n, 2))
+        self._state_buffer = pymunk.batch.Buffer()
+        self.drive_rows = np.zeros((len(self.row_of_id), 6))
+        self._drive_buffer = pymunk.batch.Buffer()
+        self._drive_buffer.set_float_buf(self.drive_rows)
+        self._read = False
+
+    def state(self, x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        buffer = self._state_buffer
+        buffer.clear()
+        pymunk.batch.get_space_bodies(self._space, self._STATE, buffer)
+        rows = np.frombuffer(buffer.float_buf(), dtype=float).reshape(-1, 6)
+        p = self.params
+        unicycle.read_state(rows, self._rows, p.wheelbase, p.max_wheel_speed, x, v,
+                            self.heading, self.speed, self.turn_rate, self.wheel_speeds,
+                            self.drive_rows)
+        self.x[:], self.v[:] = x, v
+        self._read = True
+        return x, v
+
+    def set_forces(self, accelerations: np.ndarray) -> None:
+        """Drive the robots for one step so that their points ahead accelerate by
+        ``accelerations`` (N, 2), as far as the wheels allow."""
+        if not self._read:                   # a step without a state read since the last
+            self.state(self.x, self.v)
+        p = self.params
+        unicycle.drive(accelerations, self._rows, self.mass, self.inertia, self.heading,
+                       self.speed, self.turn_rate, p.lookahead, p.wheelbase,
+                       p.max_wheel_speed, self.dt, self.drive_rows)
+        pymunk.batch.set_space_bodies(self._space, self._DRIVE, self._drive_buffer)
+        self._read = False
+
+    def hold_velocity(self, body: pymunk.Body) -> None:
+        """``body`` (not a robot) was given a new velocity: write it from now on."""
+        row = self.row_of_id[body.id]
+        self.drive_rows[row, :2] = tuple(body.velocity)
+        self.drive_rows[row, 2] = body.angular_velocity
+
+    def control_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """The points ahead and their velocities (eq. U1, U2) of the last state read."""
+        return control_points(self.x, self.heading, self.speed, self.turn_rate,
+                              self.params.lookahead, self.dt)
+
+
 @contextlib.contextmanager
 def _collector_paused() -> Iterator[None]:
     """Pause Python's cyclic garbage collector (if it runs) for the block."""
@@ -374,6 +459,12 @@ class World:
     contacts : {"batch", "callbacks"}
         Record contact episodes with :class:`BatchContactRecorder` (default) or with the
         per-contact callbacks of :class:`ContactRecorder`; both give the same episodes.
+    unicycle : pmform.core.unicycle.UnicycleParams, optional
+        Make the agents differential-drive robots (:class:`UnicycleIO`, batch only): bodies
+        with the moment of inertia of a uniform disc, ``m R² / 2``, starting at
+        ``headings`` (radians, zero by default), whose accelerations given to
+        :meth:`apply_accelerations` are those of their points ahead; ``dt`` is the physics
+        step they are driven for. None: point masses.
 
     Notes
     -----
@@ -391,9 +482,12 @@ class World:
                  obstacle_moving: np.ndarray | None = None,
                  walls: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
                  elasticity: float = 0.5, friction: float = 0.0, batch: bool = True,
-                 contacts: str = "batch") -> None:
+                 contacts: str = "batch", unicycle: UnicycleParams | None = None,
+                 headings: ArrayLike | None = None, dt: float = 0.01) -> None:
         if contacts not in CONTACT_RECORDERS:
             raise ValueError(f"contacts={contacts!r}: expected one of {CONTACT_RECORDERS}")
+        if unicycle is not None and not batch:
+            raise ValueError("unicycle robots are driven through pymunk.batch: batch=True")
         positions = np.asarray(positions, dtype=float).reshape(-1, 2)
         n = len(positions)
         velocities = np.zeros((n, 2)) if velocities is None else np.asarray(velocities, float)
@@ -404,6 +498,8 @@ class World:
         self.time = 0.0
         self._material = elasticity, friction
         self._batch = batch
+        self.unicycle, self._dt = unicycle, dt
+        self.headings = np.zeros(n) if headings is None else np.asarray(headings, dtype=float)
         labels: dict[pymunk.Shape, tuple[int, int]] = {}
         recorder = BatchContactRecorder if contacts == "batch" else ContactRecorder
         self.contacts: BatchContactRecorder | ContactRecorder = recorder(self.space, labels)
@@ -445,7 +541,14 @@ class World:
         inf = float("inf")
         elasticity, friction = self._material
         with _collector_paused():
-            bodies = [pymunk.Body(m, inf) for m in self.mass.tolist()]
+            if self.unicycle is None:
+                bodies = [pymunk.Body(m, inf) for m in self.mass.tolist()]
+            else:
+                bodies = [pymunk.Body(m, pymunk.moment_for_circle(m, 0.0, r))
+                          for m, r in zip(self.mass.tolist(), self.radius.tolist(),
+                                          strict=True)]
+                for body, angle in zip(bodies, self.headings.tolist(), strict=True):
+                    body.angle = angle
             if self._batch:
                 self.space.add(*bodies)
                 _write_start(self.space, bodies, positions, velocities)
@@ -487,7 +590,10 @@ class World:
     def _changed(self) -> None:
         """Bodies or static shapes came or went: batch rows and body ids must be mapped
         again."""
-        self._io = (BatchIO if self._batch else PerBodyIO)(self.space, self.bodies)
+        if self.unicycle is not None:
+            self._io = UnicycleIO(self.space, self.bodies, self.unicycle, self._dt)
+        else:
+            self._io = (BatchIO if self._batch else PerBodyIO)(self.space, self.bodies)
         self.contacts.bind(self.bodies, [(shape.body, kind, j) for kind, shapes in (
             (OBSTACLE, self._obstacles), (WALL, self._walls)) for j, shape in shapes.items()])
 
@@ -517,6 +623,8 @@ class World:
         velocity they are given). Called only when a velocity changes."""
         for j, (vx, vy) in zip(indices, np.asarray(velocities).tolist(), strict=True):
             self._moving[j].velocity = vx, vy
+            if self.unicycle is not None:
+                self._io.hold_velocity(self._moving[j])
 
     def state(self, x: np.ndarray | None = None,
               v: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -531,9 +639,30 @@ class World:
         """Hold ``force = mass · u`` on every agent until the next call (zero-order hold).
 
         pymunk clears forces after each step; :meth:`step` writes the held forces again
-        before every physics step.
+        before every physics step. For unicycle robots ``u`` is held as the acceleration of
+        their points ahead, and :meth:`step` computes each step's forward force and torque
+        from it (:class:`UnicycleIO`).
         """
-        np.multiply(accelerations, self.mass[:, None], out=self._forces)
+        if self.unicycle is None:
+            np.multiply(accelerations, self.mass[:, None], out=self._forces)
+        else:
+            self._forces[:] = accelerations
+
+    @property
+    def wheel_speeds(self) -> np.ndarray:
+        """The robots' (right, left) wheel speeds (N, 2) at the last state read (unicycles
+        only)."""
+        return self._io.wheel_speeds
+
+    @property
+    def robot_headings(self) -> np.ndarray:
+        """The robots' headings (N,) in radians at the last state read (unicycles only)."""
+        return self._io.heading
+
+    def control_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """The robots' points ahead and their velocities (eq. U1, U2), two (N, 2) arrays, at
+        the last state read (unicycles only)."""
+        return self._io.control_points()
 
     def step(self, dt: float) -> None:
         """Advance the physics by one step of ``dt`` seconds under the held forces."""
