@@ -36,9 +36,10 @@ from . import folders
 
 ARRAYS = ("t", "positions", "velocities", "modes", "formation_error", "clearance_obstacle",
           "clearance_agents")
-OPTIONAL_ARRAYS = ("obstacle_positions", "obstacle_radii", "clearance_walls")
-"""Arrays a run records only when its scenario has moving obstacles, obstacle events or
-walls; None (and absent from result.npz) otherwise."""
+OPTIONAL_ARRAYS = ("obstacle_positions", "obstacle_radii", "clearance_walls", "headings",
+                   "wheel_speeds")
+"""Arrays a run records only when its scenario has moving obstacles, obstacle events, walls
+or unicycle robots; None (and absent from result.npz) otherwise."""
 CONTACT_FIELDS = tuple(f.name for f in dataclasses.fields(ContactEpisode))
 
 
@@ -68,6 +69,12 @@ class Result:
         The radii of those M obstacles (the scenario's, then the ones events add).
     clearance_walls : (T,) array or None
         As ``clearance_obstacle``, for agent-wall distances; None without walls.
+    headings : (T, N) array or None
+        The headings of unicycle robots (rad, as pymunk's body angle: not wrapped); None
+        for point masses.
+    wheel_speeds : (T, N, 2) array or None
+        Their right and left wheel speeds (m/s, eq. U4 of :mod:`pmform.core.unicycle`);
+        None for point masses.
     """
 
     scenario: Scenario
@@ -83,6 +90,8 @@ class Result:
     obstacle_positions: np.ndarray | None = None
     obstacle_radii: np.ndarray | None = None
     clearance_walls: np.ndarray | None = None
+    headings: np.ndarray | None = None
+    wheel_speeds: np.ndarray | None = None
 
     def __repr__(self) -> str:
         """One short line: status, agents, simulated time and contacts by kind, e.g.
@@ -254,6 +263,12 @@ def _read_arrays(path: Path, n: int) -> dict[str, np.ndarray]:
               "modes": (len(t), n), **{k: (len(t),) for k in ARRAYS[4:]}}
     if "clearance_walls" in arrays:
         shapes["clearance_walls"] = (len(t),)
+    if ("headings" in arrays) != ("wheel_speeds" in arrays):
+        raise RunFolderError(str(path), "(file)", path.name, "headings and wheel_speeds "
+                             "together, or neither")
+    if "headings" in arrays:
+        shapes["headings"] = (len(t), n)
+        shapes["wheel_speeds"] = (len(t), n, 2)
     if ("obstacle_positions" in arrays) != ("obstacle_radii" in arrays):
         raise RunFolderError(str(path), "(file)", path.name, "obstacle_positions and "
                              "obstacle_radii together, or neither")

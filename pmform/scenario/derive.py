@@ -15,6 +15,7 @@ import scipy.sparse as sp
 from ..core import formation, graph
 from ..core.motion import Paths
 from ..core.potentials import PotentialParams, wall_distance
+from ..core.unicycle import UnicycleParams
 from ..errors import ScenarioError
 from .schema import MAX_DENSE_GRAPH, MAX_RECORDING_BYTES, MAX_STEPS
 
@@ -70,6 +71,7 @@ def derive(data: dict, source: str) -> dict:
         raise ScenarioError(source, "simulation.control_period", sim["control_period"],
                             f"a positive whole multiple of simulation.dt = {sim['dt']}")
     check_control(ctl, source)
+    robots, headings = _robots(data, n, source)
 
     return dict(
         positions=positions, velocities=velocities, radius=radius, mass=mass, leader=leader,
@@ -79,8 +81,41 @@ def derive(data: dict, source: str) -> dict:
         goal=np.array([data["goal"]["x"], data["goal"]["y"]]),
         potential=potential_params(data["potential"], source), substeps=substeps,
         obstacle_moving=moving, obstacle_paths=paths, wall_starts=walls[0], wall_ends=walls[1],
-        wall_radii=walls[2],
+        wall_radii=walls[2], unicycle=robots, headings=headings,
     )
+
+
+HEADING_STREAM = 1
+"""The random headings are drawn from ``numpy.random.default_rng([seed, HEADING_STREAM])``,
+a stream apart from the start positions' (``default_rng(seed)``), so choosing unicycles
+leaves the random start positions as they are."""
+
+
+def _robots(data: dict, n: int, source: str) -> tuple[UnicycleParams | None, np.ndarray | None]:
+    """The unicycle robots' parameters and initial headings (given, or uniform in [-π, π)
+    from ``simulation.seed``), or ``(None, None)`` for point masses."""
+    agents, sim = data["agents"], data["simulation"]
+    if agents["model"] != "unicycle":
+        if agents["headings"] is not None:
+            raise ScenarioError(source, "agents.headings", agents["headings"],
+                                'no headings unless agents.model = "unicycle" (point masses '
+                                "have none)")
+        return None, None
+    if not sim["batch"]:
+        raise ScenarioError(source, "simulation.batch", False,
+                            'true with agents.model = "unicycle" (robots are driven through '
+                            "pymunk.batch)")
+    if agents["velocities"] is not None:
+        raise ScenarioError(source, "agents.velocities", agents["velocities"],
+                            'no initial velocities with agents.model = "unicycle" (robots '
+                            "start at rest)")
+    if agents["headings"] is not None:
+        headings = np.asarray(agents["headings"], dtype=float)
+    else:
+        headings = np.random.default_rng([sim["seed"], HEADING_STREAM]).uniform(
+            -math.pi, math.pi, n)
+    return UnicycleParams(agents["lookahead"], agents["wheelbase"],
+                          agents["max_wheel_speed"]), headings
 
 
 def check_control(ctl: dict, source: str, prefix: str = "control") -> None:

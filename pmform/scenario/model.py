@@ -49,6 +49,7 @@ import tomli_w
 from .. import version
 from ..core.motion import Paths
 from ..core.potentials import PotentialParams
+from ..core.unicycle import UnicycleParams
 from ..errors import ScenarioError
 from .derive import derive
 from .schema import LISTS, SCHEMA, check_depth, did_you_mean, resolve
@@ -65,7 +66,9 @@ class Scenario:
     The derived arrays (``positions``, ``adjacency``, ``offsets``, ...) are computed once
     during validation and are what the simulation uses. ``obstacle_moving`` marks the
     obstacles with a ``velocity`` or a ``path``, whose motion is ``obstacle_paths`` (in index
-    order; None when nothing moves). ``script`` is the attached
+    order; None when nothing moves). ``unicycle`` holds the robots' parameters and
+    ``headings`` their initial headings (rad) when ``agents.model = "unicycle"``, None for
+    point masses. ``script`` is the attached
     :class:`pmform.sim.script.Script`, or None.
     """
 
@@ -88,6 +91,8 @@ class Scenario:
     wall_starts: np.ndarray = field(repr=False, default=None)
     wall_ends: np.ndarray = field(repr=False, default=None)
     wall_radii: np.ndarray = field(repr=False, default=None)
+    unicycle: UnicycleParams | None = field(repr=False, default=None)
+    headings: np.ndarray | None = field(repr=False, default=None)
     script: Any = field(repr=False, default=None)
 
     def __repr__(self) -> str:
@@ -108,6 +113,15 @@ class Scenario:
     @property
     def n_agents(self) -> int:
         return len(self.positions)
+
+    @property
+    def control_radius(self) -> np.ndarray:
+        """The radius of the disc the controller steers around each agent's controlled
+        point: the agent's radius, plus ``agents.lookahead`` for unicycle robots (whose body
+        lies inside that disc around the point ahead, see :mod:`pmform.core.unicycle`)."""
+        if self.unicycle is None:
+            return self.radius
+        return self.radius + self.unicycle.lookahead
 
     @property
     def walls(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:

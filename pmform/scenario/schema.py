@@ -11,7 +11,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
-from ..core import formation, graph, kinds, laws
+from ..core import formation, graph, kinds, laws, unicycle
 from ..core.registry import NumberKey, Registry
 from ..errors import ScenarioError
 from ..errors import short as _short
@@ -129,6 +129,12 @@ def _per_agent_number(check: Callable[[Any], bool]) -> Callable[[Any], bool]:
                                   and all(map(check, v)))
 
 
+def _angles(v: Any) -> bool:
+    """A list of angles in radians, each in [-1e6, 1e6] (N is checked later)."""
+    return (isinstance(v, list) and 0 < len(v) <= MAX_AGENTS
+            and all(_within(-MAX_LENGTH, MAX_LENGTH)(a) for a in v))
+
+
 def _box(v: Any) -> bool:
     return (isinstance(v, list) and len(v) == 4 and all(map(_finite, v))
             and v[0] < v[2] and v[1] < v[3])
@@ -233,6 +239,21 @@ SCHEMA: dict[str, dict[str, Key]] = {
                    "xmin < xmax and ymin < ymax", _box, "box of the random initial positions"),
         "leader": Key(3, 'an agent index or "none"', _leader,
                       "index of the leader (all-zero Laplacian row), §IV"),
+        "model": Key(unicycle.MODELS[0], " or ".join(f'"{m}"' for m in unicycle.MODELS),
+                     _one_of(*unicycle.MODELS),
+                     'agent dynamics: "double-integrator", point masses; "unicycle", '
+                     "differential-drive robots driven through their point ahead (eq. U1-U3)"),
+        "headings": Key(None, "a list of N angles in radians, each in [-1e6, 1e6]", _angles,
+                        "initial headings of unicycle robots (rad); when absent, drawn at "
+                        "random from simulation.seed"),
+        "lookahead": Key(0.5, _LENGTH, _length,
+                         "distance l of a unicycle's controlled point ahead of its axle "
+                         "(m), eq. U1"),
+        "wheelbase": Key(1.6, _LENGTH, _length,
+                         "distance b between a unicycle's wheels (m), eq. U4"),
+        "max_wheel_speed": Key(4.0, "a positive speed up to 1e4 m/s (inf: no limit)",
+                               lambda v: _positive_up_to(MAX_SPEED)(v) or v == math.inf,
+                               "largest speed of either wheel of a unicycle (m/s)"),
     },
     "graph": {
         "kind": Key("paper", "one of " + ", ".join(graph.GRAPH_KINDS + ("adjacency", "edges")),
@@ -454,7 +475,7 @@ def _check_lengths(raw: dict, source: str) -> None:
     if isinstance(agents, dict):
         count = agents.get("count", SCHEMA["agents"]["count"].default)
         n = count if _int_in(1, MAX_AGENTS)(count) else None
-        for name in ("positions", "velocities", "radius", "mass"):
+        for name in ("positions", "velocities", "radius", "mass", "headings"):
             value = agents.get(name)
             if isinstance(value, list) and n is not None and len(value) != n:
                 raise ScenarioError(source, f"agents.{name}", value,

@@ -199,9 +199,11 @@ class FormationController:
                       neighbours: ObstacleNeighbours | None = None) -> FormationController:
         """The controller a :class:`pmform.Scenario` describes; ``obstacles`` defaults to
         the scenario's at t = 0 (see :func:`scenario_obstacles`); ``neighbours`` is a
-        neighbour list to share (see the class)."""
+        neighbour list to share (see the class). The radii are
+        :attr:`pmform.Scenario.control_radius` (for unicycle robots, the disc around the
+        point ahead that holds the body)."""
         return cls(scenario.adjacency, scenario.offsets, scenario.leader, scenario.goal,
-                   scenario.radius, obstacles or scenario_obstacles(scenario),
+                   scenario.control_radius, obstacles or scenario_obstacles(scenario),
                    ControlParams.from_table(scenario.data["control"]), scenario.potential,
                    neighbours)
 

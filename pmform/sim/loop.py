@@ -52,6 +52,7 @@ from .control import FormationController, neighbour_horizon, scenario_obstacles
 from .events import OBSTACLE_ACTIONS, Plan, action_path
 from .proximity import AgentClearance, ObstacleNeighbours, Obstacles
 from .script import Script, ScriptedControl, View
+from .unicycle import ControlPoints
 from .world import World
 
 
@@ -108,10 +109,12 @@ class _Recorder:
     clearance only when the scenario has something to put there (``scene``, ``walls``).
     Obstacle and wall clearances are recorded capped at ``horizon``, which the shared
     neighbour list may exceed. On a recorded step the physics step reads the state straight
-    into ``positions[size]`` and ``velocities[size]``, the rows the next sample goes to."""
+    into ``positions[size]`` and ``velocities[size]``, the rows the next sample goes to.
+    With unicycle robots (``robots``, the world) their headings and wheel speeds are
+    recorded too."""
 
     def __init__(self, capacity: int, n: int, scene: _Scene | None, walls: bool,
-                 horizon: float) -> None:
+                 horizon: float, robots: World | None = None) -> None:
         self.t = np.empty(capacity)
         self.positions = np.empty((capacity, n, 2))
         self.velocities = np.empty((capacity, n, 2))
@@ -123,6 +126,9 @@ class _Recorder:
         self.obstacle_positions = None if scene is None else np.empty((capacity,
                                                                        len(scene.radii), 2))
         self.clearance_walls = np.empty(capacity) if walls else None
+        self.robots = robots
+        self.headings = None if robots is None else np.empty((capacity, n))
+        self.wheel_speeds = None if robots is None else np.empty((capacity, n, 2))
         self.size = 0
 
     def append(self, s: _RunState, t: float) -> None:
@@ -147,13 +153,17 @@ class _Recorder:
             self.obstacle_positions[k] = self.scene.positions
         if self.clearance_walls is not None:
             self.clearance_walls[k] = min(s.gap_walls, horizon)
+        if self.robots is not None:
+            self.headings[k] = self.robots.robot_headings
+            self.wheel_speeds[k] = self.robots.wheel_speeds
         self.size = k + 1
         s.gap_obstacle = s.gap_agents = s.gap_walls = np.inf
 
     def arrays(self) -> dict:
         k = self.size
         optional = {name: getattr(self, name)[:k] for name in ("obstacle_positions",
-                                                               "clearance_walls")
+                                                               "clearance_walls", "headings",
+                                                               "wheel_speeds")
                     if getattr(self, name) is not None}
         return dict(t=self.t[:k], positions=self.positions[:k], velocities=self.velocities[:k],
                     modes=self.modes[:k], formation_error=self.formation_error[:k],
@@ -292,7 +302,8 @@ def build_world(scenario: Scenario) -> World:
                  mass=scenario.mass, obstacle_centers=scenario.obstacle_centers,
                  obstacle_radii=scenario.obstacle_radii,
                  obstacle_moving=scenario.obstacle_moving, walls=scenario.walls,
-                 elasticity=sim["elasticity"], friction=sim["friction"], batch=sim["batch"])
+                 elasticity=sim["elasticity"], friction=sim["friction"], batch=sim["batch"],
+                 unicycle=scenario.unicycle, headings=scenario.headings, dt=sim["dt"])
 
 
 class _Run:
@@ -318,17 +329,21 @@ class _Run:
             horizon, neighbour_horizon(scenario.data["control"]["detection_radius"],
                                        scenario.potential, scenario.radius, obstacles)))
         self.agent_gaps = AgentClearance(scenario.radius, horizon)
+        robots = scenario.unicycle is not None  # the controller measures their points ahead
         self.builtin = self.controller = FormationController.from_scenario(
-            scenario, obstacles, self.obstacle_gaps)
+            scenario, obstacles, None if robots else self.obstacle_gaps)
         self.scene = _Scene(scenario, world, obstacles)
         self.walls = scenario.walls is not None
         self.view = self.events = self.hooks = None
         if scenario.script is not None:
             self._attach(scenario.script)
+        if robots:
+            self.controller = ControlPoints(self.controller, world)
         self.leader = scenario.leader
         self.leader_row = -1 if self.leader is None else self.leader
         self.rec = _Recorder(self.n_steps // self.every + 2, scenario.n_agents,
-                             self.scene if self.scene.records else None, self.walls, horizon)
+                             self.scene if self.scene.records else None, self.walls, horizon,
+                             world if robots else None)
         self.stall_time = sim["stall_time"]
         self.stall = _StallWatch(self.stall_time, goal_table["tolerance"])
         self.runaway_distance = sim["runaway_distance"]
