@@ -28,6 +28,9 @@ The messages look like this (times in seconds, distances in metres)::
     # assert_min_clearance(res, at_least=0.5)
     clearance -0.012 m (agent-obstacle) near t = 43.20 s, expected at least 0.5 m;
     closest then: agent 2 - obstacle 0
+    # assert_within_limits(res)        (unicycle robots)
+    left wheel of agent 2 at 4.213 m/s at t = 12.30 s, above agents.max_wheel_speed =
+    4 m/s (3 of 1500 samples above)
 
 (each message is one line; they are wrapped here).
 """
@@ -46,7 +49,7 @@ if TYPE_CHECKING:
     from .output.result import Result
 
 __all__ = ["assert_formation_holds", "assert_min_clearance", "assert_no_contacts",
-           "assert_reaches_goal"]
+           "assert_reaches_goal", "assert_within_limits"]
 
 _PARTNER = {AGENT_OBSTACLE: "obstacle", AGENT_WALL: "wall", AGENT_AGENT: "agent"}
 _CLEARANCE = {AGENT_OBSTACLE: "clearance_obstacle", AGENT_AGENT: "clearance_agents",
@@ -201,6 +204,44 @@ def assert_min_clearance(result: Result, at_least: float = 0.0, *,
             f"clearance {worst_value:.3f} m ({worst_kind}) near t = "
             f"{result.t[worst_sample]:.2f} s, expected at least {at_least:g} m; closest then: "
             f"{_closest_pair(result, worst_sample, worst_kind)}")
+
+
+def assert_within_limits(result: Result, max_wheel_speed: float | None = None, *,
+                         tol: float = 1e-9) -> None:
+    """Fail if a unicycle robot's wheel ever turned faster than the limit.
+
+    Parameters
+    ----------
+    result : Result
+        A run of ``agents.model = "unicycle"`` (it records ``wheel_speeds``).
+    max_wheel_speed : float, optional
+        The limit (m/s); default the scenario's ``agents.max_wheel_speed``.
+    tol : float
+        Allowance for rounding (m/s).
+
+    Raises
+    ------
+    AssertionError
+        ``"<right|left> wheel of agent <i> at <s> m/s at t = <t> s, above
+        agents.max_wheel_speed = <limit> m/s (<k> of <T> samples above)"``, for the fastest
+        wheel of the run.
+    ValueError
+        If the run has no wheels (point masses).
+    """
+    wheels = result.wheel_speeds
+    if wheels is None:
+        raise ValueError("the run records no wheel speeds: its agents are point masses, "
+                         'not agents.model = "unicycle" robots')
+    limit = (result.scenario.data["agents"]["max_wheel_speed"] if max_wheel_speed is None
+             else max_wheel_speed)
+    fastest = np.abs(wheels)
+    k, i, side = np.unravel_index(np.argmax(fastest), fastest.shape)
+    if fastest[k, i, side] > limit + tol:
+        above = int(np.count_nonzero((fastest > limit + tol).any(axis=(1, 2))))
+        raise AssertionError(
+            f"{('right', 'left')[side]} wheel of agent {i} at {fastest[k, i, side]:.3f} m/s at "
+            f"t = {result.t[k]:.2f} s, above agents.max_wheel_speed = {limit:g} m/s ({above} "
+            f"of {len(result.t)} samples above)")
 
 
 def _closest_pair(result: Result, k: int, kind: str) -> str:

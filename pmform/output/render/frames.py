@@ -47,6 +47,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import (
     EllipseCollection,
+    LineCollection,
     PolyCollection,
 )
 from matplotlib.colors import to_rgba_array
@@ -179,6 +180,10 @@ class FrameRenderer:
                                          offset_transform=ax.transData,
                                          edgecolors="k", linewidths=0.6, zorder=5)
         self._agents.set_gid("agents")
+        self._headings = None
+        if result.headings is not None:     # unicycle robots: a line from centre to rim
+            self._headings = LineCollection([], colors="k", linewidths=1.2, zorder=5.5)
+            self._headings.set_gid("headings")
         self._leader_ring = ax.scatter([], [], marker="o", s=max(agent_points + 5, 10.0) ** 2,
                                        facecolor="none", edgecolor=MODE_COLORS[AVOIDING],
                                        linewidths=LEADER_RING_WIDTH, zorder=6)
@@ -207,8 +212,8 @@ class FrameRenderer:
                                                     edgecolors=DETECTION_COLOR,
                                                     linestyles="--", linewidths=0.8, zorder=2)
                 self._detection.set_gid("detection")
-        for collection in (self._trails, self._graph, self._agents, self._obstacles,
-                           self._detection):
+        for collection in (self._trails, self._graph, self._agents, self._headings,
+                           self._obstacles, self._detection):
             if collection is not None:
                 ax.add_collection(collection)
         self._clock = _HeaderLine(fig, top=0.985, fontsize=11, weight="bold")
@@ -217,6 +222,8 @@ class FrameRenderer:
                          self._contacts_past, self._contacts_now, self._clock.patch,
                          self._status.patch]
         self._dynamic[:0] = [c for c in (self._detection, self._obstacles) if c is not None]
+        if self._headings is not None:
+            self._dynamic.insert(self._dynamic.index(self._agents) + 1, self._headings)
         for artist in self._dynamic:
             artist.set_animated(True)
 
@@ -324,6 +331,9 @@ class FrameRenderer:
             shafts, heads = self._graph_paths(k)
             self._graph.set_verts_and_codes([shafts[0], heads[0]], [shafts[1], heads[1]])
         self._agents.set_offsets(r.positions[k])
+        if self._headings is not None:
+            self._headings.set_segments(heading_segments(r.positions[k], r.headings[k],
+                                                         self._radius))
         if self._obstacles is not None:     # absent ones (nan) are put far out of view
             where = np.nan_to_num(r.obstacle_positions[k], nan=1e12)
             self._obstacles.set_offsets(where)
@@ -373,6 +383,12 @@ class FrameRenderer:
         Path(path).write_bytes(encode_png(rgb, self.style.compress_level,
                                           text={FRAME_TEXT_KEY: self.layout()}))
         return Path(path)
+
+
+def heading_segments(x: np.ndarray, heading: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """``(N, 2, 2)`` segments from each robot's centre ``x`` to its rim along its heading."""
+    tip = x + radius[:, None] * np.stack([np.cos(heading), np.sin(heading)], axis=1)
+    return np.stack([x, tip], axis=1)
 
 
 def frame_samples(n_samples: int, every: int) -> range:
