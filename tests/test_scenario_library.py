@@ -16,6 +16,7 @@ from pmform.testing import (
     assert_min_clearance,
     assert_no_contacts,
     assert_reaches_goal,
+    assert_within_limits,
 )
 
 
@@ -38,6 +39,34 @@ def check_paper():
     res = run("paper.toml")
     arrives(res, within=80.0, clearance=1.0)
     assert (res.modes == AVOIDING).any()                        # it split round the obstacle
+
+
+def heading_errors(res):
+    """Each robot's final heading minus the direction from the start of the formation's
+    reference to the target, wrapped into (-pi, pi]."""
+    sc = res.scenario
+    start = res.positions[0, sc.leader] - sc.offsets[sc.leader]
+    travel = np.arctan2(*(sc.goal - start)[::-1])
+    return np.angle(np.exp(1j * (res.headings[-1] - travel)))
+
+
+def check_paper_unicycle():
+    res = run("paper_unicycle.toml")
+    arrives(res, within=80.0, clearance=1.0)
+    assert_within_limits(res)
+    assert np.abs(res.wheel_speeds).max() > 3.9             # the limit was reached
+    assert (res.modes == AVOIDING).any()
+    assert np.all(np.abs(heading_errors(res)) < np.radians(30.0))
+    assert res.scenario.data["agents"]["headings"] is None   # drawn from the seed
+
+
+def check_corridor_unicycle():
+    res = run("corridor_unicycle.py")
+    arrives(res, within=75.0)
+    assert_min_clearance(res, at_least=2.0, kind="agent-wall")
+    assert_within_limits(res)
+    assert np.all(np.abs(np.angle(np.exp(1j * res.headings[0]))) > 2.8)  # started facing away
+    assert np.all(np.abs(heading_errors(res)) < np.radians(30.0))
 
 
 def check_cluttered():
@@ -127,7 +156,8 @@ def check_narrow_gap():
 
 
 CHECKS = {"paper.toml": check_paper, "cluttered.toml": check_cluttered,
-          "corridor.py": check_corridor, "crossing.py": check_crossing,
+          "corridor.py": check_corridor, "paper_unicycle.toml": check_paper_unicycle,
+          "corridor_unicycle.py": check_corridor_unicycle, "crossing.py": check_crossing,
           "goal_near_obstacle.py": check_goal_near_obstacle, "grid100.py": check_grid100,
           "ring.toml": check_ring, "wedge8.toml": check_wedge8,
           "u_trap.toml": check_u_trap, "narrow_gap.toml": check_narrow_gap}

@@ -134,13 +134,18 @@ def step_velocities(forward, lateral, lookahead, dt):  # noqa: ANN001, ANN201
     return (forward + lookahead * (1.0 - np.cos(turn))) / dt, turn / dt
 
 
+def points_ahead(x: np.ndarray, heading: np.ndarray, lookahead: float) -> np.ndarray:
+    """The points ``p = x + l e(θ)`` (eq. U1), (N, 2), of robots at ``x`` (N, 2) with
+    headings (N,)."""
+    return x + lookahead * np.stack([np.cos(heading), np.sin(heading)], axis=1)
+
+
 def control_points(x: np.ndarray, heading: np.ndarray, speed: np.ndarray,
                    turn_rate: np.ndarray, lookahead: float,
                    dt: float) -> tuple[np.ndarray, np.ndarray]:
     """The points ahead ``p`` (eq. U1) and their velocities ``q`` (eq. U2), two (N, 2) arrays,
     of robots at ``x`` (N, 2) with headings, forward speeds and turn rates (N,)."""
-    c0, s0 = np.cos(heading), np.sin(heading)
     after = heading + turn_rate * dt
-    c1, s1 = np.cos(after), np.sin(after)
-    p = x + lookahead * np.stack([c0, s0], axis=1)
-    return p, np.stack(point_velocity(speed, c0, s0, c1, s1, lookahead, dt), axis=1)
+    q = point_velocity(speed, np.cos(heading), np.sin(heading), np.cos(after), np.sin(after),
+                       lookahead, dt)
+    return points_ahead(x, heading, lookahead), np.stack(q, axis=1)

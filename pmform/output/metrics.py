@@ -15,7 +15,8 @@ The summary metrics (``Result.metrics``) are::
     min_clearance_walls     the same, agent-wall pairs only (None without walls)
     final_formation_error   formation error (RMS, m; see formation.formation_error) at the end
     max_formation_error     its largest value over the run
-    final_goal_distance     distance of the formation reference from the target at the end (m)
+    final_goal_distance     distance of the formation reference from the target at the end (m;
+                            of unicycle robots' points ahead, as the formation error)
     contacts_agent_obstacle number of agent-obstacle contact episodes
     contacts_agent_agent    number of agent-agent contact episodes
     contacts_agent_wall     number of agent-wall contact episodes
@@ -35,6 +36,7 @@ import numpy as np
 from ..core.contacts import AGENT_AGENT, AGENT_OBSTACLE, AGENT_WALL
 from ..core.formation import reference
 from ..core.modes import AVOIDING
+from ..core.unicycle import points_ahead
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
@@ -47,7 +49,10 @@ def summarize(result: Result, *, status: str, reason: str, time_to_goal: float |
     """The metrics dict of a finished run (see the module docstring); ``goal`` is the target
     at the end of the run when a script event moved it (default: the scenario's)."""
     sc = result.scenario
-    ref = reference(result.positions[-1], sc.offsets, sc.leader)
+    last = result.positions[-1]
+    if result.headings is not None:          # unicycles: the points the controller steers
+        last = points_ahead(last, result.headings[-1], sc.unicycle.lookahead)
+    ref = reference(last, sc.offsets, sc.leader)
     walls = result.clearance_walls
     gaps = [result.clearance_obstacle.min(), result.clearance_agents.min()]
     return {

@@ -56,7 +56,9 @@ class Result:
     modes : (T, N) int8 array
         ``control.FORMATION``, ``control.AVOIDING`` or ``control.LEADER``.
     formation_error : (T,) array
-        RMS formation error (m), see :func:`pmform.core.formation.formation_error`.
+        RMS formation error (m), see :func:`pmform.core.formation.formation_error`; for
+        unicycle robots, of their points ahead (eq. U1 of :mod:`pmform.core.unicycle`),
+        which the controller steers.
     clearance_obstacle, clearance_agents : (T,) arrays
         Smallest surface distance over the physics steps since the previous sample (m).
     contacts : list of ContactEpisode

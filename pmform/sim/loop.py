@@ -11,8 +11,9 @@ method that reads and writes the one object that changes during a run, :class:`_
     physics step     moving obstacles get the velocity that keeps them on their path;
                      world.step(dt): pymunk integrates under the held forces and reports
                      contacts; x, v = world.state()
-    measure          formation summary; divergence first (then nothing else is measured),
-                     else the running minima of the clearances
+    measure          formation summary (of unicycle robots' points ahead); divergence first
+                     (then nothing else is measured), else the running minima of the
+                     clearances (of the bodies)
     checks           goal reached; leader stalled (at the end of a control period)
     script           the script's hooks, then a stop asked for through the view
     record           a sample every ``simulation.record_every`` steps, and the last one
@@ -337,6 +338,7 @@ class _Run:
         self.view = self.events = self.hooks = None
         if scenario.script is not None:
             self._attach(scenario.script)
+        self.robots = scenario.unicycle
         if robots:
             self.controller = ControlPoints(self.controller, world)
         self.leader = scenario.leader
@@ -376,12 +378,17 @@ class _Run:
                       formation_tolerance=goal_table["formation_tolerance"], x=x, v=v,
                       u=np.zeros_like(x), modes=np.zeros(scenario.n_agents, dtype=np.int8))
         self.control_tick(s, 0)
-        s.error = formation.formation_error(x, s.h, self.leader)
+        s.error = formation.formation_error(self._formation_points(x), s.h, self.leader)
         s.gap_obstacle, s.gap_agents = self.obstacle_min_gap(x), self.agent_min_gap(x)
         if self.walls:
             s.gap_walls = self.wall_min_gap(x)
         self.rec.append(s, 0.0)
         return s
+
+    def _formation_points(self, x: np.ndarray) -> np.ndarray:
+        """What the formation error and the goal are measured on: the agents, or the points
+        ahead of unicycle robots (what the controller steers; clearances are the bodies')."""
+        return x if self.robots is None else self.world.points_ahead
 
     def stages(self) -> tuple:
         """The stages this scenario needs, chosen once, in the order they run: (physics step,
@@ -429,7 +436,8 @@ class _Run:
             leader_distance)`` for :meth:`checks`; None if the run diverged.
         """
         x = s.x
-        summary = self.formation_summary(x, s.h, self.leader_row, s.goal)
+        summary = self.formation_summary(self._formation_points(x), s.h, self.leader_row,
+                                         s.goal)
         s.error = summary[0]
         if not summary[3] <= self.runaway:          # the spread is nan when not finite
             s.status, s.reason = "diverged", _divergence(summary[3], self.runaway_distance, t)

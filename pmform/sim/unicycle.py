@@ -38,14 +38,15 @@ _wheel_speeds = njit(cache=True)(unicycle.wheel_speeds)
 
 
 @njit(cache=True)
-def read_state(rows: np.ndarray, agent_rows: np.ndarray, wheelbase: float,
-               max_wheel_speed: float, x: np.ndarray, v: np.ndarray, heading: np.ndarray,
-               speed: np.ndarray, turn_rate: np.ndarray, wheels: np.ndarray,
-               out: np.ndarray) -> None:
+def read_state(rows: np.ndarray, agent_rows: np.ndarray, lookahead: float, wheelbase: float,
+               max_wheel_speed: float, x: np.ndarray, v: np.ndarray, points: np.ndarray,
+               heading: np.ndarray, speed: np.ndarray, turn_rate: np.ndarray,
+               wheels: np.ndarray, out: np.ndarray) -> None:
     """The robots' state from pymunk's rows, without sideways slip and within the limits.
 
     ``rows`` are the ``(angle, x, y, vx, vy, ω)`` rows of every body; robot ``i`` is row
-    ``agent_rows[i]``. Writes the centre ``x[i]``, ``heading[i] = θ``, the forward speed
+    ``agent_rows[i]``. Writes the centre ``x[i]``, the point ahead ``points[i] = x[i] +
+    l e(θ)`` (eq. U1), ``heading[i] = θ``, the forward speed
     ``speed[i] = (vx, vy)·e(θ)`` and ``turn_rate[i] = ω``, both scaled by
     :func:`pmform.core.unicycle.wheel_limit_scale`, the velocity ``v[i] = speed·e(θ)``, the
     wheel speeds ``wheels[i]`` (eq. U4), and into ``out`` (rows of ``(vx, vy, ω, fx, fy,
@@ -64,6 +65,7 @@ def read_state(rows: np.ndarray, agent_rows: np.ndarray, wheelbase: float,
         forward *= scale
         turn *= scale
         x[i, 0], x[i, 1] = rows[r, 1], rows[r, 2]
+        points[i, 0], points[i, 1] = rows[r, 1] + lookahead * c, rows[r, 2] + lookahead * s
         v[i, 0], v[i, 1] = forward * c, forward * s
         heading[i], speed[i], turn_rate[i] = theta, forward, turn
         wheels[i, 0], wheels[i, 1] = _wheel_speeds(forward, turn, wheelbase)

@@ -355,7 +355,7 @@ class UnicycleIO:
         n = len(bodies)
         self.mass = np.array([b.mass for b in bodies], dtype=float)
         self.inertia = np.array([b.moment for b in bodies], dtype=float)
-        self.x, self.v = np.zeros((n, 2)), np.zeros((n, 2))
+        self.x, self.v, self.points = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2))
         self.heading, self.speed, self.turn_rate = np.zeros(n), np.zeros(n), np.zeros(n)
         self.wheel_speeds = np.zeros((n, 2))
         self._state_buffer = pymunk.batch.Buffer()
@@ -370,9 +370,9 @@ class UnicycleIO:
         pymunk.batch.get_space_bodies(self._space, self._STATE, buffer)
         rows = np.frombuffer(buffer.float_buf(), dtype=float).reshape(-1, 6)
         p = self.params
-        unicycle.read_state(rows, self._rows, p.wheelbase, p.max_wheel_speed, x, v,
-                            self.heading, self.speed, self.turn_rate, self.wheel_speeds,
-                            self.drive_rows)
+        unicycle.read_state(rows, self._rows, p.lookahead, p.wheelbase, p.max_wheel_speed, x,
+                            v, self.points, self.heading, self.speed, self.turn_rate,
+                            self.wheel_speeds, self.drive_rows)
         self.x[:], self.v[:] = x, v
         self._read = True
         return x, v
@@ -653,6 +653,12 @@ class World:
         """The robots' (right, left) wheel speeds (N, 2) at the last state read (unicycles
         only)."""
         return self._io.wheel_speeds
+
+    @property
+    def points_ahead(self) -> np.ndarray:
+        """The robots' points ahead (N, 2), eq. U1, at the last state read (unicycles only):
+        the array itself, updated in place by every read."""
+        return self._io.points
 
     @property
     def robot_headings(self) -> np.ndarray:
