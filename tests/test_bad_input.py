@@ -646,8 +646,30 @@ def command_cases() -> list[Case]:
     ]
 
 
+def unicycle_cases() -> list[Case]:
+    robots = {"agents.model": '"unicycle"'}
+    return [
+        toml("model-unknown", ("agents.model",), changes={"agents.model": '"tricycle"'}),
+        toml("headings-without-unicycle", ("agents.headings",),
+             changes={"agents.headings": "[0.0, 0.0, 0.0, 0.0]"}),
+        toml("headings-wrong-length", ("agents.headings",),
+             changes={**robots, "agents.headings": "[0.0, 1.0]"}),
+        toml("headings-not-numbers", ("agents.headings",),
+             changes={**robots, "agents.headings": '["north", 0.0, 0.0, 0.0]'}),
+        toml("unicycle-with-velocities", ("agents.velocities",),
+             changes={**robots, "agents.velocities": "[[1.0, 0.0], [0.0, 0.0], [0.0, 0.0], "
+                                                     "[0.0, 0.0]]"}),
+        toml("unicycle-per-body-io", ("simulation.batch",),
+             changes={**robots, "simulation.batch": "false"}),
+        toml("lookahead-zero", ("agents.lookahead",), changes={"agents.lookahead": "0.0"}),
+        toml("wheelbase-negative", ("agents.wheelbase",), changes={"agents.wheelbase": "-1.6"}),
+        toml("max-wheel-speed-nan", ("agents.max_wheel_speed",),
+             changes={"agents.max_wheel_speed": "nan"}),
+    ]
+
+
 CASES = [*scenario_file_cases(), *wrong_type_cases(), *value_cases(), *override_cases(),
-         *python_cases(), *out_cases(), *sweep_cases(), *render_cases(), *command_cases()]
+         *unicycle_cases(), *python_cases(), *out_cases(), *sweep_cases(), *render_cases(), *command_cases()]
 
 DOT_CASES = [
     Case(f"dot-named-scenario-{name.replace('.', 'dot-')}", ("run", name, "--quiet", *SHORT),
