@@ -669,7 +669,8 @@ def unicycle_cases() -> list[Case]:
 
 
 CASES = [*scenario_file_cases(), *wrong_type_cases(), *value_cases(), *override_cases(),
-         *unicycle_cases(), *python_cases(), *out_cases(), *sweep_cases(), *render_cases(), *command_cases()]
+         *unicycle_cases(), *python_cases(), *out_cases(), *sweep_cases(), *render_cases(),
+         *command_cases()]
 
 DOT_CASES = [
     Case(f"dot-named-scenario-{name.replace('.', 'dot-')}", ("run", name, "--quiet", *SHORT),

@@ -105,14 +105,14 @@ def test_step_law_tends_to_the_continuous_near_identity_law(theta, v, w, ux, uy)
     assert 1.8 < errors[0] / errors[1] < 2.2 and 1.8 < errors[1] / errors[2] < 2.2
 
 
-@pytest.mark.parametrize("l, b, s", [(0.5, 1.6, 4.0), (0.05, 0.16, 0.22), (2.0, 0.5, 1.0)])
-def test_exact_tracking_speed_is_the_slowest_direction_at_the_limit(l, b, s):
+@pytest.mark.parametrize("ahead, b, s", [(0.5, 1.6, 4.0), (0.05, 0.16, 0.22), (2.0, 0.5, 1.0)])
+def test_exact_tracking_speed_is_the_slowest_direction_at_the_limit(ahead, b, s):
     """Brute force over the directions of p' in the body frame, ``(v, l ω)``: the largest
     speed with both wheels within s is ``s / (|cos φ| + b |sin φ| / (2 l))``."""
     phi = np.linspace(0.0, 2 * np.pi, 200_001)
-    largest = s / (np.abs(np.cos(phi)) + b * np.abs(np.sin(phi)) / (2 * l))
-    assert exact_tracking_speed(l, b, s) == pytest.approx(largest.min(), rel=1e-9)
-    v, w = largest * np.cos(phi), largest * np.sin(phi) / l
+    largest = s / (np.abs(np.cos(phi)) + b * np.abs(np.sin(phi)) / (2 * ahead))
+    assert exact_tracking_speed(ahead, b, s) == pytest.approx(largest.min(), rel=1e-9)
+    v, w = largest * np.cos(phi), largest * np.sin(phi) / ahead
     right, left = unicycle.wheel_speeds(v, w, b)
     assert np.allclose(np.maximum(np.abs(right), np.abs(left)), s)
 
