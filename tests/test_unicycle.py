@@ -257,3 +257,24 @@ def test_frames_draw_the_headings(paper_run):
     renderer = FrameRenderer(turned)
     renderer.draw(k)
     assert not np.array_equal(drawn, renderer.image())
+
+
+def test_check_states_what_the_theory_covers_for_unicycles():
+    robots = pmform.load_scenario(LIBRARY / "paper_unicycle.toml")
+    report = pmform.check(robots)
+    assert report.ok
+    names = [c.name for c in report.conditions]
+    assert "one-step linearisation of the unicycles (eq. U3)" in names
+    text = str(report)
+    assert "up to 2.12 m/s" in text                     # 2 * 0.5 * 4 / sqrt(1.6² + 1)
+    assert "control.cruise_speed = 2 m/s is below it" in text
+    assert "control.max_speed = 4 m/s is above it" in text
+    # max_speed * dt = 4 * 0.01 = 0.04 m: a lookahead of 0.03 m cannot meet it
+    short = pmform.check(robots.with_overrides({"agents.lookahead": 0.03}))
+    assert [c.name for c in short.failures] == ["one-step linearisation of the unicycles "
+                                                "(eq. U3)"]
+    fast = str(pmform.check(robots.with_overrides({"control.cruise_speed": 3.0})))
+    assert "control.cruise_speed = 3 m/s is above it" in fast
+    points = pmform.check(pmform.load_scenario(LIBRARY / "paper.toml"))
+    assert len(points.conditions) == len(report.conditions) - 1
+    assert "unicycle robots" not in str(points)

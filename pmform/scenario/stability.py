@@ -13,6 +13,13 @@ every agent without a leader), and the velocity-tracking loop the leader and avo
 run. The planner near obstacles, the switching and acceleration limits are outside it and
 are named in the report's notes.
 
+For unicycle robots (``agents.model = "unicycle"``) the conditions are those of their points
+ahead, which move exactly as pymunk's point masses while no wheel saturates (eq. U1-U3 of
+:mod:`pmform.core.unicycle`); one more condition says whether a point's step can be met in
+one physics step, and the notes give the speed up to which no wheel saturates (eq. U5), what
+saturation costs (eq. U6), what the theory leaves out (the headings) and what the larger
+disc means for contacts.
+
 Examples
 --------
 >>> import pmform
@@ -172,6 +179,46 @@ def _notes(scenario: Scenario) -> list[str]:
     return notes
 
 
+def _unicycle_checks(scenario: Scenario) -> tuple[list[Condition], list[str]]:
+    """The condition and the notes of unicycle robots (none for point masses)."""
+    robots = scenario.unicycle
+    if robots is None:
+        return [], []
+    ctl, dt = scenario.data["control"], scenario.data["simulation"]["dt"]
+    ahead, rho = robots.lookahead, robots.exact_speed
+    step = ctl["max_speed"] * dt
+    holds = step < ahead
+    condition = Condition(
+        "one-step linearisation of the unicycles (eq. U3)", holds,
+        f"control.max_speed * dt = {_number(step)} m {'<' if holds else '>='} agents.lookahead "
+        f"= {ahead:g} m (a point's step beyond the lookahead cannot be met in one physics step)")
+    cruise = ctl["cruise_speed"]
+    cruising = (f"control.cruise_speed = {cruise:g} m/s is below it (the leader's cruise is "
+                "tracked exactly)" if cruise <= rho else
+                f"control.cruise_speed = {cruise:g} m/s is above it (the leader's cruise "
+                "saturates its wheels)")
+    catching = ("" if ctl["max_speed"] <= rho else
+                f"; control.max_speed = {ctl['max_speed']:g} m/s is above it, so an agent "
+                "catching up fast saturates its wheels")
+    notes = [
+        f"the agents are unicycle robots: the conditions above are those of their points "
+        f"{ahead:g} m ahead of the axle, which follow pymunk's point-mass update exactly "
+        f"(eq. U1-U3) while no wheel saturates, that is for point speeds up to "
+        f"{_number(rho)} m/s whatever the heading (eq. U5, wheelbase {robots.wheelbase:g} m, "
+        f"wheels up to {robots.max_wheel_speed:g} m/s); {cruising}{catching}. A saturated "
+        "point keeps its direction and falls behind the double integrator by at most "
+        "(|q| - that speed) m/s (eq. U6), outside the linear theory",
+        "the robots' headings are internal dynamics the theory leaves out: a point moving at a "
+        "constant velocity turns its robot toward that velocity (facing exactly away is an "
+        "unstable equilibrium), and a point at rest leaves the heading where it is",
+        f"the controller and every avoidance method see discs of radius R + {ahead:g} m around the "
+        "points ahead, which hold the bodies: a gap the CBF filter (control.safety = \"cbf\") "
+        "keeps between those discs is a gap between the bodies; without the filter, as for "
+        "point masses, nothing guarantees it",
+    ]
+    return [condition], notes
+
+
 def _tracking_applies(scenario: Scenario) -> bool:
     ctl = scenario.data["control"]
     avoiding = (ctl["mode"] == "paper" and len(scenario.obstacle_radii) > 0
@@ -190,7 +237,9 @@ def check(scenario: Scenario) -> CheckReport:
     - the sampled loop as the simulation runs it (control period ``T``, ``substeps`` pymunk
       steps under a held input, :func:`pmform.core.theory.discretize` ``"pymunk"``) has spectral
       radius below 1;
-    - when a leader or avoiding agents track a velocity: ``|1 - track_gain T| < 1``.
+    - when a leader or avoiding agents track a velocity: ``|1 - track_gain T| < 1``;
+    - for unicycle robots: ``control.max_speed · dt < agents.lookahead``, so that eq. U3 of
+      :mod:`pmform.core.unicycle` meets every point step the law asks.
 
     The exact zero-order hold and the report's Euler approximation are reported beside the
     loop as simulated, for comparison; they do not decide the outcome.
@@ -251,6 +300,9 @@ def check(scenario: Scenario) -> CheckReport:
         suits, detail = gains_suit_period(ctl["cbf_k0"], ctl["cbf_k1"], period)
         conditions.append(Condition("barrier gains for the control period (CBF)", suits,
                                     detail))
+    robot_conditions, robot_notes = _unicycle_checks(scenario)
+    conditions += robot_conditions
+    notes += robot_notes
     return CheckReport(
         source=scenario.source, n_agents=scenario.n_agents, leader=scenario.leader,
         roots=roots, source_groups=groups, alpha=alpha, beta=beta, period=period, dt=dt,
