@@ -278,3 +278,41 @@ def test_check_states_what_the_theory_covers_for_unicycles():
     points = pmform.check(pmform.load_scenario(LIBRARY / "paper.toml"))
     assert len(points.conditions) == len(report.conditions) - 1
     assert "unicycle robots" not in str(points)
+
+
+def test_compiled_points_ahead_are_the_numpy_statement():
+    rng = np.random.default_rng(4)
+    world = robots(50, rng, speeds=rng.uniform(-2.0, 2.0, 50))
+    world.apply_accelerations(rng.normal(0.0, 2.0, (50, 2)))
+    world.step(DT)
+    x, _ = world.state()
+    p, q = world.control_points()
+    io = world._io
+    want_p, want_q = unicycle.control_points(x, io.heading, io.speed, io.turn_rate, LOOKAHEAD,
+                                             DT)
+    assert np.allclose(p, want_p, rtol=0, atol=1e-12)
+    assert np.allclose(q, want_q, rtol=0, atol=1e-12)
+    assert np.abs(io.turn_rate).max() > 0.1                    # the robots do turn
+    assert world.control_points()[0] is not world.control_points()[0]
+
+
+def test_a_collision_leaves_no_sideways_velocity_and_no_wheel_beyond_its_limit():
+    """Two robots driven into one another off-centre: pymunk's contact impulses push them
+    sideways and faster than their wheels turn; after every state read each body carries
+    (as pymunk holds it) only velocity along its heading, within the limit."""
+    params = UnicycleParams(LOOKAHEAD, 1.6, 2.0)
+    world = World(np.array([[0.0, 0.0], [6.0, 0.8]]), radius=1.0, mass=1.0, unicycle=params,
+                  headings=[0.0, np.pi], dt=DT, elasticity=0.9)
+    world.apply_accelerations(np.array([[3.0, 0.0], [-3.0, 0.0]]))
+    worst_slip = worst_wheel = 0.0
+    for _ in range(300):
+        world.step(DT)
+        world.state()
+        for body in world.bodies:
+            (c, s), (vx, vy) = (np.cos(body.angle), np.sin(body.angle)), body.velocity
+            worst_slip = max(worst_slip, abs(vy * c - vx * s))
+            forward = vx * c + vy * s
+            worst_wheel = max(worst_wheel, abs(forward) + 0.8 * abs(body.angular_velocity))
+    assert len(world.contacts.episodes) >= 1 and world._io.corrections >= 1
+    assert worst_slip <= 1e-9
+    assert worst_wheel <= 2.0 + 1e-9

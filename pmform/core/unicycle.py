@@ -25,6 +25,9 @@ robot's velocity over step ``k + 1`` is chosen so that ``p`` moves by ``dt q_{k+
 
     ω_{k+1} = asin(c_n / l) / dt,    v_{k+1} = (c_e + l (1 - cos(ω_{k+1} dt))) / dt.   (U3)
 
+(with ``z = c_n / l``, ``l (1 - cos(asin z)) = l z² / (1 + sqrt(1 - z²))``, the form
+computed, free of the cancellation of ``1 - cos`` for small turns)
+
 As ``dt → 0`` (U2) tends to ``v e + l ω n`` and (U3) to the continuous law above. So
 ``p`` is a pymunk point mass under the same input, up to rounding, and everything the
 theory says of the point-mass agents (§III.B, ``pmform check``) holds for it, while no
@@ -130,8 +133,8 @@ def point_velocity(speed, cos0, sin0, cos1, sin1, lookahead, dt):  # noqa: ANN00
 def step_velocities(forward, lateral, lookahead, dt):  # noqa: ANN001, ANN201
     """``(v, ω)`` that move the point ahead by ``(forward, lateral)`` in the body frame in one
     step, eq. U3 (a lateral step beyond ``l`` is clipped to it)."""
-    turn = np.arcsin(np.minimum(1.0, np.maximum(-1.0, lateral / lookahead)))
-    return (forward + lookahead * (1.0 - np.cos(turn))) / dt, turn / dt
+    z = np.minimum(1.0, np.maximum(-1.0, lateral / lookahead))
+    return (forward + lookahead * z * z / (1.0 + np.sqrt(1.0 - z * z))) / dt, np.arcsin(z) / dt
 
 
 def points_ahead(x: np.ndarray, heading: np.ndarray, lookahead: float) -> np.ndarray:

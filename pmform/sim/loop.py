@@ -330,9 +330,14 @@ class _Run:
             horizon, neighbour_horizon(scenario.data["control"]["detection_radius"],
                                        scenario.potential, scenario.radius, obstacles)))
         self.agent_gaps = AgentClearance(scenario.radius, horizon)
-        robots = scenario.unicycle is not None  # the controller measures their points ahead
+        robots = scenario.unicycle is not None
+        shared = self.obstacle_gaps
+        if robots:                 # the controller measures their points ahead, in one list
+            shared = ObstacleNeighbours(obstacles, scenario.control_radius, neighbour_horizon(
+                scenario.data["control"]["detection_radius"], scenario.potential,
+                scenario.control_radius, obstacles))
         self.builtin = self.controller = FormationController.from_scenario(
-            scenario, obstacles, None if robots else self.obstacle_gaps)
+            scenario, obstacles, shared)
         self.scene = _Scene(scenario, world, obstacles)
         self.walls = scenario.walls is not None
         self.view = self.events = self.hooks = None

@@ -39,7 +39,7 @@ import pymunk.batch
 from numpy.typing import ArrayLike
 
 from ..core.contacts import AGENT_AGENT, AGENT_OBSTACLE, AGENT_WALL, ContactEpisode
-from ..core.unicycle import UnicycleParams, control_points
+from ..core.unicycle import UnicycleParams
 from . import kernels, unicycle
 from .arbiters import OpenPairs, obstacle_code, wall_code
 
@@ -322,12 +322,15 @@ class UnicycleIO:
 
     After each step one read of every body's angle, position, velocity and turn rate gives
     the robots' state (:func:`pmform.sim.unicycle.read_state`): the velocity along the
-    heading only, and within the wheel-speed limit. Before each step one write sets every
-    body's velocity (the robots' as read, so no sideways velocity is carried into the step:
-    the impulse ``-m (v·n) n`` of wheels that do not slip; the other bodies' as they are) and
-    the robots' forward force and torque (:func:`pmform.sim.unicycle.drive`) for the held
-    accelerations of their points ahead. The write buffer is a NumPy array shared with
-    pymunk, as :class:`BatchIO`'s.
+    heading only, and within the wheel-speed limit. Before each step one write sets the
+    robots' forces and torques (:func:`pmform.sim.unicycle.drive`) for the held
+    accelerations of their points ahead; each force leaves the body's velocity along the
+    heading it has then, so a body carries no sideways velocity into its next move (wheels
+    that do not slip). When a contact has left some (more than
+    :data:`pmform.sim.unicycle.SLIP_TOLERANCE`), or pushed a robot beyond its wheels' limit,
+    the read writes every body's velocity back at once (the robots' corrected: the impulse
+    ``-m (v·n) n`` of the wheels; the others' as they are). The buffers written are NumPy
+    arrays shared with pymunk, as :class:`BatchIO`'s.
 
     Parameters
     ----------
@@ -341,27 +344,36 @@ class UnicycleIO:
 
     _STATE = (pymunk.batch.BodyFields.ANGLE | pymunk.batch.BodyFields.POSITION
               | pymunk.batch.BodyFields.VELOCITY | pymunk.batch.BodyFields.ANGULAR_VELOCITY)
-    _DRIVE = (pymunk.batch.BodyFields.VELOCITY | pymunk.batch.BodyFields.ANGULAR_VELOCITY
-              | pymunk.batch.BodyFields.FORCE | pymunk.batch.BodyFields.TORQUE)
+    _VELOCITY = pymunk.batch.BodyFields.VELOCITY | pymunk.batch.BodyFields.ANGULAR_VELOCITY
+    _DRIVE = pymunk.batch.BodyFields.FORCE | pymunk.batch.BodyFields.TORQUE
 
     def __init__(self, space: pymunk.Space, bodies: list[pymunk.Body], params: UnicycleParams,
                  dt: float) -> None:
         self._space, self.params, self.dt = space, params, dt
         ids = pymunk.batch.Buffer()
         pymunk.batch.get_space_bodies(space, pymunk.batch.BodyFields.BODY_ID, ids)
-        self.row_of_id = {body_id: row for row, body_id in
-                          enumerate(memoryview(ids.int_buf()).cast("P"))}
-        self._rows = np.array([self.row_of_id[b.id] for b in bodies], dtype=np.intp)
+        row_of_id = {body_id: row for row, body_id in
+                     enumerate(memoryview(ids.int_buf()).cast("P"))}
+        self._rows = np.array([row_of_id[b.id] for b in bodies], dtype=np.intp)
         n = len(bodies)
         self.mass = np.array([b.mass for b in bodies], dtype=float)
         self.inertia = np.array([b.moment for b in bodies], dtype=float)
-        self.x, self.v, self.points = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2))
-        self.heading, self.speed, self.turn_rate = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.points, self.point_velocities = np.zeros((n, 2)), np.zeros((n, 2))
+        self.motion = np.zeros((n, 10))
+        """Per robot: heading, forward speed, turn rate; cos and sin of the heading now and
+        after the next step; the body's velocity and turn rate
+        (:func:`pmform.sim.unicycle.read_state`)."""
+        self.heading, self.speed, self.turn_rate = (self.motion[:, k] for k in range(3))
         self.wheel_speeds = np.zeros((n, 2))
+        self.corrections = 0
+        """Steps after which a velocity was written back (contacts)."""
         self._state_buffer = pymunk.batch.Buffer()
-        self.drive_rows = np.zeros((len(self.row_of_id), 6))
+        self._velocity_rows = np.zeros((len(row_of_id), 3))
+        self._velocity_buffer = pymunk.batch.Buffer()
+        self._velocity_buffer.set_float_buf(self._velocity_rows)
+        self._drive_rows = np.zeros((len(row_of_id), 3))
         self._drive_buffer = pymunk.batch.Buffer()
-        self._drive_buffer.set_float_buf(self.drive_rows)
+        self._drive_buffer.set_float_buf(self._drive_rows)
         self._read = False
 
     def state(self, x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -370,10 +382,12 @@ class UnicycleIO:
         pymunk.batch.get_space_bodies(self._space, self._STATE, buffer)
         rows = np.frombuffer(buffer.float_buf(), dtype=float).reshape(-1, 6)
         p = self.params
-        unicycle.read_state(rows, self._rows, p.lookahead, p.wheelbase, p.max_wheel_speed, x,
-                            v, self.points, self.heading, self.speed, self.turn_rate,
-                            self.wheel_speeds, self.drive_rows)
-        self.x[:], self.v[:] = x, v
+        if unicycle.read_state(rows, self._rows, p.lookahead, p.wheelbase, p.max_wheel_speed,
+                               self.dt, x, v, self.points, self.point_velocities,
+                               self.motion, self.wheel_speeds):
+            unicycle.velocity_rows(rows, self._rows, v, self.motion, self._velocity_rows)
+            pymunk.batch.set_space_bodies(self._space, self._VELOCITY, self._velocity_buffer)
+            self.corrections += 1
         self._read = True
         return x, v
 
@@ -381,24 +395,18 @@ class UnicycleIO:
         """Drive the robots for one step so that their points ahead accelerate by
         ``accelerations`` (N, 2), as far as the wheels allow."""
         if not self._read:                   # a step without a state read since the last
-            self.state(self.x, self.v)
+            self.state(np.empty_like(self.points), np.empty_like(self.points))
         p = self.params
-        unicycle.drive(accelerations, self._rows, self.mass, self.inertia, self.heading,
-                       self.speed, self.turn_rate, p.lookahead, p.wheelbase,
-                       p.max_wheel_speed, self.dt, self.drive_rows)
+        unicycle.drive(accelerations, self._rows, self.mass, self.inertia, self.motion,
+                       self.point_velocities, p.lookahead, p.wheelbase, p.max_wheel_speed,
+                       self.dt, self._drive_rows)
         pymunk.batch.set_space_bodies(self._space, self._DRIVE, self._drive_buffer)
         self._read = False
 
-    def hold_velocity(self, body: pymunk.Body) -> None:
-        """``body`` (not a robot) was given a new velocity: write it from now on."""
-        row = self.row_of_id[body.id]
-        self.drive_rows[row, :2] = tuple(body.velocity)
-        self.drive_rows[row, 2] = body.angular_velocity
-
     def control_points(self) -> tuple[np.ndarray, np.ndarray]:
-        """The points ahead and their velocities (eq. U1, U2) of the last state read."""
-        return control_points(self.x, self.heading, self.speed, self.turn_rate,
-                              self.params.lookahead, self.dt)
+        """The points ahead and their velocities (eq. U1, U2) of the last state read, as new
+        arrays (neighbour lists know a state by its array)."""
+        return self.points.copy(), self.point_velocities.copy()
 
 
 @contextlib.contextmanager
@@ -623,8 +631,6 @@ class World:
         velocity they are given). Called only when a velocity changes."""
         for j, (vx, vy) in zip(indices, np.asarray(velocities).tolist(), strict=True):
             self._moving[j].velocity = vx, vy
-            if self.unicycle is not None:
-                self._io.hold_velocity(self._moving[j])
 
     def state(self, x: np.ndarray | None = None,
               v: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
