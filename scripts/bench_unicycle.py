@@ -7,12 +7,13 @@ same scenario with ``agents.model = "double-integrator"`` and ``"unicycle"``, in
 median seconds per step of
 
     (a) pmform.simulate, everything included;
-    (b) the bare physics: the World replaying the accelerations (a) applied (for point
-        masses a batch force write and ``space.step``; for unicycles the batch read, the
-        drive pass and one batch write of velocities, forces and torques, and ``space.step``);
-    (d) unicycles with the sideways velocity taken out by a per-body Python loop after each
-        step (``body.velocity = (v·e) e``) instead of in the batch write: the alternative the
-        batch write replaces;
+    (b) the bare physics: the World replaying the accelerations (a) applied, with the state
+        read after every step (for point masses a batch force write, ``space.step`` and a
+        batch read; for unicycles the same with the read and drive passes, forces and
+        torques, and a velocity write after contacts);
+    (d) unicycles with, on top of (b), the sideways velocity taken out by a per-body Python
+        loop after each step (``body.velocity = (v·e) e``): what enforcing the constraint
+        body by body from Python would cost;
 
 and the ratios unicycle / point mass for (a) and (b), and d / b. Then, from a recorded
 unicycle run of the paper case, the sideways slip: the sideways speed the no-slip impulse
@@ -42,7 +43,7 @@ from pmform.sim.loop import build_world
 from pmform.sim.unicycle import ControlPoints
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench import STEPS, grid_scenario  # noqa: E402 - the loop benchmark's scenario
+from bench import STEPS, grid_scenario  # the loop benchmark's scenario
 
 MODELS = ("double-integrator", "unicycle")
 
