@@ -3,8 +3,8 @@ are noisy).
 
 For N agents (the loop scenario of ``scripts/bench.py``: a random box start, a grid
 formation, a k-nearest graph, N/10 obstacles, control every physics step, 1000 steps), the
-same scenario with ``agents.model = "double-integrator"`` and ``"unicycle"``, interleaved,
-median seconds per step of
+same scenario with point masses and with unicycles (:data:`CASES`), interleaved, median
+seconds per step of
 
     (a) pmform.simulate, everything included;
     (b) the bare physics: the World replaying the accelerations (a) applied, with the state
@@ -15,10 +15,11 @@ median seconds per step of
         loop after each step (``body.velocity = (v·e) e``): what enforcing the constraint
         body by body from Python would cost;
 
-and the ratios unicycle / point mass for (a) and (b), and d / b. Then, from a recorded
-unicycle run of the paper case, the sideways slip: the sideways speed the no-slip impulse
-removes at each step, ``|v sin(ω dt)|`` (median and largest), and the sideways speed left,
-from the recorded positions (the displacement over each step across the heading it had).
+and the ratios unicycle / point mass for (a) and (b), and d / b. First, from a recorded
+unicycle run of the paper case, the sideways slip: the sideways speed the wheels' lateral
+force takes out at each step, ``|v sin(ω dt)|`` (median and largest), and the sideways speed
+left, from the recorded positions (the displacement over each step across the heading it
+had).
 
 Usage::
 
@@ -45,11 +46,19 @@ from pmform.sim.unicycle import ControlPoints
 sys.path.insert(0, str(Path(__file__).parent))
 from bench import STEPS, grid_scenario  # the loop benchmark's scenario
 
-MODELS = ("double-integrator", "unicycle")
+ROBOTS = "unicycles"
+CASES = {"point masses": {},
+         ROBOTS: {"agents.model": "unicycle"},
+         "unicycles l=R/2, b=1.6R": {"agents.model": "unicycle", "agents.lookahead": 0.25,
+                                     "agents.wheelbase": 0.8}}
+"""The agents compared: point masses; unicycles with the default geometry (lookahead 0.5 m,
+wheelbase 1.6 m, sized for agents of radius 1 m, here twice the agents' radius of 0.5 m, so
+the controller's discs of radius R + l are twice the bodies'); and unicycles scaled to the
+agents' radius R = 0.5 m."""
 
 
-def scenario(n: int, model: str) -> pmform.Scenario:
-    return grid_scenario(n).with_overrides({"agents.model": model})
+def scenario(n: int, overrides: dict) -> pmform.Scenario:
+    return grid_scenario(n).with_overrides(overrides)
 
 
 def time_pmform(sc: pmform.Scenario) -> float:
@@ -104,28 +113,31 @@ def time_per_body_slip(sc: pmform.Scenario, accelerations: list[np.ndarray]) -> 
 
 
 def bench_cost(sizes: list[int], repeats: int) -> None:
-    print(f"cost per step: median over {repeats} interleaved runs of {STEPS} steps")
-    print(f"{'N':>6} {'(a) points':>12} {'(a) robots':>12} {'ratio':>6} {'(b) points':>12} "
-          f"{'(b) robots':>12} {'ratio':>6} {'(d) per-body':>13} {'d/b':>6}")
+    print(f"cost per step: median over {repeats} interleaved runs of {STEPS} steps; ratios to "
+          "the point masses'")
+    print(f"{'N':>6} {'agents':<22} {'(a) simulate':>13} {'ratio':>6} {'(b) bare':>10} "
+          f"{'ratio':>6} {'(d) per-body':>13} {'d/b':>6}")
     for n in sizes:
-        cases = {model: scenario(n, model) for model in MODELS}
-        replays = {model: recorded_accelerations(sc) for model, sc in cases.items()}
-        a = {model: [] for model in MODELS}
-        b = {model: [] for model in MODELS}
+        cases = {name: scenario(n, overrides) for name, overrides in CASES.items()}
+        replays = {name: recorded_accelerations(sc) for name, sc in cases.items()}
+        a = {name: [] for name in CASES}
+        b = {name: [] for name in CASES}
         d = []
-        for _ in range(repeats):
-            for model in MODELS:
-                a[model].append(time_pmform(cases[model]))
-                b[model].append(time_bare_physics(cases[model], replays[model]))
-            d.append(time_per_body_slip(cases["unicycle"], replays["unicycle"]))
-        ma = {m: statistics.median(a[m]) for m in MODELS}
-        mb = {m: statistics.median(b[m]) for m in MODELS}
+        for _ in range(repeats):            # interleaved, so drifts in load hit every case
+            for name, sc in cases.items():
+                a[name].append(time_pmform(sc))
+                b[name].append(time_bare_physics(sc, replays[name]))
+            d.append(time_per_body_slip(cases[ROBOTS], replays[ROBOTS]))
+        ma = {name: statistics.median(a[name]) for name in CASES}
+        mb = {name: statistics.median(b[name]) for name in CASES}
         md = statistics.median(d)
-        points, robots = MODELS
-        print(f"{n:>6} {ma[points] * 1e3:>10.3f}ms {ma[robots] * 1e3:>10.3f}ms "
-              f"{ma[robots] / ma[points]:>6.2f} {mb[points] * 1e3:>10.3f}ms "
-              f"{mb[robots] * 1e3:>10.3f}ms {mb[robots] / mb[points]:>6.2f} "
-              f"{md * 1e3:>11.3f}ms {md / mb[robots]:>6.2f}", flush=True)
+        points = next(iter(CASES))
+        for name in CASES:
+            per_body = (f"{md * 1e3:>11.3f}ms {md / mb[name]:>6.2f}" if name == ROBOTS
+                        else f"{'':>13} {'':>6}")
+            print(f"{n:>6} {name:<22} {ma[name] * 1e3:>11.3f}ms {ma[name] / ma[points]:>6.2f} "
+                  f"{mb[name] * 1e3:>8.3f}ms {mb[name] / mb[points]:>6.2f} {per_body}",
+                  flush=True)
 
 
 def bench_slip() -> None:
@@ -142,9 +154,9 @@ def bench_slip() -> None:
     left_over = np.abs(-step[..., 0] * np.sin(theta) + step[..., 1] * np.cos(theta)) / dt
     print(f"sideways slip, paper_unicycle.toml ({res.metrics['status']}, "
           f"{len(res.t) - 1} steps of {sc.n_agents} robots):")
-    print(f"  removed by the impulse per step: median {np.median(removed):.3g} m/s, "
+    print(f"  taken out by the lateral force per step: median {np.median(removed):.3g} m/s, "
           f"largest {removed.max():.3g} m/s")
-    print(f"  left (recorded positions):       largest {left_over.max():.3g} m/s")
+    print(f"  left (recorded positions):               largest {left_over.max():.3g} m/s")
 
 
 def main() -> None:
