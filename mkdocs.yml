@@ -20,6 +20,7 @@ nav:
   - Scenarios: scenarios.md
   - Scripting: scripting.md
   - Avoidance: avoidance.md
+  - Unicycles: unicycles.md
   - Sweeps: sweeps.md
   - Rendering: rendering.md
   - Theory: theory.md
