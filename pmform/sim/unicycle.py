@@ -64,7 +64,9 @@ def read_state(rows: np.ndarray, agent_rows: np.ndarray, lookahead: float, wheel
     * ``motion[i]``: the heading ``θ``, the forward speed ``(vx, vy)·e(θ)`` and the turn rate
       ``ω``, both scaled by :func:`pmform.core.unicycle.wheel_limit_scale`; ``cos θ``,
       ``sin θ``, ``cos θ₁``, ``sin θ₁`` of the heading now and after the step,
-      ``θ₁ = θ + ω dt``; and the body's velocity ``(vx, vy, ω)`` as read, for :func:`drive`;
+      ``θ₁ = θ + ω dt``; the body's velocity ``(vx, vy, ω)`` as read, for :func:`drive`;
+      and ``θ₁`` itself: when the next read finds the angle equal to it (pymunk moved the
+      angle by the turn rate, as it does between contacts), its cos and sin are reused;
     * the velocity ``v[i] = speed·e(θ)`` and the wheel speeds ``wheels[i]`` (eq. U4).
 
     Returns whether some robot's velocity as read is more than :data:`SLIP_TOLERANCE` from
@@ -74,12 +76,16 @@ def read_state(rows: np.ndarray, agent_rows: np.ndarray, lookahead: float, wheel
     for i in range(len(agent_rows)):
         r = agent_rows[i]
         theta, vx, vy, turn_read = rows[r, 0], rows[r, 3], rows[r, 4], rows[r, 5]
-        c, s = math.cos(theta), math.sin(theta)
+        if theta == motion[i, 10]:           # the heading foreseen: its cos and sin are known
+            c, s = motion[i, 5], motion[i, 6]
+        else:
+            c, s = math.cos(theta), math.sin(theta)
         forward = vx * c + vy * s
         scale = _wheel_limit_scale(forward, turn_read, wheelbase, max_wheel_speed)
         forward *= scale
         turn = turn_read * scale
-        c1, s1 = math.cos(theta + turn * dt), math.sin(theta + turn * dt)
+        after = theta + turn * dt            # as pymunk will move the angle
+        c1, s1 = math.cos(after), math.sin(after)
         x[i, 0], x[i, 1] = rows[r, 1], rows[r, 2]
         points[i, 0], points[i, 1] = rows[r, 1] + lookahead * c, rows[r, 2] + lookahead * s
         point_velocities[i, 0], point_velocities[i, 1] = _point_velocity(
@@ -87,7 +93,7 @@ def read_state(rows: np.ndarray, agent_rows: np.ndarray, lookahead: float, wheel
         v[i, 0], v[i, 1] = forward * c, forward * s
         motion[i, 0], motion[i, 1], motion[i, 2] = theta, forward, turn
         motion[i, 3], motion[i, 4], motion[i, 5], motion[i, 6] = c, s, c1, s1
-        motion[i, 7], motion[i, 8], motion[i, 9] = vx, vy, turn_read
+        motion[i, 7], motion[i, 8], motion[i, 9], motion[i, 10] = vx, vy, turn_read, after
         wheels[i, 0], wheels[i, 1] = _wheel_speeds(forward, turn, wheelbase)
         if (abs(vx - v[i, 0]) > SLIP_TOLERANCE or abs(vy - v[i, 1]) > SLIP_TOLERANCE
                 or abs(turn_read - turn) > SLIP_TOLERANCE):

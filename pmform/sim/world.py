@@ -359,10 +359,11 @@ class UnicycleIO:
         self.mass = np.array([b.mass for b in bodies], dtype=float)
         self.inertia = np.array([b.moment for b in bodies], dtype=float)
         self.points, self.point_velocities = np.zeros((n, 2)), np.zeros((n, 2))
-        self.motion = np.zeros((n, 10))
+        self.motion = np.zeros((n, 11))
         """Per robot: heading, forward speed, turn rate; cos and sin of the heading now and
-        after the next step; the body's velocity and turn rate
-        (:func:`pmform.sim.unicycle.read_state`)."""
+        after the next step; the body's velocity and turn rate; the heading after the next
+        step (nan: none foreseen yet) (:func:`pmform.sim.unicycle.read_state`)."""
+        self.motion[:, 10] = np.nan
         self.heading, self.speed, self.turn_rate = (self.motion[:, k] for k in range(3))
         self.wheel_speeds = np.zeros((n, 2))
         self.corrections = 0
