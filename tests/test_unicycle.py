@@ -316,3 +316,18 @@ def test_a_collision_leaves_no_sideways_velocity_and_no_wheel_beyond_its_limit()
     assert len(world.contacts.episodes) >= 1 and world._io.corrections >= 1
     assert worst_slip <= 1e-9
     assert worst_wheel <= 2.0 + 1e-9
+
+
+def test_an_obstacle_event_leaves_the_robots_driven_as_before():
+    """An event adding an obstacle far from everyone rebuilds the world's batch rows; the
+    robots' state is read again at once, so the run is the run without the event."""
+    from pmform.sim.events import AddObstacle, Event
+    from pmform.sim.script import Script
+
+    base = pmform.load_scenario(LIBRARY / "paper_unicycle.toml").with_overrides(
+        {"simulation.duration": 12.0})
+    far = base.with_script(Script(events=[Event(at=5.0, do=AddObstacle(-900.0, -900.0, 1.0))]))
+    plain, added = pmform.simulate(base), pmform.simulate(far)
+    assert added.obstacle_radii.tolist() == [5.0, 1.0]
+    assert np.array_equal(plain.positions, added.positions)
+    assert np.array_equal(plain.headings, added.headings)

@@ -375,7 +375,7 @@ class UnicycleIO:
         self._drive_rows = np.zeros((len(row_of_id), 3))
         self._drive_buffer = pymunk.batch.Buffer()
         self._drive_buffer.set_float_buf(self._drive_rows)
-        self._read = False
+        self.state(np.empty((n, 2)), np.empty((n, 2)))   # the points ahead are known at once
 
     def state(self, x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         buffer = self._state_buffer
