@@ -331,3 +331,15 @@ def test_an_obstacle_event_leaves_the_robots_driven_as_before():
     assert added.obstacle_radii.tolist() == [5.0, 1.0]
     assert np.array_equal(plain.positions, added.positions)
     assert np.array_equal(plain.headings, added.headings)
+
+
+def test_the_recording_limit_counts_headings_and_wheel_speeds():
+    """10 002 samples of 10 000 agents: 41 bytes each (3.8 GiB) fit in the 4 GiB limit,
+    65 bytes each (6.1 GiB, with a heading and two wheel speeds) do not."""
+    raw = {"agents": {"count": 10_000, "leader": "none", "start": "formation"},
+           "graph": {"kind": "knn", "k": 2}, "formation": {"shape": "grid"},
+           "simulation": {"duration": 100.0}}
+    pmform.Scenario.from_dict(raw)
+    raw["agents"]["model"] = "unicycle"
+    with pytest.raises(pmform.ScenarioError, match=r"simulation\.record_every = 1: .*6\.05 GiB"):
+        pmform.Scenario.from_dict(raw)

@@ -222,7 +222,9 @@ def _check_sizes(data: dict, source: str) -> None:
         raise ScenarioError(source, "simulation.duration", sim["duration"],
                             f"at most {MAX_STEPS:.0e} physics steps of simulation.dt = "
                             f"{sim['dt']} s (that is {MAX_STEPS * sim['dt']:.3g} s)")
-    recording = (steps // sim["record_every"] + 2) * n * 41
+    # 41 bytes per agent and sample; unicycles add a heading and two wheel speeds (24)
+    per_agent = 41 + (24 if agents["model"] == "unicycle" else 0)
+    recording = (steps // sim["record_every"] + 2) * n * per_agent
     if recording > MAX_RECORDING_BYTES:
         raise ScenarioError(source, "simulation.record_every", sim["record_every"],
                             f"a recording of at most {MAX_RECORDING_BYTES / 2**30:.0f} GiB "

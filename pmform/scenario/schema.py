@@ -65,7 +65,8 @@ MAX_STEPS = 10**9
 
 
 MAX_RECORDING_BYTES = 4 * 2**30
-"""Largest recording a run may preallocate (4 GiB): samples x agents x 41 bytes."""
+"""Largest recording a run may preallocate (4 GiB): samples x agents x 41 bytes (65 for
+unicycle robots, which also record headings and wheel speeds)."""
 
 
 MAX_DEPTH = 16
