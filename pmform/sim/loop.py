@@ -330,9 +330,9 @@ class _Run:
             horizon, neighbour_horizon(scenario.data["control"]["detection_radius"],
                                        scenario.potential, scenario.radius, obstacles)))
         self.agent_gaps = AgentClearance(scenario.radius, horizon)
-        robots = scenario.unicycle is not None
+        unicycles = scenario.unicycle is not None
         shared = self.obstacle_gaps
-        if robots:                 # the controller measures their points ahead, in one list
+        if unicycles:              # the controller measures their points ahead, in one list
             shared = ObstacleNeighbours(obstacles, scenario.control_radius, neighbour_horizon(
                 scenario.data["control"]["detection_radius"], scenario.potential,
                 scenario.control_radius, obstacles))
@@ -344,13 +344,13 @@ class _Run:
         if scenario.script is not None:
             self._attach(scenario.script)
         self.robots = scenario.unicycle
-        if robots:
+        if unicycles:
             self.controller = ControlPoints(self.controller, world)
         self.leader = scenario.leader
         self.leader_row = -1 if self.leader is None else self.leader
         self.rec = _Recorder(self.n_steps // self.every + 2, scenario.n_agents,
                              self.scene if self.scene.records else None, self.walls, horizon,
-                             world if robots else None)
+                             world if unicycles else None)
         self.stall_time = sim["stall_time"]
         self.stall = _StallWatch(self.stall_time, goal_table["tolerance"])
         self.runaway_distance = sim["runaway_distance"]

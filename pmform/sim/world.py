@@ -1,9 +1,11 @@
 """The physical plant: a pymunk space holding the agents and obstacles.
 
 This is the only module that imports pymunk. Agents are dynamic bodies with infinite moment
-of inertia (point-mass double integrators, ``x'' = F / m``) carrying a circle shape; obstacles
-are static circles, or circles on kinematic bodies when they move (a kinematic body follows
-the velocity it is given and pushes agents with infinite mass); walls are static segments.
+of inertia (point-mass double integrators, ``x'' = F / m``) carrying a circle shape, or
+differential-drive robots with a heading (:class:`UnicycleIO`, :mod:`pmform.sim.unicycle`);
+obstacles are static circles, or circles on kinematic bodies when they move (a kinematic body
+follows the velocity it is given and pushes agents with infinite mass); walls are static
+segments.
 pymunk integrates the bodies and detects contacts, the ground truth for "did avoidance avoid
 contact", recorded here as contact *episodes*: by default from one ``pymunk.batch`` read of
 all arbiters after each step (:class:`BatchContactRecorder`), or from Python collision
@@ -508,7 +510,7 @@ class World:
         self._material = elasticity, friction
         self._batch = batch
         self.unicycle, self._dt = unicycle, dt
-        self.headings = np.zeros(n) if headings is None else np.asarray(headings, dtype=float)
+        self._headings = np.zeros(n) if headings is None else np.asarray(headings, float)
         labels: dict[pymunk.Shape, tuple[int, int]] = {}
         recorder = BatchContactRecorder if contacts == "batch" else ContactRecorder
         self.contacts: BatchContactRecorder | ContactRecorder = recorder(self.space, labels)
@@ -556,7 +558,7 @@ class World:
                 bodies = [pymunk.Body(m, pymunk.moment_for_circle(m, 0.0, r))
                           for m, r in zip(self.mass.tolist(), self.radius.tolist(),
                                           strict=True)]
-                for body, angle in zip(bodies, self.headings.tolist(), strict=True):
+                for body, angle in zip(bodies, self._headings.tolist(), strict=True):
                     body.angle = angle
             if self._batch:
                 self.space.add(*bodies)
