@@ -65,8 +65,8 @@ References
 
 Examples
 --------
->>> round(exact_tracking_speed(0.5, 1.6, 4.0), 4)
-2.1199
+>>> f"{exact_tracking_speed(0.5, 1.6, 4.0):.4f}"      # 2 · 0.5 · 4 / sqrt(1.6² + 4 · 0.5²)
+'2.1200'
 """
 
 from __future__ import annotations
