@@ -343,3 +343,9 @@ def test_the_recording_limit_counts_headings_and_wheel_speeds():
     raw["agents"]["model"] = "unicycle"
     with pytest.raises(pmform.ScenarioError, match=r"simulation\.record_every = 1: .*6\.05 GiB"):
         pmform.Scenario.from_dict(raw)
+
+
+def test_the_module_examples_run():
+    import doctest
+
+    assert doctest.testmod(unicycle).failed == 0
