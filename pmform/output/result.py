@@ -36,9 +36,10 @@ from . import folders
 
 ARRAYS = ("t", "positions", "velocities", "modes", "formation_error", "clearance_obstacle",
           "clearance_agents")
-OPTIONAL_ARRAYS = ("obstacle_positions", "obstacle_radii", "clearance_walls")
-"""Arrays a run records only when its scenario has moving obstacles, obstacle events or
-walls; None (and absent from result.npz) otherwise."""
+OPTIONAL_ARRAYS = ("obstacle_positions", "obstacle_radii", "clearance_walls", "headings",
+                   "wheel_speeds")
+"""Arrays a run records only when its scenario has moving obstacles, obstacle events, walls
+or unicycle robots; None (and absent from result.npz) otherwise."""
 CONTACT_FIELDS = tuple(f.name for f in dataclasses.fields(ContactEpisode))
 
 
@@ -55,7 +56,9 @@ class Result:
     modes : (T, N) int8 array
         ``control.FORMATION``, ``control.AVOIDING`` or ``control.LEADER``.
     formation_error : (T,) array
-        RMS formation error (m), see :func:`pmform.core.formation.formation_error`.
+        RMS formation error (m), see :func:`pmform.core.formation.formation_error`; for
+        unicycle robots, of their points ahead (eq. U1 of :mod:`pmform.core.unicycle`),
+        which the controller steers.
     clearance_obstacle, clearance_agents : (T,) arrays
         Smallest surface distance over the physics steps since the previous sample (m).
     contacts : list of ContactEpisode
@@ -68,6 +71,12 @@ class Result:
         The radii of those M obstacles (the scenario's, then the ones events add).
     clearance_walls : (T,) array or None
         As ``clearance_obstacle``, for agent-wall distances; None without walls.
+    headings : (T, N) array or None
+        The headings of unicycle robots (rad, as pymunk's body angle: not wrapped); None
+        for point masses.
+    wheel_speeds : (T, N, 2) array or None
+        Their right and left wheel speeds (m/s, eq. U4 of :mod:`pmform.core.unicycle`);
+        None for point masses.
     """
 
     scenario: Scenario
@@ -83,6 +92,8 @@ class Result:
     obstacle_positions: np.ndarray | None = None
     obstacle_radii: np.ndarray | None = None
     clearance_walls: np.ndarray | None = None
+    headings: np.ndarray | None = None
+    wheel_speeds: np.ndarray | None = None
 
     def __repr__(self) -> str:
         """One short line: status, agents, simulated time and contacts by kind, e.g.
@@ -254,6 +265,12 @@ def _read_arrays(path: Path, n: int) -> dict[str, np.ndarray]:
               "modes": (len(t), n), **{k: (len(t),) for k in ARRAYS[4:]}}
     if "clearance_walls" in arrays:
         shapes["clearance_walls"] = (len(t),)
+    if ("headings" in arrays) != ("wheel_speeds" in arrays):
+        raise RunFolderError(str(path), "(file)", path.name, "headings and wheel_speeds "
+                             "together, or neither")
+    if "headings" in arrays:
+        shapes["headings"] = (len(t), n)
+        shapes["wheel_speeds"] = (len(t), n, 2)
     if ("obstacle_positions" in arrays) != ("obstacle_radii" in arrays):
         raise RunFolderError(str(path), "(file)", path.name, "obstacle_positions and "
                              "obstacle_radii together, or neither")

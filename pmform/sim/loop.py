@@ -11,8 +11,9 @@ method that reads and writes the one object that changes during a run, :class:`_
     physics step     moving obstacles get the velocity that keeps them on their path;
                      world.step(dt): pymunk integrates under the held forces and reports
                      contacts; x, v = world.state()
-    measure          formation summary; divergence first (then nothing else is measured),
-                     else the running minima of the clearances
+    measure          formation summary (of unicycle robots' points ahead); divergence first
+                     (then nothing else is measured), else the running minima of the
+                     clearances (of the bodies)
     checks           goal reached; leader stalled (at the end of a control period)
     script           the script's hooks, then a stop asked for through the view
     record           a sample every ``simulation.record_every`` steps, and the last one
@@ -53,6 +54,7 @@ from .control import FormationController, neighbour_horizon, scenario_obstacles
 from .events import OBSTACLE_ACTIONS, Plan, action_path
 from .proximity import AgentClearance, ObstacleNeighbours, Obstacles
 from .script import Script, ScriptedControl, View
+from .unicycle import ControlPoints
 from .world import World
 
 
@@ -133,10 +135,11 @@ class _Recorder:
     clearance only when the scenario has something to put there (``scene``, ``walls``).
     Obstacle and wall clearances are recorded capped at ``horizon``, which the shared
     neighbour list may exceed. On a recorded step the physics step reads the state straight
-    into the rows the next sample goes to (:meth:`next_rows`)."""
+    into the rows the next sample goes to (:meth:`next_rows`). With unicycle robots
+    (``robots``, the world) their headings and wheel speeds are recorded too."""
 
     def __init__(self, capacity: int, n: int, scene: _Scene | None, walls: bool,
-                 horizon: float) -> None:
+                 horizon: float, robots: World | None = None) -> None:
         self.t = np.empty(capacity)
         self.positions = _populated_empty((capacity, n, 2))
         self.velocities = _populated_empty((capacity, n, 2))
@@ -149,6 +152,9 @@ class _Recorder:
         self.obstacle_positions = None if scene is None else np.empty((capacity,
                                                                        len(scene.radii), 2))
         self.clearance_walls = np.empty(capacity) if walls else None
+        self.robots = robots
+        self.headings = None if robots is None else np.empty((capacity, n))
+        self.wheel_speeds = None if robots is None else np.empty((capacity, n, 2))
         self.size = 0
 
     def append(self, s: _RunState, t: float) -> None:
@@ -173,6 +179,9 @@ class _Recorder:
             self.obstacle_positions[k] = self.scene.positions
         if self.clearance_walls is not None:
             self.clearance_walls[k] = min(s.gap_walls, horizon)
+        if self.robots is not None:
+            self.headings[k] = self.robots.robot_headings
+            self.wheel_speeds[k] = self.robots.wheel_speeds
         self.size = k + 1
         s.gap_obstacle = s.gap_agents = s.gap_walls = np.inf
 
@@ -186,7 +195,8 @@ class _Recorder:
     def arrays(self) -> dict:
         k = self.size
         optional = {name: getattr(self, name)[:k] for name in ("obstacle_positions",
-                                                               "clearance_walls")
+                                                               "clearance_walls", "headings",
+                                                               "wheel_speeds")
                     if getattr(self, name) is not None}
         return dict(t=self.t[:k], positions=self.positions[:k], velocities=self.velocities[:k],
                     modes=self.modes[:k], formation_error=self.formation_error[:k],
@@ -325,7 +335,8 @@ def build_world(scenario: Scenario) -> World:
                  mass=scenario.mass, obstacle_centers=scenario.obstacle_centers,
                  obstacle_radii=scenario.obstacle_radii,
                  obstacle_moving=scenario.obstacle_moving, walls=scenario.walls,
-                 elasticity=sim["elasticity"], friction=sim["friction"], batch=sim["batch"])
+                 elasticity=sim["elasticity"], friction=sim["friction"], batch=sim["batch"],
+                 unicycle=scenario.unicycle, headings=scenario.headings, dt=sim["dt"])
 
 
 class _Run:
@@ -351,17 +362,27 @@ class _Run:
             horizon, neighbour_horizon(scenario.data["control"]["detection_radius"],
                                        scenario.potential, scenario.radius, obstacles)))
         self.agent_gaps = AgentClearance(scenario.radius, horizon)
+        unicycles = scenario.unicycle is not None
+        shared = self.obstacle_gaps
+        if unicycles:              # the controller measures their points ahead, in one list
+            shared = ObstacleNeighbours(obstacles, scenario.control_radius, neighbour_horizon(
+                scenario.data["control"]["detection_radius"], scenario.potential,
+                scenario.control_radius, obstacles))
         self.builtin = self.controller = FormationController.from_scenario(
-            scenario, obstacles, self.obstacle_gaps)
+            scenario, obstacles, shared)
         self.scene = _Scene(scenario, world, obstacles)
         self.walls = scenario.walls is not None
         self.view = self.events = self.hooks = None
         if scenario.script is not None:
             self._attach(scenario.script)
+        self.robots = scenario.unicycle
+        if unicycles:
+            self.controller = ControlPoints(self.controller, world)
         self.leader = scenario.leader
         self.leader_row = -1 if self.leader is None else self.leader
         self.rec = _Recorder(self.n_steps // self.every + 2, scenario.n_agents,
-                             self.scene if self.scene.records else None, self.walls, horizon)
+                             self.scene if self.scene.records else None, self.walls, horizon,
+                             world if unicycles else None)
         self.stall_time = sim["stall_time"]
         self.stall = _StallWatch(self.stall_time, goal_table["tolerance"])
         self.runaway_distance = sim["runaway_distance"]
@@ -394,12 +415,17 @@ class _Run:
                       formation_tolerance=goal_table["formation_tolerance"], x=x, v=v,
                       u=np.zeros_like(x), modes=np.zeros(scenario.n_agents, dtype=np.int8))
         self.control_tick(s, 0)
-        s.error = formation.formation_error(x, s.h, self.leader)
+        s.error = formation.formation_error(self._formation_points(x), s.h, self.leader)
         s.gap_obstacle, s.gap_agents = self.obstacle_min_gap(x), self.agent_min_gap(x)
         if self.walls:
             s.gap_walls = self.wall_min_gap(x)
         self.rec.append(s, 0.0)
         return s
+
+    def _formation_points(self, x: np.ndarray) -> np.ndarray:
+        """What the formation error and the goal are measured on: the agents, or the points
+        ahead of unicycle robots (what the controller steers; clearances are the bodies')."""
+        return x if self.robots is None else self.world.points_ahead
 
     def stages(self) -> tuple:
         """The stages this scenario needs, chosen once, in the order they run: (physics step,
@@ -446,7 +472,8 @@ class _Run:
             leader_distance)`` for :meth:`checks`; None if the run diverged.
         """
         x = s.x
-        summary = self.formation_summary(x, s.h, self.leader_row, s.goal)
+        summary = self.formation_summary(self._formation_points(x), s.h, self.leader_row,
+                                         s.goal)
         s.error = summary[0]
         if not summary[3] <= self.runaway:          # the spread is nan when not finite
             s.status, s.reason = "diverged", _divergence(summary[3], self.runaway_distance, t)

@@ -1,9 +1,11 @@
 """The physical plant: a pymunk space holding the agents and obstacles.
 
 This is the only module that imports pymunk. Agents are dynamic bodies with infinite moment
-of inertia (point-mass double integrators, ``x'' = F / m``) carrying a circle shape; obstacles
-are static circles, or circles on kinematic bodies when they move (a kinematic body follows
-the velocity it is given and pushes agents with infinite mass); walls are static segments.
+of inertia (point-mass double integrators, ``x'' = F / m``) carrying a circle shape, or
+differential-drive robots with a heading (:class:`UnicycleIO`, :mod:`pmform.sim.unicycle`);
+obstacles are static circles, or circles on kinematic bodies when they move (a kinematic body
+follows the velocity it is given and pushes agents with infinite mass); walls are static
+segments.
 pymunk integrates the bodies and detects contacts, the ground truth for "did avoidance avoid
 contact", recorded here as contact *episodes*: by default from one ``pymunk.batch`` read of
 all arbiters after each step (:class:`BatchContactRecorder`), or from Python collision
@@ -39,7 +41,8 @@ import pymunk.batch
 from numpy.typing import ArrayLike
 
 from ..core.contacts import AGENT_AGENT, AGENT_OBSTACLE, AGENT_WALL, ContactEpisode
-from . import kernels
+from ..core.unicycle import UnicycleParams
+from . import kernels, unicycle
 from .arbiters import OpenPairs, obstacle_code, wall_code
 
 AGENT = 1
@@ -324,6 +327,104 @@ class BatchIO:
         pymunk.batch.set_space_bodies(self._space, self._FORCE, self._force_buffer)
 
 
+class UnicycleIO:
+    """State and drive of unicycle robots for all bodies at once through ``pymunk.batch``.
+
+    After each step one read of every body's angle, position, velocity and turn rate gives
+    the robots' state (:func:`pmform.sim.unicycle.read_state`): the velocity along the
+    heading only, and within the wheel-speed limit. Before each step one write sets the
+    robots' forces and torques (:func:`pmform.sim.unicycle.drive`) for the held
+    accelerations of their points ahead; each force leaves the body's velocity along the
+    heading it has then, so a body carries no sideways velocity into its next move (wheels
+    that do not slip). When a contact has left some (more than
+    :data:`pmform.sim.unicycle.SLIP_TOLERANCE`), or pushed a robot beyond its wheels' limit,
+    the read writes every body's velocity back at once (the robots' corrected: the impulse
+    ``-m (v·n) n`` of the wheels; the others' as they are). The buffers written are NumPy
+    arrays shared with pymunk, as :class:`BatchIO`'s.
+
+    Parameters
+    ----------
+    space : pymunk.Space
+    bodies : list of pymunk.Body
+        The robots, in agent order.
+    params : pmform.core.unicycle.UnicycleParams
+    dt : float
+        The physics step, for the velocity of the points ahead (eq. U2).
+    """
+
+    _STATE = (pymunk.batch.BodyFields.ANGLE | pymunk.batch.BodyFields.POSITION
+              | pymunk.batch.BodyFields.VELOCITY | pymunk.batch.BodyFields.ANGULAR_VELOCITY)
+    _VELOCITY = pymunk.batch.BodyFields.VELOCITY | pymunk.batch.BodyFields.ANGULAR_VELOCITY
+    _DRIVE = pymunk.batch.BodyFields.FORCE | pymunk.batch.BodyFields.TORQUE
+
+    def __init__(self, space: pymunk.Space, bodies: list[pymunk.Body], params: UnicycleParams,
+                 dt: float) -> None:
+        self._space, self.params, self.dt = space, params, dt
+        ids = pymunk.batch.Buffer()
+        pymunk.batch.get_space_bodies(space, pymunk.batch.BodyFields.BODY_ID, ids)
+        row_of_id = {body_id: row for row, body_id in
+                     enumerate(memoryview(ids.int_buf()).cast("P"))}
+        self._rows = np.array([row_of_id[b.id] for b in bodies], dtype=np.intp)
+        n = len(bodies)
+        self.mass = np.array([b.mass for b in bodies], dtype=float)
+        self.inertia = np.array([b.moment for b in bodies], dtype=float)
+        self.points, self.point_velocities = np.zeros((n, 2)), np.zeros((n, 2))
+        self.motion = np.zeros((n, 11))
+        """Per robot: heading, forward speed, turn rate; cos and sin of the heading now and
+        after the next step; the body's velocity and turn rate; the heading after the next
+        step (nan: none foreseen yet) (:func:`pmform.sim.unicycle.read_state`)."""
+        self.motion[:, 10] = np.nan
+        self.heading, self.speed, self.turn_rate = (self.motion[:, k] for k in range(3))
+        self.wheel_speeds = np.zeros((n, 2))
+        self.corrections = 0
+        """Steps after which a velocity was written back (contacts)."""
+        self._state_buffer = pymunk.batch.Buffer()
+        self._velocity_rows = np.zeros((len(row_of_id), 3))
+        self._velocity_buffer = pymunk.batch.Buffer()
+        self._velocity_buffer.set_float_buf(self._velocity_rows)
+        self._drive_rows = np.zeros((len(row_of_id), 3))
+        self._drive_buffer = pymunk.batch.Buffer()
+        self._drive_buffer.set_float_buf(self._drive_rows)
+        self.state(np.empty((n, 2)), np.empty((n, 2)))   # the points ahead are known at once
+
+    def state(self, x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        buffer = self._state_buffer
+        buffer.clear()
+        pymunk.batch.get_space_bodies(self._space, self._STATE, buffer)
+        rows = np.frombuffer(buffer.float_buf(), dtype=float).reshape(-1, 6)
+        p = self.params
+        if unicycle.read_state(rows, self._rows, p.lookahead, p.wheelbase, p.max_wheel_speed,
+                               self.dt, x, v, self.points, self.point_velocities,
+                               self.motion, self.wheel_speeds):
+            unicycle.velocity_rows(rows, self._rows, v, self.motion, self._velocity_rows)
+            pymunk.batch.set_space_bodies(self._space, self._VELOCITY, self._velocity_buffer)
+            self.corrections += 1
+        self._read = True
+        return x, v
+
+    def hold_forces(self, accelerations: np.ndarray) -> None:
+        """Accelerations (N, 2) of the points ahead to drive the robots by from now on (the
+        array is read at every step)."""
+        self._held = accelerations
+
+    def push_forces(self) -> None:
+        """Drive the robots for one step so that their points ahead accelerate by the held
+        accelerations, as far as the wheels allow."""
+        if not self._read:                   # a step without a state read since the last
+            self.state(np.empty_like(self.points), np.empty_like(self.points))
+        p = self.params
+        unicycle.drive(self._held, self._rows, self.mass, self.inertia, self.motion,
+                       self.point_velocities, p.lookahead, p.wheelbase, p.max_wheel_speed,
+                       self.dt, self._drive_rows)
+        pymunk.batch.set_space_bodies(self._space, self._DRIVE, self._drive_buffer)
+        self._read = False
+
+    def control_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """The points ahead and their velocities (eq. U1, U2) of the last state read, as new
+        arrays (neighbour lists know a state by its array)."""
+        return self.points.copy(), self.point_velocities.copy()
+
+
 @contextlib.contextmanager
 def _collector_paused() -> Iterator[None]:
     """Pause Python's cyclic garbage collector (if it runs) for the block."""
@@ -382,6 +483,12 @@ class World:
     contacts : {"batch", "callbacks"}
         Record contact episodes with :class:`BatchContactRecorder` (default) or with the
         per-contact callbacks of :class:`ContactRecorder`; both give the same episodes.
+    unicycle : pmform.core.unicycle.UnicycleParams, optional
+        Make the agents differential-drive robots (:class:`UnicycleIO`, batch only): bodies
+        with the moment of inertia of a uniform disc, ``m R² / 2``, starting at
+        ``headings`` (radians, zero by default), whose accelerations given to
+        :meth:`apply_accelerations` are those of their points ahead; ``dt`` is the physics
+        step they are driven for. None: point masses.
 
     Notes
     -----
@@ -399,9 +506,12 @@ class World:
                  obstacle_moving: np.ndarray | None = None,
                  walls: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
                  elasticity: float = 0.5, friction: float = 0.0, batch: bool = True,
-                 contacts: str = "batch") -> None:
+                 contacts: str = "batch", unicycle: UnicycleParams | None = None,
+                 headings: ArrayLike | None = None, dt: float = 0.01) -> None:
         if contacts not in CONTACT_RECORDERS:
             raise ValueError(f"contacts={contacts!r}: expected one of {CONTACT_RECORDERS}")
+        if unicycle is not None and not batch:
+            raise ValueError("unicycle robots are driven through pymunk.batch: batch=True")
         positions = np.asarray(positions, dtype=float).reshape(-1, 2)
         n = len(positions)
         velocities = np.zeros((n, 2)) if velocities is None else np.asarray(velocities, float)
@@ -412,6 +522,8 @@ class World:
         self.time = 0.0
         self._material = elasticity, friction
         self._batch = batch
+        self.unicycle, self._dt = unicycle, dt
+        self._headings = np.zeros(n) if headings is None else np.asarray(headings, float)
         labels: dict[pymunk.Shape, tuple[int, int]] = {}
         recorder = BatchContactRecorder if contacts == "batch" else ContactRecorder
         self.contacts: BatchContactRecorder | ContactRecorder = recorder(self.space, labels)
@@ -453,7 +565,14 @@ class World:
         inf = float("inf")
         elasticity, friction = self._material
         with _collector_paused():
-            bodies = [pymunk.Body(m, inf) for m in self.mass.tolist()]
+            if self.unicycle is None:
+                bodies = [pymunk.Body(m, inf) for m in self.mass.tolist()]
+            else:
+                bodies = [pymunk.Body(m, pymunk.moment_for_circle(m, 0.0, r))
+                          for m, r in zip(self.mass.tolist(), self.radius.tolist(),
+                                          strict=True)]
+                for body, angle in zip(bodies, self._headings.tolist(), strict=True):
+                    body.angle = angle
             if self._batch:
                 self.space.add(*bodies)
                 _write_start(self.space, bodies, positions, velocities)
@@ -495,7 +614,10 @@ class World:
     def _changed(self) -> None:
         """Bodies or static shapes came or went: batch rows and body ids must be mapped
         again."""
-        self._io = (BatchIO if self._batch else PerBodyIO)(self.space, self.bodies)
+        if self.unicycle is not None:
+            self._io = UnicycleIO(self.space, self.bodies, self.unicycle, self._dt)
+        else:
+            self._io = (BatchIO if self._batch else PerBodyIO)(self.space, self.bodies)
         self._io.hold_forces(self._forces)
         self.contacts.bind(self.bodies, [(shape.body, kind, j) for kind, shapes in (
             (OBSTACLE, self._obstacles), (WALL, self._walls)) for j, shape in shapes.items()])
@@ -540,10 +662,37 @@ class World:
         """Hold ``force = mass · u`` on every agent until the next call (zero-order hold).
 
         pymunk clears forces after each step; :meth:`step` writes the held forces again
-        before every physics step.
+        before every physics step. For unicycle robots ``u`` is held as the acceleration of
+        their points ahead, and :meth:`step` computes each step's forward force and torque
+        from it (:class:`UnicycleIO`).
         """
-        np.multiply(accelerations, self.mass[:, None], out=self._forces)
+        if self.unicycle is None:
+            np.multiply(accelerations, self.mass[:, None], out=self._forces)
+        else:
+            self._forces[:] = accelerations
         self._io.hold_forces(self._forces)
+
+    @property
+    def wheel_speeds(self) -> np.ndarray:
+        """The robots' (right, left) wheel speeds (N, 2) at the last state read (unicycles
+        only)."""
+        return self._io.wheel_speeds
+
+    @property
+    def points_ahead(self) -> np.ndarray:
+        """The robots' points ahead (N, 2), eq. U1, at the last state read (unicycles only):
+        the array itself, updated in place by every read."""
+        return self._io.points
+
+    @property
+    def robot_headings(self) -> np.ndarray:
+        """The robots' headings (N,) in radians at the last state read (unicycles only)."""
+        return self._io.heading
+
+    def control_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """The robots' points ahead and their velocities (eq. U1, U2), two (N, 2) arrays, at
+        the last state read (unicycles only)."""
+        return self._io.control_points()
 
     def step(self, dt: float) -> None:
         """Advance the physics by one step of ``dt`` seconds under the held forces."""
