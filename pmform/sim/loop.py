@@ -38,6 +38,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -305,12 +306,12 @@ class _Run:
     world, the scene and obstacles, the controller, the stall watch and the recorder.
     """
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario: Scenario, world: World | None = None) -> None:
         sim, goal_table = scenario.data["simulation"], scenario.data["goal"]
         self.scenario = scenario
         self.dt, self.substeps, self.every = sim["dt"], scenario.substeps, sim["record_every"]
         self.n_steps = math.ceil(sim["duration"] / self.dt - 1e-9)
-        self.world = world = build_world(scenario)
+        self.world = world = build_world(scenario) if world is None else world
         self.obstacles = obstacles = scenario_obstacles(scenario)
         horizon = sim["clearance_horizon"]
         # one list for the clearance and the controller's detection and planner
@@ -374,6 +375,33 @@ class _Run:
         physics = self.physics_step if self.scene.paths is None else self.physics_step_moving
         script = None if self.view is None else self.script_hooks
         return physics, self.measure, self.checks, script, self.rec.append, self.control_tick
+
+    def advance(self) -> Callable[[_RunState, int], bool]:
+        """The stages after the physics step, chosen once and bound as one function
+        ``after_physics(s, step) -> ended``: measure, checks, the script, record (every
+        ``record_every`` steps and at the end), then, unless the run ended at ``step``, the
+        control tick at the end of a control period. :func:`simulate` calls it after each
+        physics step, and so does a pack of runs (:func:`pmform.sim.packed.simulate_many`)."""
+        _, measure, checks, script_hooks, record, control_tick = self.stages()
+        dt, substeps, every, n_steps = self.dt, self.substeps, self.every, self.n_steps
+
+        def after_physics(s: _RunState, step: int) -> bool:
+            t = step * dt
+            summary = measure(s, t)
+            if summary is not None:
+                checks(s, summary, step, t)
+            if script_hooks is not None:
+                script_hooks(s, step, t)
+            ending = s.status != "finished" or step == n_steps
+            if step % every == 0 or ending:
+                record(s, t)
+            if ending:
+                return True
+            if step % substeps == 0:                # for the next control period
+                control_tick(s, step)
+            return False
+
+        return after_physics
 
     # ---------------------------------------------------------------- the stages, in order
 
@@ -544,29 +572,18 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
     """
     run = _Run(scenario)
     s = run.start()
-    physics_step, measure, checks, script_hooks, record, control_tick = run.stages()
-    dt, substeps, every, n_steps = run.dt, run.substeps, run.every, run.n_steps
+    physics_step, after_physics = run.stages()[0], run.advance()
+    dt, n_steps = run.dt, run.n_steps
     bar = tqdm(total=round(n_steps * dt, 6), unit="s", disable=not progress, leave=False,
                bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s simulated [{elapsed}<{remaining}]")
     started = time.perf_counter()
     step = 0                                    # if there is no step to take
     for step in range(1, n_steps + 1):
         physics_step(s, step)
-        t = step * dt
-        summary = measure(s, t)
-        if summary is not None:
-            checks(s, summary, step, t)
-        if script_hooks is not None:
-            script_hooks(s, step, t)
-        ending = s.status != "finished" or step == n_steps
-        if step % every == 0 or ending:
-            record(s, t)
         if progress and step % 100 == 0:
             bar.update(round(100 * dt, 6))
-        if ending:
+        if after_physics(s, step):
             break
-        if step % substeps == 0:                # for the next control period
-            control_tick(s, step)
     wall_time = time.perf_counter() - started
     bar.close()
     return run.result(s, step, wall_time)

@@ -409,6 +409,9 @@ class World:
         self.contacts: BatchContactRecorder | ContactRecorder = recorder(self.space, labels)
 
         self.bodies: list[pymunk.Body] = self._add_agents(positions, velocities)
+        self.present = np.arange(n)
+        """The agents in the space, in number order: all, until :meth:`remove_agents`."""
+        self._stepped, self._mass_column = self.bodies, self.mass[:, None]
 
         centers = np.zeros((0, 2)) if obstacle_centers is None else np.asarray(
             obstacle_centers, dtype=float).reshape(-1, 2)
@@ -487,9 +490,25 @@ class World:
     def _changed(self) -> None:
         """Bodies or static shapes came or went: batch rows and body ids must be mapped
         again."""
-        self._io = (BatchIO if self._batch else PerBodyIO)(self.space, self.bodies)
+        self._io = (BatchIO if self._batch else PerBodyIO)(self.space, self._stepped)
         self.contacts.bind(self.bodies, [(shape.body, kind, j) for kind, shapes in (
             (OBSTACLE, self._obstacles), (WALL, self._walls)) for j, shape in shapes.items()])
+
+    def remove_agents(self, indices: ArrayLike) -> None:
+        """Take agents ``indices`` out of the space for good: they are no longer stepped,
+        and :meth:`state` and :meth:`apply_accelerations` cover the agents left
+        (:attr:`present`, in number order), which keep their numbers in contacts. A pack of
+        runs takes out the agents of a run that ended (:mod:`pmform.sim.packed`)."""
+        gone = np.zeros(len(self.bodies), dtype=bool)
+        gone[np.asarray(indices, dtype=np.intp)] = True
+        for i in np.flatnonzero(gone[self.present]).tolist():
+            body = self._stepped[i]
+            self.space.remove(body, *body.shapes)
+        self.present = self.present[~gone[self.present]]
+        self._stepped = [self.bodies[i] for i in self.present.tolist()]
+        self._mass_column = self.mass[self.present, None]
+        self._forces = np.zeros((len(self.present), 2))
+        self._changed()
 
     def add_obstacle(self, index: int, center: Sequence[float] | np.ndarray,
                      radius: float) -> None:
@@ -520,10 +539,10 @@ class World:
 
     def state(self, x: np.ndarray | None = None,
               v: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Positions and velocities of the agents, two (N, 2) arrays: new ones, or ``x``
-        and ``v`` filled in place (contiguous float arrays, such as the rows of a
-        recording)."""
-        n = len(self.bodies)
+        """Positions and velocities of the agents (those :attr:`present`), two (N, 2)
+        arrays: new ones, or ``x`` and ``v`` filled in place (contiguous float arrays, such
+        as the rows of a recording)."""
+        n = len(self._stepped)
         return self._io.state(np.empty((n, 2)) if x is None else x,
                               np.empty((n, 2)) if v is None else v)
 
@@ -533,7 +552,7 @@ class World:
         pymunk clears forces after each step; :meth:`step` writes the held forces again
         before every physics step.
         """
-        np.multiply(accelerations, self.mass[:, None], out=self._forces)
+        np.multiply(accelerations, self._mass_column, out=self._forces)
 
     def step(self, dt: float) -> None:
         """Advance the physics by one step of ``dt`` seconds under the held forces."""
