@@ -34,7 +34,8 @@ _HOME = {
     "RemoveObstacle": "sim.events", "SetFormation": "sim.events", "SetGains": "sim.events",
     "SetGoal": "sim.events",
     "Result": "output.result", "Controller": "sim.script", "Script": "sim.script",
-    "View": "sim.script", "simulate": "sim.loop", "CheckReport": "scenario.stability",
+    "View": "sim.script", "simulate": "sim.loop", "simulate_many": "sim.packed",
+    "CheckReport": "scenario.stability",
     "check": "scenario.stability", "SweepSpec": "sweeps", "sweep": "sweeps",
 }
 """Every public name and the module it lives in."""
@@ -78,7 +79,7 @@ __all__ = ["PAPER_SCENARIO", "AddObstacle", "CheckReport", "Controller", "Event"
            "OutputError", "PmformError", "RemoveObstacle", "Result", "RunFolderError",
            "Scenario", "ScenarioError", "ScriptError", "Script", "SetFormation", "SetGains",
            "SetGoal", "SweepError", "SweepSpec", "View", "check", "load_scenario", "simulate",
-           "sweep", "testing"]
+           "simulate_many", "sweep", "testing"]
 
 
 def __getattr__(name: str) -> Any:
@@ -120,5 +121,6 @@ if TYPE_CHECKING:  # what static checkers and IDEs see
         SetGoal,
     )
     from .sim.loop import simulate
+    from .sim.packed import simulate_many
     from .sim.script import Controller, Script, View
     from .sweeps import SweepSpec, sweep

@@ -202,6 +202,9 @@ def _sweep_arguments(parser: argparse.ArgumentParser, default_scenario: Path) ->
                              "address such as tcp://host:8786")
     parser.add_argument("--full", action="store_true",
                         help="also write each run's arrays (result.npz) and plots")
+    parser.add_argument("--pack", type=int, default=1, metavar="K",
+                        help="simulate up to K runs of one structure together in one "
+                             "pymunk space, each as alone (default 1: every run alone)")
     parser.add_argument("--dry-run", action="store_true",
                         help="list the runs (and which are already complete), run nothing")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary")

@@ -84,6 +84,28 @@ def _field(scenario: Scenario, path: str) -> object:
     return scenario.data[section][key]
 
 
+def pack_key(scenario: Scenario) -> tuple:
+    """The values of :data:`SHARED` of ``scenario``: runs with equal keys can share a pack."""
+    return tuple(_field(scenario, path) for path in SHARED)
+
+
+def unpackable(scenario: Scenario) -> ScenarioError | None:
+    """Why ``scenario`` cannot be packed at all (a script, a moving obstacle), as the error
+    :func:`check_packable` raises; None when it can."""
+    if scenario.script is not None:
+        return ScenarioError(scenario.source, "script", scenario.script.summary(),
+                             "no script in a packed run (events, hooks and controllers run "
+                             "alone: pmform.simulate)")
+    if scenario.obstacle_moving.any():
+        j = int(np.flatnonzero(scenario.obstacle_moving)[0])
+        key, value = next((k, v) for k, v in scenario.data["obstacles"][j].items()
+                          if k in ("velocity", "path") and v is not None)
+        return ScenarioError(scenario.source, f"obstacles.{j}.{key}", value,
+                             "standing obstacles only in a packed run (moving ones run "
+                             "alone: pmform.simulate)")
+    return None
+
+
 def check_packable(scenarios: Sequence[Scenario]) -> None:
     """Refuse what :func:`simulate_many` cannot run in one space.
 
@@ -104,18 +126,9 @@ def check_packable(scenarios: Sequence[Scenario]) -> None:
                 raise ScenarioError(sc.source, path, _field(sc, path),
                                     f"{_field(first, path)!r} as in {first.source}: runs "
                                     f"packed in one space share {', '.join(SHARED)}")
-        if sc.script is not None:
-            raise ScenarioError(sc.source, "script", sc.script.summary(),
-                                "no script in a packed run (events, hooks and controllers "
-                                "run alone: pmform.simulate)")
-        if sc.obstacle_moving.any():
-            j = int(np.flatnonzero(sc.obstacle_moving)[0])
-            moves = {k: v for k, v in sc.data["obstacles"][j].items()
-                     if k in ("velocity", "path") and v is not None}
-            key = next(iter(moves))
-            raise ScenarioError(sc.source, f"obstacles.{j}.{key}", moves[key],
-                                "standing obstacles only in a packed run (moving ones run "
-                                "alone: pmform.simulate)")
+        error = unpackable(sc)
+        if error is not None:
+            raise error
 
 
 def _scene_box(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:

@@ -45,6 +45,9 @@ def main(args: argparse.Namespace) -> bool:
     names the metrics of ``summary.png``, ``summary.csv`` and the printed table."""
     if args.workers is not None and args.workers < 1:
         raise SweepError("command line", "--workers", args.workers, "an integer >= 1")
+    if getattr(args, "pack", 1) < 1:
+        raise SweepError("command line", "--pack", args.pack,
+                         "an integer >= 1 (runs per pymunk space)")
     chosen = getattr(args, "summary", None)
     metrics = DEFAULT_SUMMARY if chosen is None else parse_summary(chosen)
     spec, base_path, out = _spec_from_args(args)
@@ -64,7 +67,8 @@ def main(args: argparse.Namespace) -> bool:
     if not args.quiet:
         kernels.announce_compilation()
     rows, tally = execute(runs, spec, base, out, workers=args.workers, dask=args.dask,
-                          full=args.full, progress=not args.quiet and sys.stderr.isatty())
+                          full=args.full, pack=getattr(args, "pack", 1),
+                          progress=not args.quiet and sys.stderr.isatty())
     if metrics != DEFAULT_SUMMARY:  # execute drew the default metrics
         plot_summary(rows, plot_params(spec), out / "summary.png", metrics=metrics)
     if not args.quiet:

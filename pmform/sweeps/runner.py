@@ -29,6 +29,7 @@ from ..scenario import (
     load_scenario,
 )
 from ..sim.loop import simulate
+from ..sim.packed import pack_key, simulate_many, unpackable
 from .executors import default_workers, open_executor
 from .report import FAILED_STATUSES, plot_params, plot_summary, write_table
 from .spec import Run, SweepSpec
@@ -43,8 +44,7 @@ from .store import (
 )
 
 if TYPE_CHECKING:
-
-    pass
+    from ..output.result import Result
 
 
 
@@ -67,16 +67,56 @@ def run_one(scenario: Scenario, full: bool = False) -> dict[str, bytes]:
         with the traceback.
     """
     try:
-        result = simulate(scenario)
-        with tempfile.TemporaryDirectory(prefix="pmform-run-") as tmp:
-            folder = result.save(Path(tmp) / "run", plots=full, arrays=full)
-            return {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+        return _files(simulate(scenario), full)
     except Exception as exc:
-        metrics = {"status": "error", "error": f"{type(exc).__name__}: {exc}"}
-        files = {"scenario.toml": scenario.to_toml().encode(),
-                 "metrics.json": (json.dumps(metrics, indent=2) + "\n").encode(),
-                 "error.txt": traceback.format_exc().encode()}
-        return {**files, MARKER: marker_bytes("run", files, scenario=scenario.digest())}
+        return _error_files(scenario, exc)
+
+
+def run_pack(scenarios: list[Scenario], full: bool = False) -> list[dict[str, bytes]]:
+    """Simulate runs of one structure together (:func:`pmform.sim.packed.simulate_many`) and
+    return the files of each run's folder, as :func:`run_one` returns them, in order.
+
+    An exception of the pack (there is no user code in a pack) is recorded in the folder
+    of every run of it, as :func:`run_one` records a run's."""
+    try:
+        return [_files(result, full) for result in simulate_many(scenarios)]
+    except Exception as exc:
+        return [_error_files(scenario, exc) for scenario in scenarios]
+
+
+def _files(result: Result, full: bool) -> dict[str, bytes]:
+    """The files of a run's folder by name (the arrays and plots only when ``full``)."""
+    with tempfile.TemporaryDirectory(prefix="pmform-run-") as tmp:
+        folder = result.save(Path(tmp) / "run", plots=full, arrays=full)
+        return {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+
+
+def _error_files(scenario: Scenario, exc: Exception) -> dict[str, bytes]:
+    """The folder of a run that raised ``exc``: its scenario, ``status = "error"`` with the
+    error text, and the traceback."""
+    metrics = {"status": "error", "error": f"{type(exc).__name__}: {exc}"}
+    files = {"scenario.toml": scenario.to_toml().encode(),
+             "metrics.json": (json.dumps(metrics, indent=2) + "\n").encode(),
+             "error.txt": traceback.format_exc().encode()}
+    return {**files, MARKER: marker_bytes("run", files, scenario=scenario.digest())}
+
+
+def packs(runs: list[Run], size: int) -> list[list[Run]]:
+    """``runs`` in packs of at most ``size`` that can share a space
+    (:func:`pmform.sim.packed.pack_key`), in plan order within each; a run that cannot be
+    packed (a script, moving obstacles: :func:`pmform.sim.packed.unpackable`) or
+    ``size = 1`` gives packs of one, which run alone."""
+    if size <= 1:
+        return [[run] for run in runs]
+    groups: dict[tuple, list[Run]] = {}
+    alone = []
+    for run in runs:
+        if unpackable(run.scenario) is not None:
+            alone.append([run])
+        else:
+            groups.setdefault(pack_key(run.scenario), []).append(run)
+    return [group[i:i + size] for group in groups.values()
+            for i in range(0, len(group), size)] + alone
 
 
 @dataclass
@@ -109,7 +149,7 @@ def sweep(base: Scenario | str | Path, spec: SweepSpec | None = None, *,
           seeds: int | list[int] | None = None, overrides: dict[str, Any] | None = None,
           out: str | Path = "runs/sweep", executor: Executor | None = None,
           workers: int | None = None, dask: str | None = None, full: bool = False,
-          progress: bool = False) -> list[dict]:
+          pack: int = 1, progress: bool = False) -> list[dict]:
     """Run a sweep and return its table (the rows of ``results.csv``).
 
     Parameters
@@ -127,6 +167,9 @@ def sweep(base: Scenario | str | Path, spec: SweepSpec | None = None, *,
         (:func:`pmform.sweeps.executors.open_executor`) and shut down at the end.
     full : bool
         Also write the arrays (``result.npz``) and plots of every run.
+    pack : int
+        Simulate up to this many runs of one structure together in one pymunk space
+        (:func:`pmform.sim.packed.simulate_many`; see :func:`packs`); 1 runs each alone.
     progress : bool
         Show a progress bar (runs done, failed, ETA) on stderr.
 
@@ -149,16 +192,17 @@ def sweep(base: Scenario | str | Path, spec: SweepSpec | None = None, *,
                              overrides=overrides or {})
     runs = spec.plan(base)
     rows, _ = execute(runs, spec, base, Path(out), executor=executor, workers=workers,
-                      dask=dask, full=full, progress=progress)
+                      dask=dask, full=full, pack=pack, progress=progress)
     return rows
 
 
 def execute(runs: list[Run], spec: SweepSpec, base: Scenario, out: Path, *,
             executor: Executor | None = None, workers: int | None = None,
-            dask: str | None = None, full: bool = False,
+            dask: str | None = None, full: bool = False, pack: int = 1,
             progress: bool = False) -> tuple[list[dict], Tally]:
     """Run the planned ``runs`` not yet complete in ``out``, then rebuild ``results.csv``
-    and ``summary.png`` from the run folders (also when interrupted).
+    and ``summary.png`` from the run folders (also when interrupted); ``pack`` runs of one
+    structure are simulated together (see :func:`packs`).
 
     Returns
     -------
@@ -175,8 +219,11 @@ def execute(runs: list[Run], spec: SweepSpec, base: Scenario, out: Path, *,
         When ``out`` is a place pmform refuses to write.
     SweepError
         When another sweep is writing to ``out``, local worker processes cannot receive the
-        scenario's attached code, or Dask is asked for and not installed or not reachable.
+        scenario's attached code, Dask is asked for and not installed or not reachable, or
+        ``pack`` is not a positive integer.
     """
+    if isinstance(pack, bool) or not isinstance(pack, int) or pack < 1:
+        raise SweepError("sweep", "--pack", pack, "an integer >= 1 (runs per pymunk space)")
     folder = out / "runs"
     check_target(out, "sweep", source="sweep")
     tally = Tally(total=len(runs))
@@ -188,7 +235,8 @@ def execute(runs: list[Run], spec: SweepSpec, base: Scenario, out: Path, *,
         if dask is None:
             _check_picklable(base)
             _load_kernels(base)
-        pool = open_executor(min(workers or default_workers(), len(pending)), dask)
+        pool = open_executor(min(workers or default_workers(), len(packs(pending, pack))),
+                             dask)
     with pool as chosen:
         make_folder(out, "sweep", source="sweep")
         make_folder(folder, "sweep-runs", source="sweep", field="runs folder")
@@ -200,7 +248,8 @@ def execute(runs: list[Run], spec: SweepSpec, base: Scenario, out: Path, *,
             tally.skipped = len(runs) - len(pending)
             try:
                 if pending:
-                    submit_all(chosen, pending, folder, tally, full=full, progress=progress)
+                    submit_all(chosen, pending, folder, tally, full=full, pack=pack,
+                               progress=progress)
             finally:
                 tally.seconds = time.perf_counter() - started
                 rows = collect(runs, folder, spec.paths)
@@ -221,26 +270,30 @@ def _load_kernels(base: Scenario) -> None:
 
 
 def submit_all(executor: Executor, runs: list[Run], folder: Path, tally: Tally, *,
-               full: bool, progress: bool) -> None:
-    """Submit ``runs`` to ``executor`` and write each finished run's folder under ``folder``
-    (counted in ``tally``; a run the executor loses is listed in ``tally.lost``)."""
-    futures = {executor.submit(run_one, run.scenario, full): run for run in runs}
+               full: bool, pack: int = 1, progress: bool) -> None:
+    """Submit ``runs`` to ``executor`` (alone, or ``pack`` at a time: :func:`packs`) and
+    write each finished run's folder under ``folder`` (counted in ``tally``; a run the
+    executor loses is listed in ``tally.lost``)."""
+    futures = {(executor.submit(run_one, group[0].scenario, full) if len(group) == 1 else
+                executor.submit(run_pack, [run.scenario for run in group], full)): group
+               for group in packs(runs, pack)}
     bar = tqdm(total=len(runs), unit="run", desc="sweep", disable=not progress,
                dynamic_ncols=True)
     try:
         for future in as_completed(futures):
-            run = futures.pop(future)
+            group = futures.pop(future)
             try:
-                files = future.result()
+                done = future.result()
             except Exception as exc:
-                tally.lost.append((run, f"{type(exc).__name__}: {exc}"))
+                tally.lost.extend((run, f"{type(exc).__name__}: {exc}") for run in group)
                 continue
-            write_run_folder(folder / run.run_id, files)
-            status = json.loads(files["metrics.json"])["status"]
-            tally.done += 1
-            tally.failed += status in FAILED_STATUSES
+            for run, files in zip(group, [done] if len(group) == 1 else done, strict=True):
+                write_run_folder(folder / run.run_id, files)
+                status = json.loads(files["metrics.json"])["status"]
+                tally.done += 1
+                tally.failed += status in FAILED_STATUSES
             bar.set_postfix_str(f"failed {tally.failed + len(tally.lost)}", refresh=False)
-            bar.update()
+            bar.update(len(group))
     finally:
         for future in futures:
             future.cancel()

@@ -1,0 +1,198 @@
+"""Packed runs (``pmform.simulate_many``, ``pmform sweep --pack``) against the same runs
+alone (``pmform.simulate``, an unpacked sweep): statuses, reasons, steps, contact episodes
+and metrics, positions to 1e-9 m; runs kept apart; refused inputs."""
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+import pmform
+from pmform.cli import main
+from pmform.sim.packed import Layout, _Pack
+from pmform.sim.script import Script
+from pmform.sim.world import World
+
+simulate_many = pmform.simulate_many
+
+POSITIONS = 1e-9
+"""How far (m) a packed run's positions may be from the run alone (the bound the pack
+states for runs without contacts; measured differences are about 1e-11 m)."""
+
+EXACT = ("status", "reason", "reached_goal", "time_to_goal", "steps", "sim_time",
+         "contacts_agent_obstacle", "contacts_agent_agent", "contacts_agent_wall", "script")
+"""Metrics a packed run must give exactly as alone; the others (clearances, formation
+errors, distances, fractions) are geometric and must agree to 1e-9."""
+
+
+def paper(**overrides):
+    return pmform.load_scenario(pmform.PAPER_SCENARIO).with_overrides(overrides)
+
+
+def assert_as_alone(packed, alone):
+    """``packed`` is the Result ``alone`` is: exact metrics and contacts, the rest to
+    rounding; positions and velocities to :data:`POSITIONS` (relative to their size where
+    that exceeds 1, as on a diverging run) without contacts, to 1e-6 with them."""
+    for key in EXACT:
+        assert packed.metrics[key] == alone.metrics[key], key
+    for key, value in alone.metrics.items():
+        if key not in EXACT and key != "wall_time":
+            assert packed.metrics[key] == pytest.approx(value, rel=1e-9, abs=1e-9), key
+    assert packed.t.shape == alone.t.shape and np.array_equal(packed.t, alone.t)
+    assert np.array_equal(packed.modes, alone.modes)
+    tolerance = POSITIONS if not alone.contacts else 1e-6
+    for name in ("positions", "velocities"):
+        ours, theirs = getattr(packed, name), getattr(alone, name)
+        assert (np.abs(ours - theirs) <= tolerance * np.maximum(1, np.abs(theirs))).all(), name
+    assert [(e.kind, e.a, e.b, e.begin, e.end) for e in packed.contacts] == \
+        [(e.kind, e.a, e.b, e.begin, e.end) for e in alone.contacts]
+    for p, a in zip(packed.contacts, alone.contacts, strict=True):
+        assert (p.x, p.y) == pytest.approx((a.x, a.y), abs=1e-9)
+
+
+@pytest.fixture(scope="module")
+def varied():
+    """Runs that differ in gains, formation, obstacles, walls, target and duration; one
+    drives into its obstacle (detection off: agent-obstacle contacts), one diverges at
+    once (alpha = 400 with T = 0.05 s) and one ends at its duration long before the
+    others reach the goal."""
+    scenarios = [
+        paper(),
+        paper(**{"control.beta": 1.5, "control.alpha": 0.8}),
+        paper(**{"formation.shape": "polygon", "formation.size": 6.0,
+                 "obstacles": [{"x": 30.0, "y": 30.0, "radius": 3.0},
+                               {"x": 70.0, "y": 60.0, "radius": 4.0}]}),
+        paper(**{"walls": [{"a": [20.0, 40.0], "b": [35.0, 30.0]}], "goal.x": 90.0}),
+        paper(**{"obstacles": []}),
+        paper(**{"control.detection_radius": 0.0}),
+        paper(**{"control.alpha": 400.0}),
+        paper(**{"simulation.duration": 20.0}),
+    ]
+    return scenarios, simulate_many(scenarios), [pmform.simulate(sc) for sc in scenarios]
+
+
+def test_packed_runs_give_each_run_as_alone(varied):
+    scenarios, packed, alone = varied
+    statuses = [r.metrics["status"] for r in alone]
+    # the cases the fixture means to cover are there
+    assert statuses.count("goal_reached") == 6 and "diverged" in statuses
+    assert statuses[-1] == "finished" and alone[-1].metrics["steps"] == 2000
+    assert alone[5].metrics["contacts_agent_obstacle"] > 0
+    assert alone[3].metrics["min_clearance_walls"] is not None
+    for p, a in zip(packed, alone, strict=True):
+        assert_as_alone(p, a)
+        assert p.scenario is not None and p.metrics["wall_time"] > 0
+
+
+def test_a_run_that_ends_early_leaves_the_space_and_the_others_go_on(varied):
+    _, packed, _ = varied
+    steps = [r.metrics["steps"] for r in packed]
+    assert min(steps) < 100 < 2000 < max(steps)      # diverged, duration, goal
+
+
+def test_a_run_that_leaves_its_fence_goes_on_alone_as_alone():
+    """A diverging run outruns its fence long before simulation.runaway_distance: it is
+    finished in a world of its own, and ends as alone; the pack's space then holds only
+    the other run's agents, until it ends too."""
+    scenarios = [paper(**{"control.alpha": 400.0}), paper(**{"simulation.duration": 5.0})]
+    pack = _Pack(scenarios)
+    results = pack.run()
+    assert pack.slots[0].alone is not None and pack.slots[1].alone is None
+    assert len(pack.world.present) == 0
+    for packed, sc in zip(results, scenarios, strict=True):
+        assert_as_alone(packed, pmform.simulate(sc))
+
+
+def test_packed_runs_are_kept_apart():
+    """Cells far enough apart that no shape of one run can reach another's fence, and
+    every scene inside its own fence; integer offsets (exact local coordinates)."""
+    scenarios = [paper(**{"goal.x": 100.0 + 10 * k}) for k in range(10)]
+    layout = Layout.of(scenarios)
+    assert layout.cell == 2.0 ** round(math.log2(layout.cell))
+    assert np.array_equal(layout.offsets, np.round(layout.offsets))
+    centers = layout.centers
+    gaps = np.abs(centers[:, None] - centers[None]).max(axis=2)
+    np.fill_diagonal(gaps, np.inf)
+    assert gaps.min() >= layout.cell and layout.fence <= 0.375 * layout.cell
+    for sc, offset, center in zip(scenarios, layout.offsets, centers, strict=True):
+        corners = [sc.positions, sc.goal[None], sc.obstacle_centers]
+        for points in corners:
+            assert (np.abs(points + offset - center) <= layout.fence).all()
+    assert (np.abs(centers).max(axis=1) == 0).sum() == 1       # one run at the origin
+
+
+def test_removing_agents_leaves_the_others_as_alone():
+    """An agent taken out of the space no longer moves the others: the one left moves bit
+    for bit as in a world of its own."""
+    both = World(np.array([[0.0, 0.0], [0.5, 0.0]]), radius=0.4)
+    alone = World(np.array([[0.0, 0.0]]), radius=0.4)
+    both.remove_agents([1])
+    assert both.present.tolist() == [0]
+    for world in (both, alone):
+        world.apply_accelerations(np.array([[1.0, 0.25]]))
+        for _ in range(100):
+            world.step(0.01)
+    assert np.array_equal(both.state()[0], alone.state()[0])
+    assert both.contacts.episodes == []
+
+
+@pytest.mark.parametrize("change, shown", [
+    ({"agents.count": 5, "agents.positions": [[0, 8], [8, 0], [14, 4], [4, 14], [0, 0]],
+      "graph.kind": "complete"}, "agents.count = 5: expected 4"),
+    ({"graph.kind": "complete"}, "graph.kind = 'complete': expected 'paper'"),
+    ({"simulation.dt": 0.005}, "simulation.dt = 0.005: expected 0.01"),
+    ({"simulation.control_period": 0.1}, "simulation.control_period = 0.1"),
+    ({"obstacles.0.velocity": [0.1, 0.0]}, "obstacles.0.velocity = [0.1, 0.0]: expected "
+     "standing obstacles only"),
+])
+def test_what_cannot_share_a_space_is_refused_naming_the_field(tmp_path, change, shown):
+    other = paper(**change)
+    with pytest.raises(pmform.ScenarioError, match=None) as caught:
+        simulate_many([paper(), other])
+    message = str(caught.value)
+    assert shown in message and "\n" not in message
+    assert message.startswith(other.source)
+
+
+def test_scripts_and_empty_packs_are_refused():
+    scripted = paper().with_script(Script(hooks=[lambda view: None]))
+    with pytest.raises(pmform.ScenarioError, match=r"script = .*: expected no script"):
+        simulate_many([paper(), scripted])
+    with pytest.raises(pmform.ScenarioError, match=r"scenarios = \[\]: expected at least"):
+        simulate_many([])
+
+
+def read_rows(path):
+    with open(path / "results.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_sweep_pack_gives_the_rows_of_an_unpacked_sweep(tmp_path, capsys):
+    """Six runs (three diverge) in packs of four (a pack of four and one of two) and
+    alone: the same rows, floats to 1e-9 and every other column exactly (timing aside)."""
+    common = ["sweep", "--grid", "control.beta=1.5,2,2.5", "--grid", "control.alpha=1,400",
+              "--set", "simulation.duration=30", "--workers", "1", "--quiet"]
+    assert main([*common, "--out", str(tmp_path / "alone")]) == 1      # diverged runs
+    assert main([*common, "--out", str(tmp_path / "packed"), "--pack", "4"]) == 1
+    alone, packed = read_rows(tmp_path / "alone"), read_rows(tmp_path / "packed")
+    assert len(alone) == 6 and {r["status"] for r in alone} == {"finished", "diverged"}
+    assert [r["run"] for r in packed] == [r["run"] for r in alone]
+    for a, p in zip(alone, packed, strict=True):
+        for key, value in a.items():
+            if key == "wall_time":
+                continue
+            try:
+                number = float(value)
+            except ValueError:
+                assert p[key] == value, key
+                continue
+            assert float(p[key]) == pytest.approx(number, rel=1e-9, abs=1e-9), key
+
+
+def test_sweep_pack_must_be_positive(tmp_path, capsys):
+    assert main(["sweep", "--grid", "control.beta=1,2", "--pack", "0",
+                 "--out", str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("--pack = 0: expected an integer >= 1 (runs per pymunk space)")
+    assert "\n" not in err and not (tmp_path / "s").exists()
