@@ -10,7 +10,7 @@ import pytest
 
 import pmform
 from pmform.cli import main
-from pmform.sim.packed import Layout, _Pack
+from pmform.sim.packed import Layout, _Pack, passes_fit
 from pmform.sim.script import Script
 from pmform.sim.world import World
 
@@ -51,12 +51,13 @@ def assert_as_alone(packed, alone):
         assert (p.x, p.y) == pytest.approx((a.x, a.y), abs=1e-9)
 
 
-@pytest.fixture(scope="module")
-def varied():
+@pytest.fixture(scope="module", params=[True, False], ids=["passes", "per-run"])
+def varied(request):
     """Runs that differ in gains, formation, obstacles, walls, target and duration; one
     drives into its obstacle (detection off: agent-obstacle contacts), one diverges at
     once (alpha = 400 with T = 0.05 s) and one ends at its duration long before the
-    others reach the goal."""
+    others reach the goal; packed with the stages as passes over all runs, and run by
+    run."""
     scenarios = [
         paper(),
         paper(**{"control.beta": 1.5, "control.alpha": 0.8}),
@@ -69,7 +70,9 @@ def varied():
         paper(**{"control.alpha": 400.0}),
         paper(**{"simulation.duration": 20.0}),
     ]
-    return scenarios, simulate_many(scenarios), [pmform.simulate(sc) for sc in scenarios]
+    assert passes_fit(scenarios)
+    packed = _Pack(scenarios, passes=request.param).run()
+    return scenarios, packed, [pmform.simulate(sc) for sc in scenarios]
 
 
 def test_packed_runs_give_each_run_as_alone(varied):
@@ -101,6 +104,18 @@ def test_a_run_that_leaves_its_fence_goes_on_alone_as_alone():
     assert pack.slots[0].alone is not None and pack.slots[1].alone is None
     assert len(pack.world.present) == 0
     for packed, sc in zip(results, scenarios, strict=True):
+        assert_as_alone(packed, pmform.simulate(sc))
+
+
+def test_runs_the_passes_cannot_serve_are_run_by_run_as_alone():
+    """Blended mode, the boundary escape and the safety filter are not among the passes:
+    a pack holding one runs every run's own stages."""
+    scenarios = [paper(), paper(**{"control.mode": "blended"}),
+                 paper(**{"control.escape": "boundary", "simulation.duration": 30.0})]
+    assert not passes_fit(scenarios) and passes_fit(scenarios[:1])
+    pack = _Pack(scenarios)
+    assert pack.passes is None
+    for packed, sc in zip(pack.run(), scenarios, strict=True):
         assert_as_alone(packed, pmform.simulate(sc))
 
 

@@ -290,14 +290,8 @@ class FormationController:
             n = len(x)
             first = second = np.zeros(0, dtype=np.int64)
             if self.params.team_avoidance and n > 1:
-                first, second, gap, _ = kernels.close_pairs(x, self.radius,
-                                                            self.potential.team_range)
-                # a pair repels only closer than half the gap between its slots: a formation
-                # that holds feels no repulsion, so its equilibrium (eq. 6, 14) is unchanged
-                h, r = self.offsets, self.radius
-                slot_gap = (np.hypot(*(h[first] - h[second]).T) - r[first] - r[second])
-                keep = gap < 0.5 * slot_gap
-                first, second = first[keep], second[keep]
+                first, second, _ = close_teammates(x, self.radius, self.offsets,
+                                                   self.potential.team_range)
             start, other = kernels.pairs_by_agent(n, first, second)
             self._team = start, other, first, second
         return self._team
@@ -357,6 +351,21 @@ class FormationController:
         if self.leader is not None and not near[self.leader]:
             modes[self.leader] = LEADER
         return modes
+
+
+def close_teammates(x: np.ndarray, radius: np.ndarray, offsets: np.ndarray,
+                    team_range: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(first, second, gap)``: the pairs of agents ``first[k] < second[k]`` whose surfaces
+    are closer than ``team_range`` (:func:`pmform.sim.kernels.close_pairs`, O(N) on a grid)
+    and than half the surface distance between their formation slots ``offsets``, with
+    their gaps: the teammates that repel (:meth:`FormationController.teammates`)."""
+    first, second, gap, _ = kernels.close_pairs(x, radius, team_range)
+    # a pair repels only closer than half the gap between its slots: a formation that
+    # holds feels no repulsion, so its equilibrium (eq. 6, 14) is unchanged
+    slot_gap = (np.hypot(*(offsets[first] - offsets[second]).T) - radius[first]
+                - radius[second])
+    keep = gap < 0.5 * slot_gap
+    return first[keep], second[keep], gap[keep]
 
 
 def planner_reach(potential: potentials.PotentialParams, radius: ArrayLike,

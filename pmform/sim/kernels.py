@@ -24,12 +24,16 @@ from typing import Any
 
 import numpy as np
 from numba import cfunc, njit, types
+from numba.extending import overload
 
-from ..core import kinds, switching
+from ..core import kinds, stops, switching
 
 _cruise_speed = njit(cache=True)(switching.cruise_speed)
 _approach_speed = njit(cache=True)(switching.approach_speed)
 """The scalar rules of :mod:`pmform.core.switching`, compiled as they are written there."""
+_in_goal = njit(cache=True)(stops.in_goal)
+_stall_check = njit(cache=True)(stops.stall_check)
+"""The stop rules of :mod:`pmform.core.stops`, compiled as they are written there."""
 
 PAIR_SIGNATURE = types.float64(*[types.float64] * 6)
 """``f(d2, R, r, a, b, c) -> float``: the functions of a potential kind
@@ -66,12 +70,33 @@ def gather_state(rows: np.ndarray, index: np.ndarray, x: np.ndarray,
     return x, v
 
 
+def _at(gain: Any, j: int) -> float:
+    """``gain`` (a float), or its entry ``j`` (an array): one gain for all agents or one
+    for each (compiled only: see the overload below)."""
+    raise NotImplementedError("compiled only")
+
+
+@overload(_at)
+def _at_overload(gain: Any, j: Any) -> Callable[..., float]:
+    if isinstance(gain, types.Array):
+        def entry(gain: Any, j: Any) -> float:
+            return gain[j]
+        return entry
+
+    def same(gain: Any, j: Any) -> float:
+        return gain
+    return same
+
+
 @njit(cache=True)
 def laplacian_feedback(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, x: np.ndarray,
-                       v: np.ndarray, h: np.ndarray, alpha: float, beta: float) -> np.ndarray:
+                       v: np.ndarray, h: np.ndarray, alpha: Any, beta: Any) -> np.ndarray:
     """Consensus with formation offsets, eq. 6 and 14, from a Laplacian in CSR form.
 
-    ``-(L @ (alpha * (x - h) + beta * v))`` for ``L = csr(data, indices, indptr)``.
+    ``-(L @ (alpha * (x - h) + beta * v))`` for ``L = csr(data, indices, indptr)``; the
+    gains are floats, or (N,) arrays of each agent's (``alpha[:, None] * (x - h)``), as a
+    pack of runs with gains of their own has them (block-diagonal L: a row's agents share
+    its run's gains).
 
     Returns
     -------
@@ -80,8 +105,10 @@ def laplacian_feedback(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray
     n = x.shape[0]
     y = np.empty((n, 2))
     for j in range(n):
-        y[j, 0] = alpha * (x[j, 0] - h[j, 0]) + beta * v[j, 0]
-        y[j, 1] = alpha * (x[j, 1] - h[j, 1]) + beta * v[j, 1]
+        a = _at(alpha, j)
+        b = _at(beta, j)
+        y[j, 0] = a * (x[j, 0] - h[j, 0]) + b * v[j, 0]
+        y[j, 1] = a * (x[j, 1] - h[j, 1]) + b * v[j, 1]
     u = np.empty((n, 2))
     for i in range(n):
         sx = 0.0
@@ -751,3 +778,179 @@ def announce_compilation() -> None:
     if not cached():
         print("pmform: compiling the simulation kernels, once after installing (about 10 s)",
               file=sys.stderr)
+
+
+# ------------------------------------------------------------------ packs of runs
+# :mod:`pmform.sim.packed`: R runs of n agents each, run r's agents the rows r*n:(r+1)*n,
+# each pass one loop over the runs calling the single run's kernels and rules.
+
+RUNNING, GOAL, DIVERGED, STALLED = 0, 1, 2, 3
+"""How a run of a pack stands after :func:`packed_measure`."""
+
+
+@njit(cache=True)
+def packed_measure(x: np.ndarray, h: np.ndarray, n: int, leader: np.ndarray,
+                   goal: np.ndarray, pair_agent: np.ndarray, pair_gap: np.ndarray,
+                   wall_agent: np.ndarray, wall_gap: np.ndarray, radius: np.ndarray,
+                   runaway: np.ndarray, tolerance: np.ndarray,
+                   formation_tolerance: np.ndarray, patience: np.ndarray, best: np.ndarray,
+                   since: np.ndarray, checking: bool, tick: bool, t: float, gaps: np.ndarray,
+                   summary: np.ndarray, status: np.ndarray) -> None:
+    """The measure and checks stages of :class:`pmform.sim.loop._Run` for every run of a
+    pack at once.
+
+    For run r: ``summary[r]`` = :func:`formation_summary` of its rows (with
+    ``leader[r]``, -1 for none, and ``goal[r]``). Then, when ``checking``: ``status[r] =
+    DIVERGED`` if its spread is not below ``runaway[r]`` (nothing else is measured then);
+    else the running minima ``gaps[r] = (obstacle, agent, wall)`` take the run's smallest
+    listed agent-obstacle gap (``pair_gap`` of the pairs of ``pair_agent``), agent-agent
+    gap (every pair of its agents: what :class:`pmform.sim.proximity.AgentClearance`
+    keeps exactly, here by brute force) and agent-wall gap; ``status[r] = GOAL`` if
+    :func:`pmform.core.stops.in_goal`, else at a control ``tick`` for a run with a leader
+    ``STALLED`` if :func:`pmform.core.stops.stall_check` (``best``, ``since`` updated).
+    """
+    runs = leader.shape[0]
+    for r in range(runs):
+        a = r * n
+        error, cx, cy, spread, distance = formation_summary(x[a:a + n], h[a:a + n],
+                                                            leader[r], goal[r])
+        summary[r, 0], summary[r, 1], summary[r, 2] = error, cx, cy
+        summary[r, 3], summary[r, 4] = spread, distance
+        if checking and not spread <= runaway[r]:
+            status[r] = DIVERGED
+            continue
+        smallest = gaps[r, 1]
+        for i in range(a, a + n):
+            for j in range(i + 1, a + n):
+                dx = x[i, 0] - x[j, 0]
+                dy = x[i, 1] - x[j, 1]
+                g = math.sqrt(dx * dx + dy * dy) - radius[i] - radius[j]
+                if g < smallest:
+                    smallest = g
+        gaps[r, 1] = smallest
+        if not checking:
+            continue
+        if _in_goal(error, cx, cy, goal[r, 0], goal[r, 1], tolerance[r],
+                    formation_tolerance[r]):
+            status[r] = GOAL
+        elif leader[r] >= 0 and tick:
+            best[r], since[r], stuck = _stall_check(distance, t, best[r], since[r],
+                                                    tolerance[r], patience[r])
+            if stuck:
+                status[r] = STALLED
+    _run_minima(pair_agent, pair_gap, n, status, gaps, 0)
+    _run_minima(wall_agent, wall_gap, n, status, gaps, 2)
+
+
+@njit(cache=True)
+def _run_minima(agent: np.ndarray, gap: np.ndarray, n: int, status: np.ndarray,
+                gaps: np.ndarray, column: int) -> None:
+    """``gaps[r, column]``: the smallest of its value and the ``gap`` of every pair whose
+    ``agent`` is in run r (``agent // n``), for the runs that did not diverge."""
+    for k in range(agent.shape[0]):
+        r = agent[k] // n
+        if status[r] != DIVERGED and gap[k] < gaps[r, column]:
+            gaps[r, column] = gap[k]
+
+
+@njit(cache=True)
+def packed_record(step: int, t: float, x: np.ndarray, v: np.ndarray, offset: np.ndarray,
+                  n: int, modes: np.ndarray, summary: np.ndarray, gaps: np.ndarray,
+                  horizon: np.ndarray, every: np.ndarray, last: np.ndarray,
+                  status: np.ndarray, ids: np.ndarray, size: np.ndarray, rec_t: np.ndarray,
+                  rec_x: np.ndarray, rec_v: np.ndarray, rec_modes: np.ndarray,
+                  rec_error: np.ndarray, rec_gaps: np.ndarray) -> np.ndarray:
+    """The record stage of :class:`pmform.sim.loop._Run` (:meth:`_Recorder.append`) for
+    every run of a pack at once; returns which runs ended at ``step``.
+
+    Run r ends when ``status[r]`` is not ``RUNNING`` or ``step == last[r]``; it records a
+    sample when it ends or ``step % every[r] == 0``: into row ``size[k]`` of run
+    ``k = ids[r]`` (``rec_x[size[k], k]``: rows of time first, so that runs recording at
+    the same step write next to one another), the time, its positions ``x - offset[r]``
+    (its own coordinates), velocities and modes, ``summary[r, 0]`` (the formation error)
+    and its running minima ``gaps[r]`` capped at ``horizon[r]``, which then start again
+    from inf.
+    """
+    runs = ids.shape[0]
+    ended = np.zeros(runs, np.bool_)
+    for r in range(runs):
+        ending = status[r] != RUNNING or step == last[r]
+        ended[r] = ending
+        if not (ending or step % every[r] == 0):
+            continue
+        k = ids[r]
+        row = size[k]
+        a = r * n
+        rec_t[row, k] = t
+        for i in range(n):
+            rec_x[row, k, i, 0] = x[a + i, 0] - offset[r, 0]
+            rec_x[row, k, i, 1] = x[a + i, 1] - offset[r, 1]
+            rec_v[row, k, i, 0] = v[a + i, 0]
+            rec_v[row, k, i, 1] = v[a + i, 1]
+            rec_modes[row, k, i] = modes[a + i]
+        rec_error[row, k] = summary[r, 0]
+        for c in range(3):
+            rec_gaps[row, k, c] = min(gaps[r, c], horizon[r])
+            gaps[r, c] = np.inf
+        size[k] = row + 1
+    return ended
+
+
+@njit(cache=True)
+def packed_switching(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndarray,
+                     near: np.ndarray, n: int, leader: np.ndarray, goal: np.ndarray,
+                     offsets: np.ndarray, first: np.ndarray, obstacle: np.ndarray,
+                     shared: np.ndarray, centers: np.ndarray, radii: np.ndarray,
+                     wall_first: np.ndarray, wall: np.ndarray, starts: np.ndarray,
+                     ends: np.ndarray, wall_radii: np.ndarray, agent_radius: np.ndarray,
+                     headings: np.ndarray, term: Any, potential: np.ndarray,
+                     team_start: np.ndarray, team_other: np.ndarray, team_term: Any,
+                     team: np.ndarray, gains: np.ndarray, codes: tuple[int, int, int]) -> None:
+    """:func:`switching_inputs` for every run of a pack: run r's rows of ``u`` and
+    ``modes``, with its ``leader[r]``, ``goal[r]``, ``potential[r]``, ``team[r]`` and
+    ``gains[r]``; the lists ``first``, ``wall_first`` and ``team_start`` are by agent over
+    all rows, ``team_other`` holds each teammate's row within its run."""
+    for r in range(leader.shape[0]):
+        a = r * n
+        switching_inputs(u[a:a + n], modes[a:a + n], x[a:a + n], v[a:a + n], near[a:a + n],
+                         leader[r], goal[r], offsets[a:a + n], first[a:a + n + 1], obstacle,
+                         shared, centers, radii, wall_first[a:a + n + 1], wall, starts, ends,
+                         wall_radii, agent_radius[a:a + n], headings, term, potential[r],
+                         team_start[a:a + n + 1], team_other, team_term, team[r], gains[r],
+                         codes)
+
+
+@njit(cache=True)
+def packed_team_gradient(x: np.ndarray, first: np.ndarray, second: np.ndarray,
+                         pair_start: np.ndarray, n: int, agent_radius: np.ndarray,
+                         slope: Any, team: np.ndarray) -> np.ndarray:
+    """:func:`team_gradient` for every run of a pack: run r's pairs are
+    ``first[pair_start[r]:pair_start[r+1]]`` (rows of x, within its rows) with its
+    ``team[r]``."""
+    grad = np.zeros((x.shape[0], 2))
+    for r in range(pair_start.shape[0] - 1):
+        lo, hi = pair_start[r], pair_start[r + 1]
+        if lo == hi:
+            continue
+        a = r * n
+        grad[a:a + n] = team_gradient(x[a:a + n], first[lo:hi] - a, second[lo:hi] - a,
+                                      agent_radius[a:a + n], slope, team[r])
+    return grad
+
+
+@njit(cache=True)
+def outside_fences(x: np.ndarray, v: np.ndarray, centers: np.ndarray, n: int, fence: float,
+                   reach: float) -> np.ndarray:
+    """The runs of a pack (rows ``r*n:(r+1)*n``) with an agent outside its fence, the
+    square of half-width ``fence`` about ``centers[r]``, or moving faster than ``reach`` per
+    unit time along an axis (or whose state is not finite): ``~((abs(x - c).max(1) <= fence)
+    & (abs(v).max(1) <= reach))`` reduced over each run's agents."""
+    runs = centers.shape[0]
+    out = np.zeros(runs, np.bool_)
+    for r in range(runs):
+        for i in range(r * n, (r + 1) * n):
+            if not (abs(x[i, 0] - centers[r, 0]) <= fence and abs(x[i, 1] - centers[r, 1])
+                    <= fence and abs(v[i, 0]) <= reach and abs(v[i, 1]) <= reach):
+                out[r] = True
+                break
+    return out

@@ -45,6 +45,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ..core import formation
+from ..core.stops import in_goal, stall_check
 from ..output import metrics
 from ..output.result import Result
 from ..scenario import Scenario
@@ -176,10 +177,10 @@ class _StallWatch:
 
     def stuck(self, distance: float, t: float) -> bool:
         """Whether the leader, ``distance`` from the goal at time ``t``, has made no
-        progress for longer than the patience."""
-        if distance < self.tolerance or distance < self.best - 0.1 * self.tolerance:
-            self.best, self.since = distance, t
-        return self.patience > 0 and t - self.since > self.patience
+        progress for longer than the patience (:func:`pmform.core.stops.stall_check`)."""
+        self.best, self.since, stuck = stall_check(distance, t, self.best, self.since,
+                                                   self.tolerance, self.patience)
+        return stuck
 
 
 class _Scene:
@@ -274,7 +275,18 @@ MEASURABLE = 1.0e12
 it a run is diverged whatever ``simulation.runaway_distance`` says."""
 
 
-def _divergence(spread: float, runaway: float, t: float) -> str:
+def goal_reason(t: float) -> str:
+    """Why a run that reached its goal at time ``t`` stopped."""
+    return f"goal reached in formation at t = {t:.3f} s"
+
+
+def stall_reason(stall_time: float, t: float) -> str:
+    """Why a run whose leader stalled at time ``t`` stopped."""
+    return (f"the leader came no closer to the goal for simulation.stall_time = "
+            f"{stall_time} s (a local minimum of the potential?) at t = {t:.3f} s")
+
+
+def divergence(spread: float, runaway: float, t: float) -> str:
     """Why a run whose agents are ``spread`` from the goal at time ``t`` diverged."""
     if not math.isfinite(spread):
         return f"non-finite state at t = {t:.3f} s"
@@ -445,7 +457,7 @@ class _Run:
         summary = self.formation_summary(x, s.h, self.leader_row, s.goal)
         s.error = summary[0]
         if not summary[3] <= self.runaway:          # the spread is nan when not finite
-            s.status, s.reason = "diverged", _divergence(summary[3], self.runaway_distance, t)
+            s.status, s.reason = "diverged", divergence(summary[3], self.runaway_distance, t)
             return None
         gap = self.obstacle_min_gap(x)          # as min(s.gap_..., gap), without the call
         if gap < s.gap_obstacle:
@@ -469,18 +481,13 @@ class _Run:
         """
         error, ref_x, ref_y, _, leader_distance = summary
         goal_x, goal_y = s.goal_xy
-        if error < s.formation_tolerance and math.hypot(ref_x - goal_x,
-                                                        ref_y - goal_y) < s.tolerance:
-            s.status, s.time_to_goal = "goal_reached", t
-            s.reason = f"goal reached in formation at t = {t:.3f} s"
+        if in_goal(error, ref_x, ref_y, goal_x, goal_y, s.tolerance, s.formation_tolerance):
+            s.status, s.time_to_goal, s.reason = "goal_reached", t, goal_reason(t)
         elif self.builtin.escaping:
             self.stall.retarget(t)             # the leader is on its way out of a trap
         elif (self.leader is not None and step % self.substeps == 0
               and self.stall.stuck(leader_distance, t)):
-            s.status = "stalled"
-            s.reason = (f"the leader came no closer to the goal for simulation.stall_time = "
-                        f"{self.stall_time} s (a local minimum of the potential?) at "
-                        f"t = {t:.3f} s")
+            s.status, s.reason = "stalled", stall_reason(self.stall_time, t)
 
     def script_hooks(self, s: _RunState, step: int, t: float) -> None:
         """The script's hooks see the state at ``step``, then a stop asked for through the
@@ -540,18 +547,28 @@ class _Run:
         arrays = self.rec.arrays()
         if self.scene.records:
             arrays["obstacle_radii"] = self.scene.radii
-        # a snapshot: freeing the pymunk space later calls `separate` for the contacts still
-        # open, which must not close them in a Result already returned
-        episodes = [dataclasses.replace(e) for e in self.world.contacts.episodes]
-        result = Result(scenario=self.scenario, contacts=episodes, **arrays)
-        result.metrics = metrics.summarize(result, status=s.status, reason=s.reason,
-                                           time_to_goal=s.time_to_goal, steps=steps,
-                                           wall_time=wall_time, goal=s.goal)
+        result = finished_result(self.scenario, arrays, self.world.contacts.episodes,
+                                 s.status, s.reason, s.time_to_goal, steps, wall_time, s.goal)
         if self.builtin.escape is not None:
             result.metrics["escape_episodes"] = self.builtin.escape.episodes
         if self.builtin.safety_record is not None:
             result.metrics.update(self.builtin.safety_record.metrics())
         return result
+
+
+def finished_result(scenario: Scenario, arrays: dict, episodes: list, status: str,
+                    reason: str, time_to_goal: float | None, steps: int, wall_time: float,
+                    goal: np.ndarray) -> Result:
+    """The Result of an ended run: its recorded ``arrays``, a snapshot of its contact
+    ``episodes`` and the metrics (:func:`pmform.output.metrics.summarize`)."""
+    # a snapshot: freeing the pymunk space later calls `separate` for the contacts still
+    # open, which must not close them in a Result already returned
+    result = Result(scenario=scenario, contacts=[dataclasses.replace(e) for e in episodes],
+                    **arrays)
+    result.metrics = metrics.summarize(result, status=status, reason=reason,
+                                       time_to_goal=time_to_goal, steps=steps,
+                                       wall_time=wall_time, goal=goal)
+    return result
 
 
 def simulate(scenario: Scenario, *, progress: bool = False) -> Result:

@@ -56,17 +56,39 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import mmap
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
+import scipy.sparse
 from tqdm import tqdm
 
+from ..core import graph, potentials
 from ..core.contacts import AGENT_AGENT, AGENT_OBSTACLE, ContactEpisode
+from ..core.modes import AVOIDING, FORMATION, LEADER
 from ..errors import ScenarioError
 from ..output.result import Result
 from ..scenario import Scenario
-from .loop import _Run, _RunState, build_world
+from . import kernels
+from .control import (
+    ControlParams,
+    close_teammates,
+    limit_acceleration,
+    neighbour_horizon,
+    scenario_obstacles,
+)
+from .loop import (
+    MEASURABLE,
+    _Run,
+    _RunState,
+    build_world,
+    divergence,
+    finished_result,
+    goal_reason,
+    stall_reason,
+)
+from .proximity import ObstacleNeighbours, Obstacles
 from .world import World
 
 SHARED = ("agents.count", "graph.kind", "simulation.dt", "simulation.control_period",
@@ -266,13 +288,282 @@ class Slot:
             self.alone.step(dt)
 
 
+MOST_AGENTS = 64
+"""Largest team whose pack runs as passes over all runs (:class:`_Passes`): agent-agent
+clearance is measured there by brute force, every pair of a run's agents each step."""
+
+
+def passes_fit(scenarios: Sequence[Scenario]) -> bool:
+    """Whether a pack's stages can run as passes over all its runs (:class:`_Passes`):
+    ``control.mode = "paper"`` without ``escape`` or ``safety``, one ``potential.kind`` and
+    number of ``potential.headings``, at most :data:`MOST_AGENTS` agents a run. Otherwise
+    every run's stages run for it, as :func:`pmform.simulate` runs them."""
+    first = scenarios[0].data["potential"]
+    return scenarios[0].n_agents <= MOST_AGENTS and all(
+        sc.data["control"]["mode"] == "paper" and sc.data["control"]["escape"] == "none"
+        and sc.data["control"]["safety"] == "none"
+        and sc.data["potential"]["kind"] == first["kind"]
+        and sc.data["potential"]["headings"] == first["headings"] for sc in scenarios)
+
+
+def _recording(shape: tuple[int, ...], dtype: type = float) -> np.ndarray:
+    """An uninitialised array for a pack's recording, in anonymous memory of ordinary pages.
+
+    A pack's recording is large (K runs' samples) and written a few rows at a time over the
+    whole run. NumPy asks the kernel for transparent huge pages for large arrays, so each
+    first write to 2 MB of them waits for the kernel to find and clear a huge page, which
+    where memory is fragmented cost ten times the ordinary pages' first writes (measured:
+    25 µs against 3 µs per 4 KB); the memory of a mapping of its own is ordinary pages."""
+    size = max(1, math.prod(shape) * np.dtype(dtype).itemsize)
+    return np.frombuffer(mmap.mmap(-1, size), dtype=dtype,
+                         count=math.prod(shape)).reshape(shape)
+
+
+class _Passes:
+    """The stages of :class:`pmform.sim.loop._Run` for all runs of a pack at once, each a
+    few compiled passes over all runs' agents (:func:`pmform.sim.kernels.packed_measure`,
+    :func:`~pmform.sim.kernels.packed_record`, :func:`~pmform.sim.kernels.packed_switching`)
+    that call the single run's kernels and stop rules run by run, in the shared space's
+    coordinates; per-run values (gains, targets, tolerances, limits) are arrays indexed by
+    run. Holds the runs in the shared space, rows in the order of :attr:`ids`."""
+
+    def __init__(self, pack: _Pack) -> None:
+        self.pack = pack
+        scenarios = pack.scenarios
+        self.n = n = pack.n_agents
+        offsets = pack.layout.offsets.astype(float)
+        controls = [ControlParams.from_table(sc.data["control"]) for sc in scenarios]
+        pots = [sc.potential for sc in scenarios]
+        sims = [sc.data["simulation"] for sc in scenarios]
+        goals = [sc.data["goal"] for sc in scenarios]
+        self.leader = np.array([-1 if sc.leader is None else sc.leader for sc in scenarios])
+        self.goal = np.array([sc.goal for sc in scenarios]) + offsets
+        self.offset = offsets
+        self.h = np.array([sc.offsets for sc in scenarios])
+        self.radius = np.array([sc.radius for sc in scenarios])
+        self.tolerance = np.array([g["tolerance"] for g in goals])
+        self.formation_tolerance = np.array([g["formation_tolerance"] for g in goals])
+        self.runaway = np.array([min(m["runaway_distance"], MEASURABLE) for m in sims])
+        self.patience = np.array([m["stall_time"] for m in sims])
+        self.horizon = np.array([m["clearance_horizon"] for m in sims])
+        self.every = np.array([m["record_every"] for m in sims])
+        self.last = np.array([math.ceil(m["duration"] / m["dt"] - 1e-9) for m in sims])
+        self.alpha = np.array([c.alpha for c in controls])
+        self.beta = np.array([c.beta for c in controls])
+        self.detection = np.array([
+            c.detection_radius if c.detection_radius > 0 and (
+                len(sc.obstacle_radii) or sc.walls is not None) else -np.inf
+            for c, sc in zip(controls, scenarios, strict=True)])
+        self.gains = np.array([[c.track_gain, c.max_speed, c.cruise_speed, c.slow_radius]
+                               for c in controls])
+        self.potential = np.array([[p.step, p.w_a, *p.arguments()] for p in pots])
+        self.team = np.array([[p.team_weight, p.team_sigma, 0.0] for p in pots])
+        self.team_on = np.array([c.team_avoidance and n > 1 for c in controls])
+        self.team_range = np.array([p.team_range for p in pots])
+        self.accel_limit = np.array([c.accel_limit for c in controls])
+        self.laplacians = [scipy.sparse.csr_array(graph.laplacian(sc.adjacency))
+                           for sc in scenarios]
+        self.term, self.slope = kernels.kind_callbacks(pots[0].kind)
+        self.team_term, self.team_slope = kernels.kind_callbacks("gaussian")
+        self.headings = potentials.heading_directions(pots[0].headings)
+        self.reach = max(max(m["clearance_horizon"], neighbour_horizon(
+            c.detection_radius, sc.potential, sc.radius, scenario_obstacles(sc)))
+            for m, c, sc in zip(sims, controls, scenarios, strict=True))
+        world_walls = pack.world_walls
+        self.obstacles = Obstacles(np.concatenate([sc.obstacle_centers.reshape(-1, 2) + o
+                                                   for sc, o in zip(scenarios, offsets,
+                                                                    strict=True)]),
+                                   np.concatenate([sc.obstacle_radii for sc in scenarios]),
+                                   walls=world_walls)
+        self.walls = world_walls if world_walls is not None else (np.zeros((0, 2)),
+                                                                  np.zeros((0, 2)), np.zeros(0))
+        k = len(scenarios)
+        capacity = int(max(self.last // self.every)) + 2
+        self.size = np.zeros(k, dtype=np.int64)
+        self.rec_t = _recording((capacity, k))           # time first: see packed_record
+        self.rec_x = _recording((capacity, k, n, 2))
+        self.rec_v = _recording((capacity, k, n, 2))
+        self.rec_modes = _recording((capacity, k, n), np.int8)
+        self.rec_error = _recording((capacity, k))
+        self.rec_gaps = _recording((capacity, k, 3))
+        # what changes, by run
+        self.best = np.full(k, np.inf)
+        self.since = np.zeros(k)
+        self.gaps = np.full((k, 3), np.inf)
+        self.modes = np.zeros((k, n), dtype=np.int8)
+        self.summary = np.full((k, 5), np.nan)
+        self.ids = np.zeros(0, dtype=np.intp)
+        self.place(np.arange(k))
+
+    def place(self, ids: np.ndarray) -> None:
+        """The runs ``ids`` are the ones in the shared space now, rows in this order."""
+        self.ids = ids = np.asarray(ids, dtype=np.intp)
+        self.rows = {name: getattr(self, name)[ids] for name in (
+            "leader", "goal", "offset", "tolerance", "formation_tolerance", "runaway",
+            "patience", "horizon", "every", "last", "gains", "potential", "team")}
+        self.rows.update({name: getattr(self, name)[ids].reshape(-1, *getattr(
+            self, name).shape[2:]) for name in ("h", "radius")})
+        agents = lambda values: np.repeat(values[ids], self.n)  # noqa: E731
+        self.agent_alpha, self.agent_beta = agents(self.alpha), agents(self.beta)
+        self.agent_detection, self.agent_range = agents(self.detection), agents(self.team_range)
+        self.agent_team = agents(self.team_on)
+        self.limited = [r for r, k in enumerate(ids) if math.isfinite(self.accel_limit[k])]
+        self.laplacian = scipy.sparse.block_diag([self.laplacians[k] for k in ids],
+                                                 format="csr") if len(ids) else None
+        self.lists = ObstacleNeighbours(self.obstacles, self.rows["radius"], self.reach)
+
+    def _measure(self, step: int, t: float, checking: bool) -> np.ndarray:
+        """Measure (and when ``checking``, check) and record the state at ``step``;
+        returns every run's status (:data:`pmform.sim.kernels.RUNNING`, ...)."""
+        pack, rows, ids = self.pack, self.rows, self.ids
+        x, v = pack.x, pack.v
+        agent, _, gap = self.lists.gaps(x)
+        wall_agent, wall_gap = (self.lists.wall_gaps(x) if self.obstacles.walls is not None
+                                else (agent[:0], gap[:0]))
+        status = np.zeros(len(ids), dtype=np.int8)
+        gaps, best, since, summary = (self.gaps[ids], self.best[ids], self.since[ids],
+                                      self.summary[ids])
+        kernels.packed_measure(x, rows["h"], self.n, rows["leader"], rows["goal"], agent, gap,
+                               wall_agent, wall_gap, rows["radius"], rows["runaway"],
+                               rows["tolerance"], rows["formation_tolerance"],
+                               rows["patience"], best, since, checking,
+                               step % pack.substeps == 0, t, gaps, summary, status)
+        kernels.packed_record(step, t, x, v, rows["offset"], self.n,
+                              self.modes[ids].reshape(-1), summary, gaps, rows["horizon"],
+                              rows["every"], rows["last"], status, ids, self.size,
+                              self.rec_t, self.rec_x, self.rec_v, self.rec_modes,
+                              self.rec_error, self.rec_gaps)
+        self.gaps[ids], self.best[ids], self.since[ids] = gaps, best, since
+        self.summary[ids] = summary
+        return status
+
+    def start(self) -> None:
+        """t = 0: a control tick, then the first sample, as :meth:`_Run.start`."""
+        self.tick()
+        self._measure(0, 0.0, checking=False)
+
+    def after_physics(self, step: int, t: float) -> list[tuple[int, str, str]]:
+        """The stages after the physics step at ``step`` (``t = step · dt``) but the control
+        tick; returns ``(run, status, reason)`` of the runs that ended."""
+        status = self._measure(step, t, checking=True)
+        ended = []
+        last = self.rows["last"]
+        for r in np.flatnonzero((status != kernels.RUNNING) | (last == step)).tolist():
+            k = int(self.ids[r])
+            code = status[r]
+            sc = self.pack.scenarios[k]
+            if code == kernels.GOAL:
+                ended.append((k, "goal_reached", goal_reason(t)))
+            elif code == kernels.DIVERGED:
+                ended.append((k, "diverged", divergence(
+                    self.summary[k, 3], sc.data["simulation"]["runaway_distance"], t)))
+            elif code == kernels.STALLED:
+                ended.append((k, "stalled", stall_reason(sc.data["simulation"]["stall_time"],
+                                                         t)))
+            else:
+                ended.append((k, "finished", "reached simulation.duration"))
+        return ended
+
+    def tick(self) -> None:
+        """The control tick of every run: its inputs (the switching scheme, §IV, with the
+        teammates' repulsion and the acceleration limit) held from now on."""
+        pack, rows, n = self.pack, self.rows, self.n
+        x, v = pack.x, pack.v
+        m = len(x)
+        agent, _, gap = self.lists.gaps(x)
+        near = np.zeros(m, dtype=bool)
+        near[agent[gap < self.agent_detection[agent]]] = True
+        obstacles = self.obstacles
+        if obstacles.walls is not None:
+            wall_agent, wall_gap = self.lists.wall_gaps(x)
+            near[wall_agent[wall_gap < self.agent_detection[wall_agent]]] = True
+        lap = self.laplacian
+        h = rows["h"]
+        u = kernels.laplacian_feedback(lap.indptr, lap.indices, lap.data, x, v, h,
+                                       self.agent_alpha, self.agent_beta)
+        first, row, wall_first, wall = self.lists.by_agent(x)
+        pair_first = pair_second = np.zeros(0, dtype=np.int64)
+        if self.agent_team.any():
+            pair_first, pair_second, pair_gap = close_teammates(
+                x, rows["radius"], h, float(self.agent_range[self.agent_team].max()))
+            keep = self.agent_team[pair_first] & (pair_gap < self.agent_range[pair_first])
+            pair_first, pair_second = pair_first[keep], pair_second[keep]
+        team_start, team_other = kernels.pairs_by_agent(m, pair_first, pair_second)
+        modes = np.empty(m, dtype=np.int8)
+        kernels.packed_switching(u, modes, x, v, near, n, rows["leader"], rows["goal"], h,
+                                 first, row, obstacles.moving_rows, obstacles.centers,
+                                 obstacles.radii, wall_first, wall, *self.walls,
+                                 rows["radius"], self.headings, self.term, rows["potential"],
+                                 team_start, team_other % n, self.team_term, rows["team"],
+                                 rows["gains"], (FORMATION, AVOIDING, LEADER))
+        if len(pair_first):
+            order = np.argsort(pair_first // n, kind="stable")
+            pair_first, pair_second = pair_first[order], pair_second[order]
+            pair_start = np.searchsorted(pair_first // n, np.arange(len(self.ids) + 1))
+            grad = kernels.packed_team_gradient(x, pair_first, pair_second, pair_start, n,
+                                                rows["radius"], self.team_slope, rows["team"])
+            clear = modes != AVOIDING
+            u[clear] -= grad[clear]
+        for r in self.limited:
+            u[r * n:(r + 1) * n] = limit_acceleration(u[r * n:(r + 1) * n],
+                                                      self.accel_limit[self.ids[r]])
+        pack.u[:] = u
+        pack.held = False
+        self.modes[self.ids] = modes.reshape(-1, n)
+
+    def result(self, k: int, status: str, reason: str, steps: int, t: float,
+               wall_time: float) -> Result:
+        """The Result of run ``k``, ended at ``steps`` (time ``t``), as alone."""
+        sc, size = self.pack.scenarios[k], self.size[k]
+        arrays = dict(t=self.rec_t[:size, k].copy(), positions=self.rec_x[:size, k].copy(),
+                      velocities=self.rec_v[:size, k].copy(),
+                      modes=self.rec_modes[:size, k].copy(),
+                      formation_error=self.rec_error[:size, k].copy(),
+                      clearance_obstacle=self.rec_gaps[:size, k, 0].copy(),
+                      clearance_agents=self.rec_gaps[:size, k, 1].copy())
+        if sc.walls is not None:
+            arrays["clearance_walls"] = self.rec_gaps[:size, k, 2].copy()
+        return finished_result(sc, arrays, self.pack.slots[k].contacts.episodes, status,
+                               reason, t if status == "goal_reached" else None, steps,
+                               wall_time, sc.goal)
+
+    def detach(self, k: int) -> tuple[_Run, _RunState]:
+        """Run ``k`` as a :class:`pmform.sim.loop._Run` of its own from now on, with its
+        state, held input, modes, recording and stall watch as they are."""
+        pack = self.pack
+        sc, slot = pack.scenarios[k], pack.slots[k]
+        run = _Run(sc, world=slot)
+        x, v = slot.state()
+        goal = sc.data["goal"]
+        s = _RunState(h=sc.offsets, goal=sc.goal, goal_xy=(float(sc.goal[0]),
+                                                           float(sc.goal[1])),
+                      tolerance=goal["tolerance"],
+                      formation_tolerance=goal["formation_tolerance"], x=x, v=v,
+                      u=pack.u[slot.rows].copy(), modes=self.modes[k].copy(),
+                      error=float(self.summary[k, 0]), gap_obstacle=self.gaps[k, 0],
+                      gap_agents=self.gaps[k, 1], gap_walls=self.gaps[k, 2])
+        rec, size = run.rec, self.size[k]
+        rec.t[:size], rec.positions[:size] = self.rec_t[:size, k], self.rec_x[:size, k]
+        rec.velocities[:size], rec.modes[:size] = self.rec_v[:size, k], self.rec_modes[:size, k]
+        rec.formation_error[:size] = self.rec_error[:size, k]
+        rec.clearance_obstacle[:size] = self.rec_gaps[:size, k, 0]
+        rec.clearance_agents[:size] = self.rec_gaps[:size, k, 1]
+        if rec.clearance_walls is not None:
+            rec.clearance_walls[:size] = self.rec_gaps[:size, k, 2]
+        rec.size = size
+        run.stall.best, run.stall.since = float(self.best[k]), float(self.since[k])
+        return run, s
+
+
 class _Pack:
     """The shared world of a pack, its runs and its loop (see the module docstring)."""
 
-    def __init__(self, scenarios: Sequence[Scenario]) -> None:
+    def __init__(self, scenarios: Sequence[Scenario], passes: bool | None = None) -> None:
         check_packable(scenarios)
         self.scenarios = scenarios
         self.n_agents = n = scenarios[0].n_agents
+        self.substeps = scenarios[0].substeps
+        self.dt = scenarios[0].data["simulation"]["dt"]
         self.layout = layout = Layout.of(scenarios)
         offsets = layout.offsets.astype(float)
         self.obstacle_base = np.cumsum([0] + [len(sc.obstacle_radii) for sc in scenarios])
@@ -285,11 +576,17 @@ class _Pack:
         self._seen = 0
         self._place()
         self.x, self.v = self.world.state()
-        self.runs = [_Run(sc, world=slot) for sc, slot in zip(scenarios, self.slots,
-                                                              strict=True)]
+        self.passes = _Passes(self) if (passes_fit(scenarios) if passes is None
+                                        else passes) else None
+        self.alone: dict[int, tuple[_Run, _RunState, Callable, Callable]] = {}
+        """The runs whose stages run for each: all without passes, else those that left
+        their fence; each with its state, physics step and the stages after it."""
+        if self.passes is None:
+            for k, sc in enumerate(scenarios):
+                run = _Run(sc, world=self.slots[k])
+                self.alone[k] = run, None, run.stages()[0], run.advance()
 
-    @staticmethod
-    def _shared_world(scenarios: Sequence[Scenario], offsets: np.ndarray) -> World:
+    def _shared_world(self, scenarios: Sequence[Scenario], offsets: np.ndarray) -> World:
         """One World holding every run's agents, obstacles and walls, each run's translated
         by its offset (agents numbered run by run, then obstacles and walls)."""
         sim = scenarios[0].data["simulation"]
@@ -301,14 +598,14 @@ class _Pack:
                 parts = [p.reshape(-1, 2) + o for p, o in zip(parts, moved, strict=True)]
             return np.concatenate(parts)
 
-        walls = None
+        self.world_walls = None
         if any(sc.walls is not None for sc in scenarios):
-            walls = (joined("wall_starts", True), joined("wall_ends", True),
-                     joined("wall_radii", False))
+            self.world_walls = (joined("wall_starts", True), joined("wall_ends", True),
+                                joined("wall_radii", False))
         return World(joined("positions", True), joined("velocities", False),
                      radius=joined("radius", False), mass=joined("mass", False),
                      obstacle_centers=joined("obstacle_centers", True),
-                     obstacle_radii=joined("obstacle_radii", False), walls=walls,
+                     obstacle_radii=joined("obstacle_radii", False), walls=self.world_walls,
                      elasticity=sim["elasticity"], friction=sim["friction"],
                      batch=sim["batch"])
 
@@ -325,7 +622,7 @@ class _Pack:
             self.u[:] = old[np.isin(self._packed_owner, packed)]
         self._packed = packed
         self._packed_owner = np.repeat(np.array(packed, dtype=np.intp), n)
-        self._centers = self.layout.centers[self._packed_owner]
+        self._centers = self.layout.centers[np.array(packed, dtype=np.intp)]
         self.held = False
 
     def route(self) -> None:
@@ -342,10 +639,9 @@ class _Pack:
         if not self._packed:
             return []
         layout = self.layout
-        away = np.abs(self.x - self._centers).max(axis=1)
-        fast = np.abs(self.v).max(axis=1) * self.dt
-        bad = ~((away <= layout.fence) & (fast <= layout.reach))
-        return np.unique(self._packed_owner[bad]).tolist() if bad.any() else []
+        bad = kernels.outside_fences(self.x, self.v, self._centers, self.n_agents,
+                                     layout.fence, layout.reach / self.dt)
+        return np.array(self._packed)[bad].tolist() if bad.any() else []
 
     def _leave(self, k: int, s: _RunState) -> None:
         """Run k goes on in a world of its own, at its own coordinates, from its state now
@@ -361,17 +657,19 @@ class _Pack:
 
     def run(self, progress: bool = False) -> list[Result]:
         """Every run to its end; their Results in the order of the scenarios."""
-        states = [run.start() for run in self.runs]
-        advance = [run.advance() for run in self.runs]
-        physics = [run.stages()[0] for run in self.runs]
-        results: list[Result | None] = [None] * len(self.runs)
-        self.dt = dt = self.runs[0].dt
-        world = self.world
-        bar = tqdm(total=len(self.runs), unit="run", disable=not progress, leave=False)
+        passes, alone, world, dt = self.passes, self.alone, self.world, self.dt
+        states = {k: (run, run.start(), physics, advance)
+                  for k, (run, _, physics, advance) in alone.items()}
+        alone.update(states)
+        if passes is not None:
+            passes.start()
+        results: list[Result | None] = [None] * len(self.scenarios)
+        bar = tqdm(total=len(self.scenarios), unit="run", disable=not progress, leave=False)
         started = time.perf_counter()
         step = 0
         while self.live:
             step += 1
+            t = step * dt
             if self._packed:
                 if not self.held:
                     world.apply_accelerations(self.u)
@@ -379,27 +677,36 @@ class _Pack:
                 world.step(dt)
                 self.x, self.v = world.state()
             ended = []
-            for k in self.live:
-                s = states[k]
-                physics[k](s, step)
-                if advance[k](s, step):
+            if passes is not None and len(passes.ids):
+                for k, status, reason in passes.after_physics(step, t):
+                    results[k] = passes.result(k, status, reason, step, t,
+                                               time.perf_counter() - started)
+                    ended.append(k)
+            for k, (run, s, physics, advance) in alone.items():
+                physics(s, step)
+                if advance(s, step):
+                    results[k] = run.result(s, step, time.perf_counter() - started)
                     ended.append(k)
             for k in ended:
-                results[k] = self.runs[k].result(states[k], step,
-                                                 time.perf_counter() - started)
+                alone.pop(k, None)
+            if passes is not None and len(passes.ids) and step % self.substeps == 0:
+                passes.tick()
             leaving = [k for k in self._outside() if k not in ended]
             for k in leaving:
-                self._leave(k, states[k])
+                if k not in alone:
+                    run, s = passes.detach(k)
+                    alone[k] = run, s, run.stages()[0], run.advance()
+                self._leave(k, alone[k][1])
             if ended or leaving:
-                gone = set(ended) | set(leaving)
-                rows = [self.slots[k].rows for k in gone if self.slots[k].alone is None
-                        or k in leaving]
-                packed_rows = np.concatenate([np.arange(r.start, r.stop) for r in rows]) \
-                    if rows else np.zeros(0, dtype=np.intp)
-                if len(packed_rows):
-                    world.remove_agents(world.present[packed_rows])
+                rows = [self.slots[k].rows for k in set(ended) | set(leaving)
+                        if k in self._packed]
+                if rows:
+                    world.remove_agents(world.present[np.concatenate(
+                        [np.arange(r.start, r.stop) for r in rows])])
                 self.live = [k for k in self.live if k not in ended]
                 self._place()
+                if passes is not None:
+                    passes.place([k for k in self._packed if k not in alone])
                 self.x, self.v = (world.state() if self._packed else (np.zeros((0, 2)),) * 2)
                 bar.update(len(ended))
         bar.close()
