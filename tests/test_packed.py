@@ -3,13 +3,17 @@ alone (``pmform.simulate``, an unpacked sweep): statuses, reasons, steps, contac
 and metrics, positions to 1e-9 m; runs kept apart; refused inputs."""
 
 import csv
+import doctest
 import math
 
 import numpy as np
 import pytest
+import scipy.sparse
 
 import pmform
 from pmform.cli import main
+from pmform.core import graph, stops
+from pmform.sim import kernels
 from pmform.sim.packed import Layout, _Pack, passes_fit
 from pmform.sim.script import Script
 from pmform.sim.world import World
@@ -211,3 +215,51 @@ def test_sweep_pack_must_be_positive(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.endswith("--pack = 0: expected an integer >= 1 (runs per pymunk space)")
     assert "\n" not in err and not (tmp_path / "s").exists()
+
+
+def test_the_stop_rules_state_what_they_say():
+    assert doctest.testmod(stops).failed == 0
+
+
+def test_consensus_with_a_gain_for_every_agent_is_the_dense_product():
+    """Per-agent gains (a pack's runs with gains of their own, block-diagonal L) give
+    ``-L @ (alpha[:, None] (x - h) + beta[:, None] v)``; scalar gains the same as before."""
+    rng = np.random.default_rng(3)
+    blocks = [graph.laplacian(graph.build("complete", 3)), graph.laplacian(
+        graph.build("cycle", 3))]
+    lap = scipy.sparse.block_diag(blocks, format="csr")
+    x, v, h = (rng.normal(size=(6, 2)) for _ in range(3))
+    alpha, beta = np.repeat([0.5, 2.0], 3), np.repeat([1.5, 0.25], 3)
+    dense = lap.toarray()
+    got = kernels.laplacian_feedback(lap.indptr, lap.indices, lap.data, x, v, h, alpha, beta)
+    assert np.allclose(got, -dense @ (alpha[:, None] * (x - h) + beta[:, None] * v),
+                       rtol=1e-12, atol=1e-12)
+    same = kernels.laplacian_feedback(lap.indptr, lap.indices, lap.data, x, v, h,
+                                      np.full(6, 0.5), np.full(6, 1.5))
+    assert np.array_equal(same, kernels.laplacian_feedback(lap.indptr, lap.indices, lap.data,
+                                                           x, v, h, 0.5, 1.5))
+
+
+def test_fences_are_checked_run_by_run():
+    """A run is outside when one of its agents is beyond its fence, moves faster than the
+    reach allows, or is not finite (brute force over the agents)."""
+    n, centers = 2, np.array([[0.0, 0.0], [100.0, 0.0], [0.0, 100.0], [100.0, 100.0]])
+    x = np.repeat(centers, n, axis=0) + 1.0
+    v = np.zeros_like(x)
+    x[3] = [100.0, 30.0]                         # run 1: beyond a fence of 20 m
+    v[4] = [0.0, -6.0]                           # run 2: faster than 5 m/s
+    x[7, 0] = np.nan                             # run 3: not finite
+    got = kernels.outside_fences(x, v, centers, n, 20.0, 5.0)
+    oracle = [bool((np.abs(x[r * n:(r + 1) * n] - centers[r]).max() > 20)
+                   or np.abs(v[r * n:(r + 1) * n]).max() > 5
+                   or not np.isfinite(x[r * n:(r + 1) * n]).all()) for r in range(4)]
+    assert got.tolist() == oracle == [False, True, True, True]
+
+
+def test_a_thousand_paper_runs_stay_below_the_stated_magnitude():
+    """The bound the pack states: 1000 paper runs in 256 m cells, every fence within
+    2**13 m of the origin (an ulp of 2**-40 m)."""
+    layout = Layout.of([paper()] * 1000)
+    assert layout.cell == 256.0
+    assert (np.abs(layout.centers).max() + layout.fence) < 2.0 ** 13
+    assert np.spacing(2.0 ** 13 - 1) == 2.0 ** -40

@@ -28,12 +28,14 @@ exact, since ``o_k`` is an integer and ``X`` a multiple of its own ulp (at most 
 
 The one difference is where pymunk rounds. A body's position is integrated as
 ``X + v·dt``, rounded to the ulp of ``X`` rather than of ``x``: at most ``ulp(|X|)/2`` per
-step more than the run alone, and for K = 1000 runs in 512 m cells ``|X| < 2^14`` m, an
-ulp of at most ``2^-38`` m (3.6e-12 m). Positions of a contact-free run therefore drift from
-the run alone by a sum of such roundings, which the feedback of the law mostly damps
-(``docs/sweeps.md`` gives the measured differences); velocities, impulses and times are
-computed as alone. A run whose heading choice or mode switch sits within that distance of
-a tie could take another branch; none of the library's runs does.
+step more than the run alone. For K runs in cells of side S, ``|X| <= (⌈√K⌉ + 1)·S/2``; for
+1000 paper runs (S = 256 m) ``|X| < 2^13`` m, an ulp of at most ``2^-40`` m (9.1e-13 m).
+Where the pack's stages run as passes over all runs (:class:`_Passes`), they compute in the
+shared coordinates too, with the same rounding. Positions of a contact-free run therefore
+drift from the run alone by sums of such roundings, which the feedback of the law keeps
+small (``docs/sweeps.md`` gives the measured differences: below 1e-9 m); velocities,
+impulses and times are computed as alone. A run whose heading choice or mode switch sits
+within that distance of a tie could take another branch; none of the runs measured does.
 
 With contacts the guarantee is weaker: the impulses of a contact depend on the order in
 which Chipmunk solves the arbiters of a run, which follows the shapes' places in its

@@ -1,0 +1,147 @@
+"""Benchmark of packed runs (``pmform.simulate_many``), with the single run and the sweep
+beside it, as medians and ratios (these machines are noisy).
+
+Packed paper runs: K copies of the bundled paper scenario (4 agents) with ``control.beta``
+spread over [1.5, 2.5] and ``control.alpha`` over [0.9, 1.1], so that no two runs are alike,
+simulated by one ``simulate_many`` call in one process (one core): agent-steps per second
+(the runs' steps times 4, over the call's wall time, building the pack included), beside
+the same scenarios run one by one with ``pmform.simulate`` (a sample of them, the rate of
+their loops), and the largest difference of a sampled run's positions from the run alone.
+
+Single run and sweep, this tree against a reference tree (``--reference``, e.g. a ``git
+archive`` of the commit before packing), each measured in a fresh process, alternating:
+the paper run's loop (``metrics["wall_time"]``, median of repeats), and the sweep's time
+per run beyond the runs' own loops (a sweep of the paper scenario over ``control.beta``
+with one local worker process).
+
+Usage::
+
+    python scripts/bench_packed.py                       # K = 1000, 3 repeats
+    python scripts/bench_packed.py --runs 200 --repeats 5
+    python scripts/bench_packed.py --reference /tmp/pmform-before --rounds 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import pmform
+
+
+def paper_runs(k: int) -> list[pmform.Scenario]:
+    """K paper scenarios, each with gains of its own."""
+    base = pmform.load_scenario(pmform.PAPER_SCENARIO)
+    spread = np.linspace(0.0, 1.0, k)
+    return [base.with_overrides({"control.beta": 1.5 + float(s),
+                                 "control.alpha": 0.9 + 0.2 * float((7 * s) % 1.0)})
+            for s in spread]
+
+
+def bench_pack(k: int, repeats: int, sample: int) -> None:
+    scenarios = paper_runs(k)
+    pmform.simulate_many(scenarios[:2])                        # compile, load
+    rates, results = [], None
+    for _ in range(repeats):
+        started = time.perf_counter()
+        results = pmform.simulate_many(scenarios)
+        seconds = time.perf_counter() - started
+        steps = sum(r.metrics["steps"] for r in results)
+        rates.append(4 * steps / seconds)
+    picked = np.linspace(0, k - 1, min(sample, k)).astype(int)
+    alone = {int(i): pmform.simulate(scenarios[i]) for i in picked}
+    single = [4 * a.metrics["steps"] / a.metrics["wall_time"] for a in alone.values()]
+    worst = max(float(np.abs(results[i].positions - a.positions).max())
+                for i, a in alone.items())
+    statuses = {}
+    for r in results:
+        statuses[r.metrics["status"]] = statuses.get(r.metrics["status"], 0) + 1
+    same = all(results[i].metrics["status"] == a.metrics["status"]
+               and results[i].metrics["steps"] == a.metrics["steps"] for i, a in alone.items())
+    print(f"packed paper runs, K = {k}: {statuses}")
+    print(f"  simulate_many: {statistics.median(rates):12,.0f} agent-steps/s (median of "
+          f"{repeats}: {', '.join(f'{r:,.0f}' for r in rates)})")
+    print(f"  simulate, one by one ({len(alone)} of them): {statistics.median(single):12,.0f}"
+          f" agent-steps/s (median, loop only)")
+    print(f"  ratio packed / alone: {statistics.median(rates) / statistics.median(single):.2f}")
+    print(f"  largest position difference from the run alone over {len(alone)} runs: "
+          f"{worst:.2e} m; status and steps equal: {same}")
+
+
+def measure_single(repeats: int) -> float:
+    """Median loop time of the paper run (s)."""
+    sc = pmform.load_scenario(pmform.PAPER_SCENARIO)
+    pmform.simulate(sc)
+    return statistics.median(pmform.simulate(sc).metrics["wall_time"] for _ in range(repeats))
+
+
+def measure_sweep(runs: int) -> float:
+    """The sweep's time per run beyond the runs' own loops (s), one worker process."""
+    base = pmform.load_scenario(pmform.PAPER_SCENARIO)
+    with tempfile.TemporaryDirectory() as tmp:
+        started = time.perf_counter()
+        rows = pmform.sweep(base, grid={"control.beta": [1.5 + k / runs for k in range(runs)]},
+                            out=Path(tmp) / "sweep", workers=1)
+        total = time.perf_counter() - started
+    return (total - sum(r["wall_time"] for r in rows)) / len(rows)
+
+
+def child(what: str, repeats: int, runs: int) -> None:
+    value = measure_single(repeats) if what == "single" else measure_sweep(runs)
+    print(json.dumps(value))
+
+
+def in_process(tree: Path, what: str, repeats: int, runs: int) -> float:
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    out = subprocess.run([sys.executable, __file__, "--child", what, "--repeats",
+                          str(repeats), "--sweep-runs", str(runs)], env=env, check=True,
+                         capture_output=True, text=True, cwd=tree).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def bench_against(reference: Path, rounds: int, repeats: int, runs: int) -> None:
+    here = Path(pmform.__file__).resolve().parents[1]
+    for what, unit, scale in (("single", "ms per paper run's loop", 1e3),
+                              ("sweep", "ms per sweep run beyond its loop", 1e3)):
+        ours, theirs = [], []
+        for _ in range(rounds):
+            theirs.append(in_process(reference, what, repeats, runs))
+            ours.append(in_process(here, what, repeats, runs))
+        a, b = statistics.median(ours), statistics.median(theirs)
+        print(f"{what}: this tree {a * scale:.1f}, reference {b * scale:.1f} {unit} "
+              f"(medians of {rounds} processes); ratio {a / b:.3f}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--runs", type=int, default=1000, help="K, runs in the pack")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--sample", type=int, default=8,
+                        help="packed runs compared with the run alone")
+    parser.add_argument("--reference", type=Path,
+                        help="a tree holding another pmform (its folder with pmform/)")
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--sweep-runs", type=int, default=24)
+    parser.add_argument("--child", choices=["single", "sweep"], help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.child:
+        child(args.child, args.repeats, args.sweep_runs)
+        return
+    print(f"load average {os.getloadavg()[0]:.2f}, pmform from "
+          f"{Path(pmform.__file__).resolve().parent}")
+    bench_pack(args.runs, args.repeats, args.sample)
+    if args.reference is not None:
+        bench_against(args.reference, args.rounds, args.repeats, args.sweep_runs)
+
+
+if __name__ == "__main__":
+    main()
