@@ -5,8 +5,8 @@
 ``pmform render RUN_DIR [--every K] [--video out.mp4|out.gif] [--workers N]`` draws the frames
 of a saved run into ``RUN_DIR/frames`` without simulating again, and optionally a video.
 ``pmform sweep [SWEEP_FILE | SCENARIO] [--grid key=v1,v2]... [--seeds N] [--workers N]
-[--dask ADDRESS] [--out DIR]`` runs many scenarios in parallel, resumably (see pmform.sweep;
-exit code 1 when some run diverged, stalled or raised).
+[--dask ADDRESS] [--pack K] [--out DIR]`` runs many scenarios in parallel, resumably (see
+pmform.sweep; exit code 1 when some run diverged, stalled or raised).
 ``pmform check [SCENARIO] [--set key=value]...`` prints whether the graph, gains and control
 period satisfy the stability conditions of the linear theory (see pmform.check; exit code 0
 when all hold, 1 when one fails). ``pmform run`` refuses, with exit code 1 and one line on

@@ -263,3 +263,22 @@ def test_a_thousand_paper_runs_stay_below_the_stated_magnitude():
     assert layout.cell == 256.0
     assert (np.abs(layout.centers).max() + layout.fence) < 2.0 ** 13
     assert np.spacing(2.0 ** 13 - 1) == 2.0 ** -40
+
+
+def test_more_differences_between_runs_of_one_pack():
+    """Sampling, no leader, an acceleration limit, no teammates' repulsion, another
+    potential, start velocities and a leader that stalls (too slow to make progress within
+    simulation.stall_time): each as alone, in one pack."""
+    scenarios = [paper(**change) for change in (
+        {"simulation.record_every": 7}, {"agents.leader": "none", "simulation.duration": 60},
+        {"control.accel_limit": 0.5}, {"control.team_avoidance": False},
+        {"potential.w2": 300.0, "potential.sigma": 6.0},
+        {"agents.velocities": [[0.5, 0.0], [0, 0.3], [0, 0], [0.1, 0.1]]},
+        {"control.cruise_speed": 0.01, "simulation.stall_time": 3.0})]
+    pack = _Pack(scenarios)
+    assert pack.passes is not None
+    results = pack.run()
+    alone = [pmform.simulate(sc) for sc in scenarios]
+    assert alone[-1].metrics["status"] == "stalled" and len(alone[0].t) < 7152 / 6
+    for packed, single in zip(results, alone, strict=True):
+        assert_as_alone(packed, single)

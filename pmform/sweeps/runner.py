@@ -234,7 +234,7 @@ def execute(runs: list[Run], spec: SweepSpec, base: Scenario, out: Path, *,
     else:  # opened before anything is written: a bad --dask leaves no folder behind
         if dask is None:
             _check_picklable(base)
-            _load_kernels(base)
+            _load_kernels(base, pack > 1)
         pool = open_executor(min(workers or default_workers(), len(packs(pending, pack))),
                              dask)
     with pool as chosen:
@@ -258,15 +258,19 @@ def execute(runs: list[Run], spec: SweepSpec, base: Scenario, out: Path, *,
     return rows, tally
 
 
-def _load_kernels(base: Scenario) -> None:
-    """Simulate two control periods of the base scenario's data (without its script) here.
+def _load_kernels(base: Scenario, packed: bool = False) -> None:
+    """Simulate two control periods of the base scenario's data (without its script) here,
+    alone, and when ``packed`` also two such runs in a pack.
 
     Loading the compiled kernels of :mod:`pmform.sim.kernels` costs a process about 0.3 s.
     Local worker processes are forked from this one when the first run is submitted, so
     after this they start with the kernels loaded instead of each loading them."""
     data = copy.deepcopy(base.data)
     data["simulation"]["duration"] = 2 * data["simulation"]["control_period"]
-    simulate(Scenario.from_dict(data))
+    short = Scenario.from_dict(data)
+    simulate(short)
+    if packed and unpackable(short) is None:
+        simulate_many([short, short])
 
 
 def submit_all(executor: Executor, runs: list[Run], folder: Path, tally: Tally, *,
