@@ -19,12 +19,24 @@ or impulse passes between them. After every step each run is checked against its
 diverging one, say) is taken out of the shared space and finished in a world of its own,
 at its own coordinates.
 
-Everything but the physics runs per run in the run's own coordinates, exactly as
-:func:`pmform.simulate` runs it: each run is a :class:`pmform.sim.loop._Run` whose world is
-a :class:`Slot` of the pack, and the pack calls the same stages (:meth:`_Run.advance`) after
-the shared physics step. Its controller, neighbour lists, clearances, goal and stall checks
-and recording see ``x = X - o_k``, where ``X`` is pymunk's position; the subtraction is
-exact, since ``o_k`` is an integer and ``X`` a multiple of its own ulp (at most 1).
+The stages after the physics step
+---------------------------------
+With ``control.mode = "paper"`` and no escape or safety filter (:func:`passes_fit`), each
+stage of :class:`pmform.sim.loop._Run` is one compiled pass over all runs
+(:class:`_Passes`): measure and checks (:func:`pmform.sim.kernels.packed_measure`),
+record (:func:`~pmform.sim.kernels.packed_record`) and the control tick's switching scheme
+(:func:`~pmform.sim.kernels.packed_switching`), each calling the single run's kernels
+(:func:`~pmform.sim.kernels.formation_summary`, :func:`~pmform.sim.kernels.switching_inputs`,
+:func:`~pmform.sim.kernels.team_gradient`) and stop rules (:mod:`pmform.core.stops`) on
+every run's rows with its own gains, target and limits, in the shared space's
+coordinates; the runs' samples go to their own coordinates ``x = X - o_k``, exact since
+``o_k`` is an integer and ``X`` a multiple of its own ulp (at most 1). Per pass, Python
+works once for the pack rather than once per run.
+
+Otherwise every run's own stages run for it after the shared physics step, exactly as
+:func:`pmform.simulate` runs them: a :class:`pmform.sim.loop._Run` whose world is a
+:class:`Slot` of the pack, which reads its state as ``X - o_k``, and whose stages after the
+physics step are :meth:`_Run.advance`. A run that leaves its fence goes on this way too.
 
 The one difference is where pymunk rounds. A body's position is integrated as
 ``X + v·dt``, rounded to the ulp of ``X`` rather than of ``x``: at most ``ulp(|X|)/2`` per
@@ -33,9 +45,10 @@ step more than the run alone. For K runs in cells of side S, ``|X| <= (⌈√K�
 Where the pack's stages run as passes over all runs (:class:`_Passes`), they compute in the
 shared coordinates too, with the same rounding. Positions of a contact-free run therefore
 drift from the run alone by sums of such roundings, which the feedback of the law keeps
-small (``docs/sweeps.md`` gives the measured differences: below 1e-9 m); velocities,
-impulses and times are computed as alone. A run whose heading choice or mode switch sits
-within that distance of a tie could take another branch; none of the runs measured does.
+small (``docs/sweeps.md`` gives the measured differences: below 1e-9 m), and velocities
+differ as the law's inputs do through them; times and steps are the run's own. A run whose
+heading choice or mode switch sits within that distance of a tie could take another
+branch; none of the runs measured does.
 
 With contacts the guarantee is weaker: the impulses of a contact depend on the order in
 which Chipmunk solves the arbiters of a run, which follows the shapes' places in its
@@ -48,10 +61,12 @@ A run that ends (goal, divergence, stall, duration) has its Result made at once,
 step faster. ``steps``, ``sim_time``, status, reason, metrics and the recorded arrays are
 the run's own.
 
-What cannot be packed is refused with a :class:`~pmform.errors.ScenarioError` naming the
-scenario's file and field: differing ``agents.count``, ``graph.kind``, ``simulation.dt``,
-``simulation.control_period``, ``simulation.elasticity``, ``simulation.friction`` or
-``simulation.batch``; a script (events, hooks or controllers); moving obstacles.
+The measured speed and differences from the runs alone are in ``docs/sweeps.md``
+(``scripts/bench_packed.py``). What cannot be packed is refused with a
+:class:`~pmform.errors.ScenarioError` naming the scenario's file and field: differing
+``agents.count``, ``graph.kind``, ``simulation.dt``, ``simulation.control_period``,
+``simulation.elasticity``, ``simulation.friction`` or ``simulation.batch``; a script
+(events, hooks or controllers); moving obstacles.
 """
 
 from __future__ import annotations
