@@ -864,9 +864,8 @@ def packed_record(step: int, t: float, x: np.ndarray, v: np.ndarray, offset: np.
     every run of a pack at once; returns which runs ended at ``step``.
 
     Run r ends when ``status[r]`` is not ``RUNNING`` or ``step == last[r]``; it records a
-    sample when it ends or ``step % every[r] == 0``: into row ``size[k]`` of run
-    ``k = ids[r]`` (``rec_x[size[k], k]``: rows of time first, so that runs recording at
-    the same step write next to one another), the time, its positions ``x - offset[r]``
+    sample when it ends or ``step % every[r] == 0``: into row ``size[k]`` of the arrays of
+    run ``k = ids[r]`` (``rec_x[k, size[k]]``), the time, its positions ``x - offset[r]``
     (its own coordinates), velocities and modes, ``summary[r, 0]`` (the formation error)
     and its running minima ``gaps[r]`` capped at ``horizon[r]``, which then start again
     from inf.
@@ -881,16 +880,16 @@ def packed_record(step: int, t: float, x: np.ndarray, v: np.ndarray, offset: np.
         k = ids[r]
         row = size[k]
         a = r * n
-        rec_t[row, k] = t
+        rec_t[k, row] = t
         for i in range(n):
-            rec_x[row, k, i, 0] = x[a + i, 0] - offset[r, 0]
-            rec_x[row, k, i, 1] = x[a + i, 1] - offset[r, 1]
-            rec_v[row, k, i, 0] = v[a + i, 0]
-            rec_v[row, k, i, 1] = v[a + i, 1]
-            rec_modes[row, k, i] = modes[a + i]
-        rec_error[row, k] = summary[r, 0]
+            rec_x[k, row, i, 0] = x[a + i, 0] - offset[r, 0]
+            rec_x[k, row, i, 1] = x[a + i, 1] - offset[r, 1]
+            rec_v[k, row, i, 0] = v[a + i, 0]
+            rec_v[k, row, i, 1] = v[a + i, 1]
+            rec_modes[k, row, i] = modes[a + i]
+        rec_error[k, row] = summary[r, 0]
         for c in range(3):
-            rec_gaps[row, k, c] = min(gaps[r, c], horizon[r])
+            rec_gaps[k, c, row] = min(gaps[r, c], horizon[r])
             gaps[r, c] = np.inf
         size[k] = row + 1
     return ended

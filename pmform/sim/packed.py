@@ -397,12 +397,12 @@ class _Passes:
         k = len(scenarios)
         capacity = int(max(self.last // self.every)) + 2
         self.size = np.zeros(k, dtype=np.int64)
-        self.rec_t = _recording((capacity, k))           # time first: see packed_record
-        self.rec_x = _recording((capacity, k, n, 2))
-        self.rec_v = _recording((capacity, k, n, 2))
-        self.rec_modes = _recording((capacity, k, n), np.int8)
-        self.rec_error = _recording((capacity, k))
-        self.rec_gaps = _recording((capacity, k, 3))
+        self.rec_t = _recording((k, capacity))
+        self.rec_x = _recording((k, capacity, n, 2))
+        self.rec_v = _recording((k, capacity, n, 2))
+        self.rec_modes = _recording((k, capacity, n), np.int8)
+        self.rec_error = _recording((k, capacity))
+        self.rec_gaps = _recording((k, 3, capacity))
         # what changes, by run
         self.best = np.full(k, np.inf)
         self.since = np.zeros(k)
@@ -530,16 +530,16 @@ class _Passes:
 
     def result(self, k: int, status: str, reason: str, steps: int, t: float,
                wall_time: float) -> Result:
-        """The Result of run ``k``, ended at ``steps`` (time ``t``), as alone."""
+        """The Result of run ``k``, ended at ``steps`` (time ``t``), as alone; its arrays
+        are views of the pack's recording (which lives as long as one of them does)."""
         sc, size = self.pack.scenarios[k], self.size[k]
-        arrays = dict(t=self.rec_t[:size, k].copy(), positions=self.rec_x[:size, k].copy(),
-                      velocities=self.rec_v[:size, k].copy(),
-                      modes=self.rec_modes[:size, k].copy(),
-                      formation_error=self.rec_error[:size, k].copy(),
-                      clearance_obstacle=self.rec_gaps[:size, k, 0].copy(),
-                      clearance_agents=self.rec_gaps[:size, k, 1].copy())
+        arrays = dict(t=self.rec_t[k, :size], positions=self.rec_x[k, :size],
+                      velocities=self.rec_v[k, :size], modes=self.rec_modes[k, :size],
+                      formation_error=self.rec_error[k, :size],
+                      clearance_obstacle=self.rec_gaps[k, 0, :size],
+                      clearance_agents=self.rec_gaps[k, 1, :size])
         if sc.walls is not None:
-            arrays["clearance_walls"] = self.rec_gaps[:size, k, 2].copy()
+            arrays["clearance_walls"] = self.rec_gaps[k, 2, :size]
         return finished_result(sc, arrays, self.pack.slots[k].contacts.episodes, status,
                                reason, t if status == "goal_reached" else None, steps,
                                wall_time, sc.goal)
@@ -560,13 +560,13 @@ class _Passes:
                       error=float(self.summary[k, 0]), gap_obstacle=self.gaps[k, 0],
                       gap_agents=self.gaps[k, 1], gap_walls=self.gaps[k, 2])
         rec, size = run.rec, self.size[k]
-        rec.t[:size], rec.positions[:size] = self.rec_t[:size, k], self.rec_x[:size, k]
-        rec.velocities[:size], rec.modes[:size] = self.rec_v[:size, k], self.rec_modes[:size, k]
-        rec.formation_error[:size] = self.rec_error[:size, k]
-        rec.clearance_obstacle[:size] = self.rec_gaps[:size, k, 0]
-        rec.clearance_agents[:size] = self.rec_gaps[:size, k, 1]
+        rec.t[:size], rec.positions[:size] = self.rec_t[k, :size], self.rec_x[k, :size]
+        rec.velocities[:size], rec.modes[:size] = self.rec_v[k, :size], self.rec_modes[k, :size]
+        rec.formation_error[:size] = self.rec_error[k, :size]
+        rec.clearance_obstacle[:size] = self.rec_gaps[k, 0, :size]
+        rec.clearance_agents[:size] = self.rec_gaps[k, 1, :size]
         if rec.clearance_walls is not None:
-            rec.clearance_walls[:size] = self.rec_gaps[:size, k, 2]
+            rec.clearance_walls[:size] = self.rec_gaps[k, 2, :size]
         rec.size = size
         run.stall.best, run.stall.since = float(self.best[k]), float(self.since[k])
         return run, s
