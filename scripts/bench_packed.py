@@ -8,6 +8,10 @@ simulated by one ``simulate_many`` call in one process (one core): agent-steps p
 the same scenarios run one by one with ``pmform.simulate`` (a sample of them, the rate of
 their loops), and the largest difference of a sampled run's positions from the run alone.
 
+A sweep of the paper scenario over ``control.beta`` (``--sweep-pack`` runs, one local worker
+process), with ``--pack`` equal to the number of runs and without: runs per second and
+their ratio, and whether the tables agree (every column but ``wall_time``, floats to 1e-9).
+
 Single run and sweep, this tree against a reference tree (``--reference``, e.g. a ``git
 archive`` of the commit before packing), each measured in a fresh process, alternating:
 the paper run's loop (``metrics["wall_time"]``, median of repeats), and the sweep's time
@@ -77,6 +81,25 @@ def bench_pack(k: int, repeats: int, sample: int) -> None:
           f"{worst:.2e} m; status and steps equal: {same}")
 
 
+def bench_sweep_pack(runs: int) -> None:
+    base = pmform.load_scenario(pmform.PAPER_SCENARIO)
+    grid = {"control.beta": [1.5 + k / runs for k in range(runs)]}
+    rates, tables = {}, {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for pack in (1, runs):
+            started = time.perf_counter()
+            tables[pack] = pmform.sweep(base, grid=grid, out=Path(tmp) / f"pack{pack}",
+                                        workers=1, pack=pack)
+            rates[pack] = runs / (time.perf_counter() - started)
+    agree = all(np.isclose(a[key], b[key], rtol=1e-9, atol=1e-9)
+                if isinstance(a[key], float) else a[key] == b[key]
+                for a, b in zip(tables[1], tables[runs], strict=True) for key in a
+                if key != "wall_time")
+    print(f"sweep of {runs} paper runs, one worker: {rates[1]:.1f} runs/s alone, "
+          f"{rates[runs]:.1f} runs/s with --pack {runs} (ratio {rates[runs] / rates[1]:.1f});"
+          f" tables agree: {agree}")
+
+
 def measure_single(repeats: int) -> float:
     """Median loop time of the paper run (s)."""
     sc = pmform.load_scenario(pmform.PAPER_SCENARIO)
@@ -131,6 +154,8 @@ def main() -> None:
                         help="a tree holding another pmform (its folder with pmform/)")
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--sweep-runs", type=int, default=24)
+    parser.add_argument("--sweep-pack", type=int, default=200,
+                        help="runs of the packed and unpacked sweep (0: skip)")
     parser.add_argument("--child", choices=["single", "sweep"], help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
@@ -139,6 +164,8 @@ def main() -> None:
     print(f"load average {os.getloadavg()[0]:.2f}, pmform from "
           f"{Path(pmform.__file__).resolve().parent}")
     bench_pack(args.runs, args.repeats, args.sample)
+    if args.sweep_pack:
+        bench_sweep_pack(args.sweep_pack)
     if args.reference is not None:
         bench_against(args.reference, args.rounds, args.repeats, args.sweep_runs)
 

@@ -595,13 +595,13 @@ class _Pack:
         self.x, self.v = self.world.state()
         self.passes = _Passes(self) if (passes_fit(scenarios) if passes is None
                                         else passes) else None
-        self.alone: dict[int, tuple[_Run, _RunState, Callable, Callable]] = {}
-        """The runs whose stages run for each: all without passes, else those that left
+        self.own: dict[int, tuple[_Run, _RunState | None, Callable, Callable]] = {}
+        """The runs whose own stages run for them: all without passes, else those that left
         their fence; each with its state, physics step and the stages after it."""
         if self.passes is None:
             for k, sc in enumerate(scenarios):
                 run = _Run(sc, world=self.slots[k])
-                self.alone[k] = run, None, run.stages()[0], run.advance()
+                self.own[k] = run, None, run.stages()[0], run.advance()
 
     def _shared_world(self, scenarios: Sequence[Scenario], offsets: np.ndarray) -> World:
         """One World holding every run's agents, obstacles and walls, each run's translated
@@ -674,10 +674,9 @@ class _Pack:
 
     def run(self, progress: bool = False) -> list[Result]:
         """Every run to its end; their Results in the order of the scenarios."""
-        passes, alone, world, dt = self.passes, self.alone, self.world, self.dt
-        states = {k: (run, run.start(), physics, advance)
-                  for k, (run, _, physics, advance) in alone.items()}
-        alone.update(states)
+        passes, own, world, dt = self.passes, self.own, self.world, self.dt
+        own.update({k: (run, run.start(), physics, advance)
+                    for k, (run, _, physics, advance) in own.items()})
         if passes is not None:
             passes.start()
         results: list[Result | None] = [None] * len(self.scenarios)
@@ -699,21 +698,21 @@ class _Pack:
                     results[k] = passes.result(k, status, reason, step, t,
                                                time.perf_counter() - started)
                     ended.append(k)
-            for k, (run, s, physics, advance) in alone.items():
+            for k, (run, s, physics, advance) in own.items():
                 physics(s, step)
                 if advance(s, step):
                     results[k] = run.result(s, step, time.perf_counter() - started)
                     ended.append(k)
             for k in ended:
-                alone.pop(k, None)
+                own.pop(k, None)
             if passes is not None and len(passes.ids) and step % self.substeps == 0:
                 passes.tick()
             leaving = [k for k in self._outside() if k not in ended]
             for k in leaving:
-                if k not in alone:
+                if k not in own:
                     run, s = passes.detach(k)
-                    alone[k] = run, s, run.stages()[0], run.advance()
-                self._leave(k, alone[k][1])
+                    own[k] = run, s, run.stages()[0], run.advance()
+                self._leave(k, own[k][1])
             if ended or leaving:
                 rows = [self.slots[k].rows for k in set(ended) | set(leaving)
                         if k in self._packed]
@@ -723,7 +722,7 @@ class _Pack:
                 self.live = [k for k in self.live if k not in ended]
                 self._place()
                 if passes is not None:
-                    passes.place([k for k in self._packed if k not in alone])
+                    passes.place([k for k in self._packed if k not in own])
                 self.x, self.v = (world.state() if self._packed else (np.zeros((0, 2)),) * 2)
                 bar.update(len(ended))
         bar.close()
