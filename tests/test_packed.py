@@ -17,6 +17,8 @@ from pmform.sim import kernels
 from pmform.sim.packed import Layout, _Pack, passes_fit
 from pmform.sim.script import Script
 from pmform.sim.world import World
+from pmform.sweeps import SweepSpec
+from pmform.sweeps.runner import packs
 
 simulate_many = pmform.simulate_many
 
@@ -282,3 +284,20 @@ def test_more_differences_between_runs_of_one_pack():
     assert alone[-1].metrics["status"] == "stalled" and len(alone[0].t) < 7152 / 6
     for packed, single in zip(results, alone, strict=True):
         assert_as_alone(packed, single)
+
+
+def test_a_sweep_packs_the_runs_that_share_a_space_and_runs_the_others_alone():
+    """Runs go into packs of at most K by what they must share (here simulation.dt), in
+    plan order; a run with a script cannot be packed and runs alone."""
+    base = paper(**{"simulation.duration": 5.0})
+    spec = SweepSpec(grid={"simulation.dt": [0.01, 0.005], "control.beta": [1, 2, 3]})
+    runs = spec.plan(base)
+    groups = packs(runs, 2)
+    assert [[r.params["simulation.dt"] for r in g] for g in groups] == [
+        [0.01, 0.01], [0.01], [0.005, 0.005], [0.005]]
+    assert [r for g in groups for r in g] == sorted(runs, key=lambda r: (
+        r.params["simulation.dt"] != 0.01, runs.index(r)))
+    assert packs(runs, 1) == [[r] for r in runs]
+    scripted = SweepSpec(grid={"control.beta": [1, 2]}).plan(
+        base.with_script(Script(hooks=[lambda view: None])))
+    assert packs(scripted, 8) == [[r] for r in scripted]
