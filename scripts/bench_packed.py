@@ -100,14 +100,20 @@ def bench_sweep_pack(runs: int) -> None:
           f" tables agree: {agree}")
 
 
-def measure_single(repeats: int) -> float:
-    """Median loop time of the paper run (s)."""
+def measure_single(repeats: int) -> dict[str, float]:
+    """Median loop time of the paper run (``metrics["wall_time"]``, s) and median processor
+    time of the whole ``simulate`` call (s; less sensitive to other jobs than wall time)."""
     sc = pmform.load_scenario(pmform.PAPER_SCENARIO)
     pmform.simulate(sc)
-    return statistics.median(pmform.simulate(sc).metrics["wall_time"] for _ in range(repeats))
+    loops, cpu = [], []
+    for _ in range(repeats):
+        started = time.process_time()
+        loops.append(pmform.simulate(sc).metrics["wall_time"])
+        cpu.append(time.process_time() - started)
+    return {"loop": statistics.median(loops), "cpu": statistics.median(cpu)}
 
 
-def measure_sweep(runs: int) -> float:
+def measure_sweep(runs: int) -> dict[str, float]:
     """The sweep's time per run beyond the runs' own loops (s), one worker process."""
     base = pmform.load_scenario(pmform.PAPER_SCENARIO)
     with tempfile.TemporaryDirectory() as tmp:
@@ -115,7 +121,7 @@ def measure_sweep(runs: int) -> float:
         rows = pmform.sweep(base, grid={"control.beta": [1.5 + k / runs for k in range(runs)]},
                             out=Path(tmp) / "sweep", workers=1)
         total = time.perf_counter() - started
-    return (total - sum(r["wall_time"] for r in rows)) / len(rows)
+    return {"overhead": (total - sum(r["wall_time"] for r in rows)) / len(rows)}
 
 
 def child(what: str, repeats: int, runs: int) -> None:
@@ -123,7 +129,7 @@ def child(what: str, repeats: int, runs: int) -> None:
     print(json.dumps(value))
 
 
-def in_process(tree: Path, what: str, repeats: int, runs: int) -> float:
+def in_process(tree: Path, what: str, repeats: int, runs: int) -> dict[str, float]:
     env = {**os.environ, "PYTHONPATH": str(tree)}
     out = subprocess.run([sys.executable, __file__, "--child", what, "--repeats",
                           str(repeats), "--sweep-runs", str(runs)], env=env, check=True,
@@ -133,15 +139,18 @@ def in_process(tree: Path, what: str, repeats: int, runs: int) -> float:
 
 def bench_against(reference: Path, rounds: int, repeats: int, runs: int) -> None:
     here = Path(pmform.__file__).resolve().parents[1]
-    for what, unit, scale in (("single", "ms per paper run's loop", 1e3),
-                              ("sweep", "ms per sweep run beyond its loop", 1e3)):
+    units = {"loop": "ms per paper run's loop", "cpu": "ms processor time per simulate",
+             "overhead": "ms per sweep run beyond its loop"}
+    for what in ("single", "sweep"):
         ours, theirs = [], []
         for _ in range(rounds):
             theirs.append(in_process(reference, what, repeats, runs))
             ours.append(in_process(here, what, repeats, runs))
-        a, b = statistics.median(ours), statistics.median(theirs)
-        print(f"{what}: this tree {a * scale:.1f}, reference {b * scale:.1f} {unit} "
-              f"(medians of {rounds} processes); ratio {a / b:.3f}")
+        for key in ours[0]:
+            a = statistics.median(o[key] for o in ours)
+            b = statistics.median(o[key] for o in theirs)
+            print(f"{what}: this tree {a * 1e3:.1f}, reference {b * 1e3:.1f} {units[key]} "
+                  f"(medians of {rounds} processes); ratio {a / b:.3f}")
 
 
 def main() -> None:
