@@ -298,6 +298,9 @@ def test_a_sweep_packs_the_runs_that_share_a_space_and_runs_the_others_alone():
     assert [r for g in groups for r in g] == sorted(runs, key=lambda r: (
         r.params["simulation.dt"] != 0.01, runs.index(r)))
     assert packs(runs, 1) == [[r] for r in runs]
+    modes = SweepSpec(grid={"control.mode": ["paper", "blended"], "control.beta": [1, 2]})
+    assert [{r.params["control.mode"] for r in g} for g in packs(modes.plan(base), 4)] == [
+        {"paper"}, {"blended"}]
     scripted = SweepSpec(grid={"control.beta": [1, 2]}).plan(
         base.with_script(Script(hooks=[lambda view: None])))
     assert packs(scripted, 8) == [[r] for r in scripted]

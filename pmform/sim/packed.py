@@ -310,17 +310,24 @@ MOST_AGENTS = 64
 clearance is measured there by brute force, every pair of a run's agents each step."""
 
 
+def passes_key(scenario: Scenario) -> tuple | None:
+    """What runs whose stages can run as passes (:class:`_Passes`) must share: the
+    ``potential.kind`` and number of ``potential.headings``; None for a run the passes do
+    not serve (a ``control.mode`` other than ``"paper"``, an ``escape``, a ``safety``
+    filter, more than :data:`MOST_AGENTS` agents)."""
+    control, potential = scenario.data["control"], scenario.data["potential"]
+    if (control["mode"] != "paper" or control["escape"] != "none"
+            or control["safety"] != "none" or scenario.n_agents > MOST_AGENTS):
+        return None
+    return potential["kind"], potential["headings"]
+
+
 def passes_fit(scenarios: Sequence[Scenario]) -> bool:
-    """Whether a pack's stages can run as passes over all its runs (:class:`_Passes`):
-    ``control.mode = "paper"`` without ``escape`` or ``safety``, one ``potential.kind`` and
-    number of ``potential.headings``, at most :data:`MOST_AGENTS` agents a run. Otherwise
-    every run's stages run for it, as :func:`pmform.simulate` runs them."""
-    first = scenarios[0].data["potential"]
-    return scenarios[0].n_agents <= MOST_AGENTS and all(
-        sc.data["control"]["mode"] == "paper" and sc.data["control"]["escape"] == "none"
-        and sc.data["control"]["safety"] == "none"
-        and sc.data["potential"]["kind"] == first["kind"]
-        and sc.data["potential"]["headings"] == first["headings"] for sc in scenarios)
+    """Whether a pack's stages can run as passes over all its runs (:class:`_Passes`): every
+    run's :func:`passes_key` is the same, and not None. Otherwise every run's stages run for
+    it, as :func:`pmform.simulate` runs them."""
+    keys = {passes_key(sc) for sc in scenarios}
+    return len(keys) == 1 and None not in keys
 
 
 def _recording(shape: tuple[int, ...], dtype: type = float) -> np.ndarray:

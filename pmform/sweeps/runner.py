@@ -29,7 +29,7 @@ from ..scenario import (
     load_scenario,
 )
 from ..sim.loop import simulate
-from ..sim.packed import pack_key, simulate_many, unpackable
+from ..sim.packed import pack_key, passes_key, simulate_many, unpackable
 from .executors import default_workers, open_executor
 from .report import FAILED_STATUSES, plot_params, plot_summary, write_table
 from .spec import Run, SweepSpec
@@ -103,7 +103,9 @@ def _error_files(scenario: Scenario, exc: Exception) -> dict[str, bytes]:
 
 def packs(runs: list[Run], size: int) -> list[list[Run]]:
     """``runs`` in packs of at most ``size`` that can share a space
-    (:func:`pmform.sim.packed.pack_key`), in plan order within each; a run that cannot be
+    (:func:`pmform.sim.packed.pack_key`) and the same kind of stages
+    (:func:`pmform.sim.packed.passes_key`: the paper runs of a sweep over ``control.mode``
+    run as passes, the others run by run), in plan order within each; a run that cannot be
     packed (a script, moving obstacles: :func:`pmform.sim.packed.unpackable`) or
     ``size = 1`` gives packs of one, which run alone."""
     if size <= 1:
@@ -114,7 +116,8 @@ def packs(runs: list[Run], size: int) -> list[list[Run]]:
         if unpackable(run.scenario) is not None:
             alone.append([run])
         else:
-            groups.setdefault(pack_key(run.scenario), []).append(run)
+            key = pack_key(run.scenario), passes_key(run.scenario)
+            groups.setdefault(key, []).append(run)
     return [group[i:i + size] for group in groups.values()
             for i in range(0, len(group), size)] + alone
 
