@@ -427,7 +427,10 @@ class _Passes:
             "patience", "horizon", "every", "last", "gains", "potential", "team")}
         self.rows.update({name: getattr(self, name)[ids].reshape(-1, *getattr(
             self, name).shape[2:]) for name in ("h", "radius")})
-        agents = lambda values: np.repeat(values[ids], self.n)  # noqa: E731
+        def agents(values: np.ndarray) -> np.ndarray:
+            """Each run's value, once for each of its agents."""
+            return np.repeat(values[ids], self.n)
+
         self.agent_alpha, self.agent_beta = agents(self.alpha), agents(self.beta)
         self.agent_detection, self.agent_range = agents(self.detection), agents(self.team_range)
         self.agent_team = agents(self.team_on)
