@@ -47,8 +47,9 @@ shared coordinates too, with the same rounding. Positions of a contact-free run 
 drift from the run alone by sums of such roundings, which the feedback of the law keeps
 small (``docs/sweeps.md`` gives the measured differences: below 1e-9 m), and velocities
 differ as the law's inputs do through them; times and steps are the run's own. A run whose
-heading choice or mode switch sits within that distance of a tie could take another
-branch; none of the runs measured does.
+heading choice or mode switch meets a tie within that distance takes another branch
+there, and from then on is another run: the library's mirror-symmetric ``u_trap.toml``
+does (see ``docs/sweeps.md``).
 
 With contacts the guarantee is weaker: the impulses of a contact depend on the order in
 which Chipmunk solves the arbiters of a run, which follows the shapes' places in its
