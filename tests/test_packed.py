@@ -5,6 +5,7 @@ and metrics, positions to 1e-9 m; runs kept apart; refused inputs."""
 import csv
 import doctest
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -304,3 +305,13 @@ def test_a_sweep_packs_the_runs_that_share_a_space_and_runs_the_others_alone():
     scripted = SweepSpec(grid={"control.beta": [1, 2]}).plan(
         base.with_script(Script(hooks=[lambda view: None])))
     assert packs(scripted, 8) == [[r] for r in scripted]
+
+
+def test_a_library_scenario_with_another_team_graph_and_field_packs_as_alone():
+    """cluttered.toml: six agents on another graph among nine obstacles."""
+    base = pmform.load_scenario(Path(pmform.PAPER_SCENARIO).with_name("cluttered.toml"))
+    scenarios = [base, base.with_overrides({"control.beta": 0.9 * base.data["control"]["beta"]})]
+    pack = _Pack(scenarios)
+    assert pack.passes is not None and base.n_agents == 6 and len(base.obstacle_radii) == 9
+    for packed, sc in zip(pack.run(), scenarios, strict=True):
+        assert_as_alone(packed, pmform.simulate(sc))
