@@ -758,7 +758,8 @@ def simulate_many(scenarios: Sequence[Scenario], *, progress: bool = False) -> l
         In the order of ``scenarios``: what :func:`pmform.simulate` returns for each, with
         the same status, reason, steps, contact episodes and metrics; positions equal to
         rounding in pymunk's translated coordinates (see the module docstring for the
-        bound and what contacts add); ``wall_time`` is the pack's time until the run ended.
+        bound, and for what ties and contacts can change); ``wall_time`` is the pack's time
+        until the run ended. The arrays of the Results are views of the pack's recording.
 
     Raises
     ------
