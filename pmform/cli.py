@@ -5,8 +5,8 @@
 ``pmform render RUN_DIR [--every K] [--video out.mp4|out.gif] [--workers N]`` draws the frames
 of a saved run into ``RUN_DIR/frames`` without simulating again, and optionally a video.
 ``pmform sweep [SWEEP_FILE | SCENARIO] [--grid key=v1,v2]... [--seeds N] [--workers N]
-[--dask ADDRESS] [--out DIR]`` runs many scenarios in parallel, resumably (see pmform.sweep;
-exit code 1 when some run diverged, stalled or raised).
+[--dask ADDRESS] [--pack K] [--out DIR]`` runs many scenarios in parallel, resumably (see
+pmform.sweep; exit code 1 when some run diverged, stalled or raised).
 ``pmform check [SCENARIO] [--set key=value]...`` prints whether the graph, gains and control
 period satisfy the stability conditions of the linear theory (see pmform.check; exit code 0
 when all hold, 1 when one fails). ``pmform run`` refuses, with exit code 1 and one line on
@@ -202,6 +202,9 @@ def _sweep_arguments(parser: argparse.ArgumentParser, default_scenario: Path) ->
                              "address such as tcp://host:8786")
     parser.add_argument("--full", action="store_true",
                         help="also write each run's arrays (result.npz) and plots")
+    parser.add_argument("--pack", type=int, default=1, metavar="K",
+                        help="simulate up to K runs of one structure together in one "
+                             "pymunk space, each as alone (default 1: every run alone)")
     parser.add_argument("--dry-run", action="store_true",
                         help="list the runs (and which are already complete), run nothing")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary")

@@ -301,11 +301,8 @@ class FormationController:
         return self._team
 
     def _slot_limits(self, first: np.ndarray, second: np.ndarray) -> np.ndarray:
-        """Half the surface distance between the formation slots of each pair: a pair
-        repels only closer than that, so a formation that holds feels no repulsion and its
-        equilibrium (eq. 6, 14) is unchanged."""
-        h, r = self.offsets, self.radius
-        return 0.5 * (np.hypot(*(h[first] - h[second]).T) - r[first] - r[second])
+        """:func:`slot_limits` of the formation now."""
+        return slot_limits(self.offsets, self.radius, first, second)
 
     def team_force(self, x: np.ndarray) -> np.ndarray:
         """``-∇U_team`` at every agent: the repulsion between teammates, eq. 21 with both
@@ -361,6 +358,29 @@ class FormationController:
         if self.leader is not None and not near[self.leader]:
             modes[self.leader] = LEADER
         return modes
+
+
+def slot_limits(offsets: np.ndarray, radius: np.ndarray, first: np.ndarray,
+                second: np.ndarray) -> np.ndarray:
+    """Half the surface distance between the formation slots ``offsets`` of each pair
+    ``(first[k], second[k])``: teammates repel only closer than that, so a formation that
+    holds feels no repulsion and its equilibrium (eq. 6, 14) is unchanged."""
+    return 0.5 * (np.hypot(*(offsets[first] - offsets[second]).T) - radius[first]
+                  - radius[second])
+
+
+def close_teammates(x: np.ndarray, radius: np.ndarray, offsets: np.ndarray,
+                    team_range: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(first, second, gap)``: the pairs of agents ``first[k] < second[k]`` whose surfaces
+    are closer than ``team_range`` (:func:`pmform.sim.kernels.close_pairs`, O(N) on a grid)
+    and than their :func:`slot_limits`, with their gaps, ordered by ``first`` then
+    ``second`` as :meth:`FormationController.teammates` lists them (its Verlet list finds
+    the same pairs); for a pack of runs, which finds them afresh each tick."""
+    first, second, gap, _ = kernels.close_pairs(x, radius, team_range)
+    keep = gap < slot_limits(offsets, radius, first, second)
+    first, second, gap = first[keep], second[keep], gap[keep]
+    order = np.lexsort((second, first))
+    return first[order], second[order], gap[order]
 
 
 def planner_reach(potential: potentials.PotentialParams, radius: ArrayLike,

@@ -40,12 +40,14 @@ import dataclasses
 import math
 import mmap
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from tqdm import tqdm
 
 from ..core import formation
+from ..core.stops import in_goal, stall_check
 from ..output import metrics
 from ..output.result import Result
 from ..scenario import Scenario
@@ -218,10 +220,10 @@ class _StallWatch:
 
     def stuck(self, distance: float, t: float) -> bool:
         """Whether the leader, ``distance`` from the goal at time ``t``, has made no
-        progress for longer than the patience."""
-        if distance < self.tolerance or distance < self.best - 0.1 * self.tolerance:
-            self.best, self.since = distance, t
-        return self.patience > 0 and t - self.since > self.patience
+        progress for longer than the patience (:func:`pmform.core.stops.stall_check`)."""
+        self.best, self.since, stuck = stall_check(distance, t, self.best, self.since,
+                                                   self.tolerance, self.patience)
+        return stuck
 
 
 class _Scene:
@@ -316,7 +318,18 @@ MEASURABLE = 1.0e12
 it a run is diverged whatever ``simulation.runaway_distance`` says."""
 
 
-def _divergence(spread: float, runaway: float, t: float) -> str:
+def goal_reason(t: float) -> str:
+    """Why a run that reached its goal at time ``t`` stopped."""
+    return f"goal reached in formation at t = {t:.3f} s"
+
+
+def stall_reason(stall_time: float, t: float) -> str:
+    """Why a run whose leader stalled at time ``t`` stopped."""
+    return (f"the leader came no closer to the goal for simulation.stall_time = "
+            f"{stall_time} s (a local minimum of the potential?) at t = {t:.3f} s")
+
+
+def divergence(spread: float, runaway: float, t: float) -> str:
     """Why a run whose agents are ``spread`` from the goal at time ``t`` diverged."""
     if not math.isfinite(spread):
         return f"non-finite state at t = {t:.3f} s"
@@ -349,12 +362,12 @@ class _Run:
     world, the scene and obstacles, the controller, the stall watch and the recorder.
     """
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario: Scenario, world: World | None = None) -> None:
         sim, goal_table = scenario.data["simulation"], scenario.data["goal"]
         self.scenario = scenario
         self.dt, self.substeps, self.every = sim["dt"], scenario.substeps, sim["record_every"]
         self.n_steps = math.ceil(sim["duration"] / self.dt - 1e-9)
-        self.world = world = build_world(scenario)
+        self.world = world = build_world(scenario) if world is None else world
         self.obstacles = obstacles = scenario_obstacles(scenario)
         horizon = sim["clearance_horizon"]
         # one list for the clearance and the controller's detection and planner
@@ -434,6 +447,33 @@ class _Run:
         script = None if self.view is None else self.script_hooks
         return physics, self.measure, self.checks, script, self.rec.append, self.control_tick
 
+    def advance(self) -> Callable[[_RunState, int], bool]:
+        """The stages after the physics step, chosen once and bound as one function
+        ``after_physics(s, step) -> ended``: measure, checks, the script, record (every
+        ``record_every`` steps and at the end), then, unless the run ended at ``step``, the
+        control tick at the end of a control period. :func:`simulate` calls it after each
+        physics step, and so does a pack of runs (:func:`pmform.sim.packed.simulate_many`)."""
+        _, measure, checks, script_hooks, record, control_tick = self.stages()
+        dt, substeps, every, n_steps = self.dt, self.substeps, self.every, self.n_steps
+
+        def after_physics(s: _RunState, step: int) -> bool:
+            t = step * dt
+            summary = measure(s, t)
+            if summary is not None:
+                checks(s, summary, step, t)
+            if script_hooks is not None:
+                script_hooks(s, step, t)
+            ending = s.status != "finished" or step == n_steps
+            if step % every == 0 or ending:
+                record(s, t)
+            if ending:
+                return True
+            if step % substeps == 0:                # for the next control period
+                control_tick(s, step)
+            return False
+
+        return after_physics
+
     # ---------------------------------------------------------------- the stages, in order
 
     def physics_step(self, s: _RunState, step: int) -> None:
@@ -476,7 +516,7 @@ class _Run:
                                          s.goal)
         s.error = summary[0]
         if not summary[3] <= self.runaway:          # the spread is nan when not finite
-            s.status, s.reason = "diverged", _divergence(summary[3], self.runaway_distance, t)
+            s.status, s.reason = "diverged", divergence(summary[3], self.runaway_distance, t)
             return None
         gap = self.obstacle_min_gap(x)          # as min(s.gap_..., gap), without the call
         if gap < s.gap_obstacle:
@@ -500,18 +540,13 @@ class _Run:
         """
         error, ref_x, ref_y, _, leader_distance = summary
         goal_x, goal_y = s.goal_xy
-        if error < s.formation_tolerance and math.hypot(ref_x - goal_x,
-                                                        ref_y - goal_y) < s.tolerance:
-            s.status, s.time_to_goal = "goal_reached", t
-            s.reason = f"goal reached in formation at t = {t:.3f} s"
+        if in_goal(error, ref_x, ref_y, goal_x, goal_y, s.tolerance, s.formation_tolerance):
+            s.status, s.time_to_goal, s.reason = "goal_reached", t, goal_reason(t)
         elif self.builtin.escaping:
             self.stall.retarget(t)             # the leader is on its way out of a trap
         elif (self.leader is not None and step % self.substeps == 0
               and self.stall.stuck(leader_distance, t)):
-            s.status = "stalled"
-            s.reason = (f"the leader came no closer to the goal for simulation.stall_time = "
-                        f"{self.stall_time} s (a local minimum of the potential?) at "
-                        f"t = {t:.3f} s")
+            s.status, s.reason = "stalled", stall_reason(self.stall_time, t)
 
     def script_hooks(self, s: _RunState, step: int, t: float) -> None:
         """The script's hooks see the state at ``step``, then a stop asked for through the
@@ -571,18 +606,28 @@ class _Run:
         arrays = self.rec.arrays()
         if self.scene.records:
             arrays["obstacle_radii"] = self.scene.radii
-        # a snapshot: freeing the pymunk space later calls `separate` for the contacts still
-        # open, which must not close them in a Result already returned
-        episodes = [dataclasses.replace(e) for e in self.world.contacts.episodes]
-        result = Result(scenario=self.scenario, contacts=episodes, **arrays)
-        result.metrics = metrics.summarize(result, status=s.status, reason=s.reason,
-                                           time_to_goal=s.time_to_goal, steps=steps,
-                                           wall_time=wall_time, goal=s.goal)
+        result = finished_result(self.scenario, arrays, self.world.contacts.episodes,
+                                 s.status, s.reason, s.time_to_goal, steps, wall_time, s.goal)
         if self.builtin.escape is not None:
             result.metrics["escape_episodes"] = self.builtin.escape.episodes
         if self.builtin.safety_record is not None:
             result.metrics.update(self.builtin.safety_record.metrics())
         return result
+
+
+def finished_result(scenario: Scenario, arrays: dict, episodes: list, status: str,
+                    reason: str, time_to_goal: float | None, steps: int, wall_time: float,
+                    goal: np.ndarray) -> Result:
+    """The Result of an ended run: its recorded ``arrays``, a snapshot of its contact
+    ``episodes`` and the metrics (:func:`pmform.output.metrics.summarize`)."""
+    # a snapshot: freeing the pymunk space later calls `separate` for the contacts still
+    # open, which must not close them in a Result already returned
+    result = Result(scenario=scenario, contacts=[dataclasses.replace(e) for e in episodes],
+                    **arrays)
+    result.metrics = metrics.summarize(result, status=status, reason=reason,
+                                       time_to_goal=time_to_goal, steps=steps,
+                                       wall_time=wall_time, goal=goal)
+    return result
 
 
 def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
@@ -603,29 +648,18 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
     """
     run = _Run(scenario)
     s = run.start()
-    physics_step, measure, checks, script_hooks, record, control_tick = run.stages()
-    dt, substeps, every, n_steps = run.dt, run.substeps, run.every, run.n_steps
+    physics_step, after_physics = run.stages()[0], run.advance()
+    dt, n_steps = run.dt, run.n_steps
     bar = tqdm(total=round(n_steps * dt, 6), unit="s", disable=not progress, leave=False,
                bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s simulated [{elapsed}<{remaining}]")
     started = time.perf_counter()
     step = 0                                    # if there is no step to take
     for step in range(1, n_steps + 1):
         physics_step(s, step)
-        t = step * dt
-        summary = measure(s, t)
-        if summary is not None:
-            checks(s, summary, step, t)
-        if script_hooks is not None:
-            script_hooks(s, step, t)
-        ending = s.status != "finished" or step == n_steps
-        if step % every == 0 or ending:
-            record(s, t)
         if progress and step % 100 == 0:
             bar.update(round(100 * dt, 6))
-        if ending:
+        if after_physics(s, step):
             break
-        if step % substeps == 0:                # for the next control period
-            control_tick(s, step)
     wall_time = time.perf_counter() - started
     bar.close()
     return run.result(s, step, wall_time)
