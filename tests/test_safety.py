@@ -494,12 +494,12 @@ def _brute_planar(u0, coef, rhs, limit, grid=801):
     return None if best is None else best.x
 
 
-@pytest.mark.parametrize("seed", range(40))
+@pytest.mark.parametrize("seed", range(80))
 def test_the_planar_qp_is_the_optimum_an_independent_solver_finds(seed):
     from pmform.sim import kernels
 
     rng = np.random.default_rng(seed)
-    m = int(rng.integers(1, 6))
+    m = int(rng.integers(1, 6)) if seed < 40 else int(rng.integers(6, 15))   # crowds too
     coef = rng.normal(size=(m, 2))
     rhs = rng.normal(size=m) * 2.0
     u0 = rng.normal(size=2) * 3.0

@@ -841,37 +841,21 @@ def agent_rows(n: int, owner: np.ndarray, pairs: int, grad: np.ndarray, b: np.nd
 
 
 @njit(cache=True)
-def _meets(cx: float, cy: float, coef: np.ndarray, rhs: np.ndarray, a: int, z: int,
-           limit: float) -> bool:
-    """Whether ``(cx, cy)`` meets rows ``a:z`` of ``coef · u >= rhs`` and ``|u| <= limit``
-    (each to a relative tolerance of 1e-9)."""
-    if cx * cx + cy * cy > limit * limit * (1.0 + 1e-9):
-        return False
-    for k in range(a, z):
-        lhs = coef[k, 0] * cx + coef[k, 1] * cy
-        scale = abs(rhs[k]) + abs(coef[k, 0] * cx) + abs(coef[k, 1] * cy) + 1e-12
-        if lhs < rhs[k] - 1e-9 * scale:
-            return False
-    return True
-
-
-@njit(cache=True)
 def planar_qp(u0: np.ndarray, start: np.ndarray, coef: np.ndarray, rhs: np.ndarray,
               limit: float) -> tuple[np.ndarray, np.ndarray]:
     """For every agent i the point of the plane nearest to ``u0[i]`` that meets its rows
     ``coef[k] · u >= rhs[k]``, ``k`` in ``start[i]:start[i+1]``, and ``|u| <= limit``.
 
-    ``min |u - u0_i|²`` subject to those half-planes and the disc: a convex problem in two
-    variables, whose optimum has at most two active constraints, so it is one of the
-    candidates ``u0_i``, its projection onto the circle or onto a line, the meeting point of
-    two lines, or a point where a line meets the circle. One active constraint of the
-    optimum is violated by ``u0_i``. The projection onto a violated constraint is no farther
-    than the optimum (which meets that constraint too), so a projection that meets every
-    constraint is the optimum: these are tried first. Otherwise two constraints are active,
-    and the meeting points of a violated one with another are tried nearest first, the
-    first that meets every constraint being the optimum. Exact, in O(v·m) for m rows of
-    which v are violated, plus an O(m) check of each candidate tried; the work space is
-    allocated once.
+    ``min |u - u0_i|²`` subject to those half-planes and the disc, a strictly convex problem
+    in two variables, solved incrementally as Seidel's algorithm solves a planar linear
+    programme (R. Seidel, "Small-dimensional linear programming and convex hulls made
+    easy", Discrete Comput. Geom. 6, 1991): start from the optimum over the disc alone
+    (``u0`` scaled down to it); add the rows one by one; while the optimum meets the new
+    row it stays the optimum, else the new optimum lies on the row's line, where the
+    problem is one-dimensional: the point of the line nearest ``u0`` (its projection),
+    clipped to the interval the disc and the rows before leave on the line. An empty
+    interval means no point meets them all. Exact, O(m²) at worst for m rows and O(m) when
+    few rows bind, no work space.
 
     Returns
     -------
@@ -883,85 +867,61 @@ def planar_qp(u0: np.ndarray, start: np.ndarray, coef: np.ndarray, rhs: np.ndarr
     u = np.empty((n, 2))
     feasible = np.ones(n, np.bool_)
     finite = math.isfinite(limit)
-    widest = 0
     for i in range(n):
-        widest = max(widest, start[i + 1] - start[i])
-    # work space for the agent with the most rows, allocated once
-    violated = np.zeros(widest, np.bool_)
-    cand = np.empty((1 + 3 * widest + (widest + 1) * (widest + 1), 2))
-    dist = np.empty(cand.shape[0])
-    for i in range(n):
-        a, z = start[i], start[i + 1]
         px, py = u0[i, 0], u0[i, 1]
         norm0 = math.sqrt(px * px + py * py)
-        outside = finite and norm0 > limit             # u0 violates the disc
-        sx, sy = (px * limit / norm0, py * limit / norm0) if outside else (px, py)
-        count = 0
-        for k in range(a, z):
-            violated[k - a] = coef[k, 0] * px + coef[k, 1] * py < rhs[k]
-            count += violated[k - a]
-        if count == 0 and not outside:
-            u[i, 0], u[i, 1] = px, py
-            continue
-        # one active constraint at the optimum is violated by u0 (else moving toward u0
-        # from the optimum would stay feasible and come nearer). The nearest point of a
-        # violated constraint's set bounds the distance from below, so when it is feasible
-        # it is the optimum: try those first, in any order.
-        best = -1
-        c = 0
-        if outside:
-            cand[c, 0], cand[c, 1] = sx, sy
-            c += 1
-        for k in range(a, z):
-            g2 = coef[k, 0] * coef[k, 0] + coef[k, 1] * coef[k, 1]
-            if violated[k - a] and g2 > 0.0:
-                t = (rhs[k] - coef[k, 0] * px - coef[k, 1] * py) / g2   # onto the line
-                cand[c, 0], cand[c, 1] = px + t * coef[k, 0], py + t * coef[k, 1]
-                c += 1
-        for s in range(c):
-            if _meets(cand[s, 0], cand[s, 1], coef, rhs, a, z, limit):
-                best = s
+        sx, sy = (px * limit / norm0, py * limit / norm0) if finite and norm0 > limit \
+            else (px, py)
+        ux, uy = sx, sy                                  # the optimum over the disc
+        ok = True
+        for k in range(start[i], start[i + 1]):
+            gx, gy = coef[k, 0], coef[k, 1]
+            g2 = gx * gx + gy * gy
+            slack = gx * ux + gy * uy - rhs[k]
+            if slack >= -1e-12 * (abs(rhs[k]) + abs(gx * ux) + abs(gy * uy) + 1e-12):
+                continue                                 # met: still the optimum
+            if g2 == 0.0:                                # 0 >= rhs > 0: nothing meets it
+                ok = False
                 break
-        if best < 0:
-            # else two constraints are active: the nearest feasible meeting point of a
-            # violated line with the circle or with another line
-            c = 0
-            for k in range(a, z):
-                gx, gy = coef[k, 0], coef[k, 1]
-                g2 = gx * gx + gy * gy
-                if g2 == 0.0:
-                    continue
-                if finite and (outside or violated[k - a]):   # the line meets the circle
-                    ox, oy = rhs[k] * gx / g2, rhs[k] * gy / g2   # its point nearest 0
-                    rest = limit * limit - (ox * ox + oy * oy)
-                    if rest >= 0.0:
-                        w = math.sqrt(rest / g2)
-                        for sign in (-1.0, 1.0):
-                            cx, cy = ox - sign * w * gy, oy + sign * w * gx
-                            cand[c, 0], cand[c, 1] = cx, cy
-                            dist[c] = (cx - px) ** 2 + (cy - py) ** 2
-                            c += 1
-                if not violated[k - a]:
-                    continue
-                for q in range(a, z):                    # two lines meet
-                    if q == k or (violated[q - a] and q < k):
-                        continue
-                    hx, hy = coef[q, 0], coef[q, 1]
-                    det = gx * hy - gy * hx
-                    if det == 0.0:
-                        continue
-                    cx = (rhs[k] * hy - gy * rhs[q]) / det
-                    cy = (gx * rhs[q] - rhs[k] * hx) / det
-                    cand[c, 0], cand[c, 1] = cx, cy
-                    dist[c] = (cx - px) ** 2 + (cy - py) ** 2
-                    c += 1
-            for s in np.argsort(dist[:c]):               # nearest first
-                if _meets(cand[s, 0], cand[s, 1], coef, rhs, a, z, limit):
-                    best = s
+            # on the line g·u = rhs: u = q + t d, q the projection of u0, d along the line
+            t0 = (rhs[k] - gx * px - gy * py) / g2
+            qx, qy = px + t0 * gx, py + t0 * gy
+            norm_g = math.sqrt(g2)
+            dx, dy = -gy / norm_g, gx / norm_g
+            lo, hi = -np.inf, np.inf
+            if finite:                                   # |q + t d| <= limit
+                along = qx * dx + qy * dy
+                rest = limit * limit - (qx * qx + qy * qy) + along * along
+                if rest < 0.0:
+                    ok = False
                     break
-        feasible[i] = best >= 0
-        if best >= 0:
-            u[i, 0], u[i, 1] = cand[best, 0], cand[best, 1]
+                w = math.sqrt(rest)
+                lo, hi = -along - w, -along + w
+            for j in range(start[i], k):                 # the rows before: a t >= c
+                hx, hy = coef[j, 0], coef[j, 1]
+                a = hx * dx + hy * dy
+                c = rhs[j] - (hx * qx + hy * qy)
+                scale = 1e-12 * (abs(rhs[j]) + abs(hx * qx) + abs(hy * qy) + 1e-12)
+                if abs(a) <= 1e-15 * math.sqrt(hx * hx + hy * hy):
+                    if c > scale:                        # parallel and beyond the line
+                        ok = False
+                        break
+                elif a > 0.0:
+                    lo = max(lo, c / a)
+                else:
+                    hi = min(hi, c / a)
+            if not ok:
+                break
+            if lo > hi:
+                if lo - hi > 1e-9 * (1.0 + abs(lo) + abs(hi)):
+                    ok = False
+                    break
+                lo = hi = 0.5 * (lo + hi)                # a single point, up to rounding
+            t = min(max(0.0, lo), hi)                    # nearest to the projection
+            ux, uy = qx + t * dx, qy + t * dy
+        feasible[i] = ok
+        if ok:
+            u[i, 0], u[i, 1] = ux, uy
         else:
             u[i, 0], u[i, 1] = sx, sy
     return u, feasible
