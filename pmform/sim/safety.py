@@ -634,10 +634,12 @@ def _local_filter(u_nom: np.ndarray, x: np.ndarray, v: np.ndarray, radius: Array
                                               params.accel_limit)
         z, feasible = kernels.planar_qp(u_nom, start, coef, rhs, params.accel_limit)
         infeasible = ~feasible
-        u = np.where(infeasible[:, None], braking_inputs(v, params), z)
-        status = "infeasible" if infeasible.any() else (
-            "nominal" if np.array_equal(u, limit_inputs(u_nom, params.accel_limit))
-            else "solved")
+        if infeasible.any():
+            z[infeasible] = braking_inputs(v[infeasible], params)
+            status = "infeasible"
+        else:
+            status = "nominal" if np.array_equal(z, u) else "solved"
+        u = z
     diff = np.hypot(*(u - u_nom).T)
     tolerance = INTERVENTION_TOLERANCE * np.maximum(1.0, np.hypot(*u_nom.T))
     return SafetyOutcome(
