@@ -48,6 +48,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import statistics
@@ -55,11 +56,14 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pymunk
+import pymunk.batch
 
 import pmform
 from pmform.output.render import (
@@ -72,6 +76,7 @@ from pmform.output.render import (
 )
 from pmform.sim.control import FormationController
 from pmform.sim.loop import build_world
+from pmform.sim.script import Script
 from pmform.sim.world import AGENT, OBSTACLE, WALL
 
 STEPS = 1000
@@ -206,7 +211,9 @@ def _row(adjacency, i):
     return ((j, w) for j, w in enumerate(adjacency[i].tolist()) if w > 0)
 
 
-def bench_loop(sizes, repeats: int) -> None:
+def bench_loop(sizes, repeats: int) -> list[dict]:
+    """Per size, the median seconds per step of (a), (b), (b0), (c) and their ratios."""
+    rows = []
     print(f"simulation loop: median seconds per step over {repeats} runs of {STEPS} steps")
     print(f"{'N':>6} {'(a) pmform':>12} {'(b) bare':>12} {'(b0) pymunk':>12} "
           f"{'(c) plain':>12} {'a/b':>6} {'a/b0':>6} {'c/a':>6}")
@@ -223,6 +230,316 @@ def bench_loop(sizes, repeats: int) -> None:
         print(f"{n:>6} {ma * 1e3:>10.3f}ms {mb * 1e3:>10.3f}ms {mb0 * 1e3:>10.3f}ms "
               f"{mc * 1e3:>10.3f}ms {ma / mb:>6.2f} {ma / mb0:>6.2f} {mc / ma:>6.2f}",
               flush=True)
+        rows.append({"n_agents": n, "steps": STEPS, "repeats": repeats, "pmform_ms": ma * 1e3,
+                     "bare_ms": mb * 1e3, "pymunk_no_callbacks_ms": mb0 * 1e3,
+                     "plain_ms": mc * 1e3, "a_over_b": ma / mb, "a_over_b0": ma / mb0,
+                     "c_over_a": mc / ma})
+    return rows
+
+
+# ------------------------------------------------------------------ against pymunk alone
+
+SPACE_SETTINGS = ("gravity", "iterations", "damping", "idle_speed_threshold",
+                  "sleep_time_threshold", "collision_slop", "collision_bias",
+                  "collision_persistence")
+"""The ``pymunk.Space`` properties :class:`PlainSpace` copies from pmform's World."""
+
+
+def space_settings(scenario: pmform.Scenario) -> dict:
+    """The :data:`SPACE_SETTINGS` of the space of the World pmform builds for ``scenario``."""
+    space = build_world(scenario).space
+    return {name: getattr(space, name) for name in SPACE_SETTINGS}
+
+
+def form_up_raw(n: int, duration: float) -> dict:
+    """N agents forming a grid (3 m apart) from random starts in a 150 m box, with 20
+    obstacles of radius 3 m standing inside the box, blended mode: agents cross one another
+    and the obstacles on the way to their slots (contact-heavy)."""
+    centers = np.random.default_rng(5).uniform(10.0, 140.0, (20, 2))
+    return {
+        "simulation": {"duration": duration},
+        "agents": {"count": n, "radius": 0.5, "leader": 0, "box": [0.0, 0.0, 150.0, 150.0]},
+        "graph": {"kind": "knn", "k": 4},
+        "formation": {"shape": "grid", "spacing": 3.0},
+        "control": {"mode": "blended"},
+        "obstacles": [{"x": float(x), "y": float(y), "radius": 3.0} for x, y in centers],
+        "goal": {"x": 300.0, "y": 75.0},
+    }
+
+
+def in_formation_raw(n: int, duration: float, record_every: int = 1) -> dict:
+    """N agents starting on their slots of a grid 6 m apart (the leader, agent 0, at its
+    corner (5, 5)), blended mode, heading along +x; N/50 obstacles of radius 1 m stand among
+    them, each in the lane between two rows, so that the rows file past them 1.5 m away."""
+    spacing, side = 6.0, math.ceil(math.sqrt(n))
+    rng = np.random.default_rng(11)
+    count = max(1, n // 50)
+    lanes = rng.integers(0, side - 1, count)
+    xs = rng.uniform(5.0 + spacing, 5.0 + (side - 1) * spacing, count)
+    ys = 5.0 + (lanes + 0.5) * spacing
+    return {
+        "simulation": {"duration": duration, "record_every": record_every},
+        "agents": {"count": n, "radius": 0.5, "leader": 0, "start": "formation",
+                   "box": [0.0, 0.0, 10.0, 10.0]},
+        "graph": {"kind": "knn", "k": 4},
+        "formation": {"shape": "grid", "spacing": spacing},
+        "control": {"mode": "blended"},
+        "obstacles": [{"x": float(x), "y": float(y), "radius": 1.0}
+                      for x, y in zip(xs, ys, strict=True)],
+        "goal": {"x": 5.0 + side * spacing + 1000.0, "y": 5.0},
+    }
+
+
+@dataclass(frozen=True)
+class PymunkCase:
+    """One case of the section: its name, what it is, and its scenario."""
+
+    name: str
+    label: str
+    scenario: Callable[[bool], pmform.Scenario]
+    """The scenario, given whether the run is ``--quick``."""
+    big: bool = False
+    """Measured with ``--big-repeats`` and, in a fresh process, load time and peak memory."""
+
+
+def _paper(quick: bool) -> pmform.Scenario:
+    paper = pmform.load_scenario(pmform.PAPER_SCENARIO)
+    return paper.with_overrides({"simulation.duration": 5.0}) if quick else paper
+
+
+PYMUNK_CASES = (
+    PymunkCase("form-up-1k", "N = 1000 forming a grid from a random 150 m box, 20 obstacles",
+               lambda quick: pmform.Scenario.from_dict(form_up_raw(1000, 0.5 if quick else 8.0))),
+    PymunkCase("formation-1k", "N = 1000 in formation crossing 20 obstacles",
+               lambda quick: pmform.Scenario.from_dict(in_formation_raw(
+                   1000, 0.3 if quick else 3.0))),
+    PymunkCase("formation-10k", "N = 10 000 in formation crossing 200 obstacles",
+               lambda quick: pmform.Scenario.from_dict(in_formation_raw(
+                   10_000, 0.1 if quick else 3.0))),
+    PymunkCase("formation-100k", "N = 100 000 in formation crossing 2000 obstacles, "
+               "recorded every 10th step",
+               lambda quick: pmform.Scenario.from_dict(in_formation_raw(
+                   100_000, 0.05 if quick else 10.0, record_every=10)), big=True),
+    PymunkCase("paper", "the paper run, N = 4", _paper),
+)
+
+
+class PlainSpace:
+    """A plain ``pymunk.Space`` holding what pmform's World would hold for a scenario,
+    built here: no collision handler, no recorder, no pmform code on the step.
+
+    The same bodies as :class:`pmform.sim.world.World` in the same insertion order (all
+    agent bodies, their start state, all agent circles, then each obstacle's static body and
+    circle, then each wall's static body and segment), so Chipmunk orders bodies, shapes and
+    contacts as in pmform's space; the same masses, radii, elasticity and friction; the
+    space's ``settings`` those of pmform's World (:func:`space_settings`).
+
+    Attributes
+    ----------
+    space : pymunk.Space
+    rows : (N,) int array
+        The batch row of each agent (``pymunk.batch`` rows are in Chipmunk's order).
+    n_rows : int
+        Rows of a ``pymunk.batch`` body buffer: agents and the obstacles' and walls' bodies.
+    """
+
+    def __init__(self, scenario: pmform.Scenario, settings: dict) -> None:
+        if scenario.obstacle_moving.any():
+            raise ValueError("moving obstacles are not replayed (their kinematic bodies "
+                             "would need their own velocities)")
+        sim = scenario.data["simulation"]
+        material = sim["elasticity"], sim["friction"]
+        self.space = space = pymunk.Space()
+        for name, value in settings.items():
+            setattr(space, name, value)
+        bodies = [pymunk.Body(m, math.inf) for m in scenario.mass.tolist()]
+        space.add(*bodies)
+        self.rows, self.n_rows = self._agent_rows(bodies)
+        state = np.zeros((self.n_rows, 4))
+        state[self.rows, :2], state[self.rows, 2:] = scenario.positions, scenario.velocities
+        self._write(pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY, state)
+        shapes = [pymunk.Circle(b, r) for b, r in zip(bodies, scenario.radius.tolist(),
+                                                       strict=True)]
+        for shape in shapes:
+            shape.elasticity, shape.friction = material
+        space.add(*shapes)
+        for center, radius in zip(scenario.obstacle_centers.tolist(),
+                                  scenario.obstacle_radii.tolist(), strict=True):
+            body = pymunk.Body(body_type=pymunk.Body.STATIC)
+            self._add_static(body, pymunk.Circle(body, radius, offset=center), material)
+        starts, ends, radii = scenario.walls if scenario.walls is not None else ((), (), ())
+        for a, b, radius in zip(starts, ends, radii, strict=True):
+            body = pymunk.Body(body_type=pymunk.Body.STATIC)
+            self._add_static(body, pymunk.Segment(body, tuple(a), tuple(b), float(radius)),
+                             material)
+        self.rows, self.n_rows = self._agent_rows(bodies)     # now with the static bodies
+        self._buffer = pymunk.batch.Buffer()
+
+    def _agent_rows(self, bodies: list) -> tuple[np.ndarray, int]:
+        ids = pymunk.batch.Buffer()
+        pymunk.batch.get_space_bodies(self.space, pymunk.batch.BodyFields.BODY_ID, ids)
+        row_of_id = {body_id: row for row, body_id in
+                     enumerate(memoryview(ids.int_buf()).cast("P"))}
+        return np.array([row_of_id[b.id] for b in bodies], dtype=np.intp), len(row_of_id)
+
+    def _add_static(self, body, shape, material) -> None:
+        shape.elasticity, shape.friction = material
+        self.space.add(body, shape)
+
+    def _write(self, fields, rows: np.ndarray) -> None:
+        buffer = pymunk.batch.Buffer()
+        buffer.set_float_buf(rows)
+        pymunk.batch.set_space_bodies(self.space, fields, buffer)
+
+    def positions(self) -> np.ndarray:
+        """The agents' positions now, (N, 2)."""
+        buffer = pymunk.batch.Buffer()
+        pymunk.batch.get_space_bodies(self.space, pymunk.batch.BodyFields.POSITION, buffer)
+        return np.frombuffer(buffer.float_buf(), dtype=float).reshape(-1, 2)[self.rows]
+
+    def replay(self, velocities: np.ndarray, dt: float) -> float:
+        """Step once per row of ``velocities``, (steps, n_rows, 2) in batch row order, each
+        written as the bodies' velocity before the step; returns the seconds per step.
+
+        Per step: one ``Buffer.set_float_buf`` on the step's rows (no copy), one
+        ``pymunk.batch.set_space_bodies`` of the velocities (``cpBodySetVelocity`` for
+        every body, in C) and ``Space.step(dt)``."""
+        space, buffer = self.space, self._buffer
+        set_float_buf, set_bodies = buffer.set_float_buf, pymunk.batch.set_space_bodies
+        fields = pymunk.batch.BodyFields.VELOCITY
+        started = time.perf_counter()
+        for rows in velocities:
+            set_float_buf(rows)
+            set_bodies(space, fields, buffer)
+            space.step(dt)
+        return (time.perf_counter() - started) / len(velocities)
+
+
+def velocity_track(scenario: pmform.Scenario,
+                   plain: PlainSpace) -> tuple[np.ndarray, np.ndarray]:
+    """The velocity of every agent at the start of every physics step of pmform's run of
+    ``scenario`` (the start velocities, then the state after each step but the last), as
+    (steps, n_rows, 2) in the batch rows of ``plain`` (zero in the static bodies' rows),
+    read by a script hook in an untimed run; and the run's final positions."""
+    sim = scenario.data["simulation"]
+    track = np.zeros((math.ceil(sim["duration"] / sim["dt"] - 1e-9) + 1, plain.n_rows, 2))
+    track[0, plain.rows] = scenario.velocities
+
+    def keep(view) -> None:
+        track[view.step, plain.rows] = view.velocities
+
+    result = pmform.simulate(scenario.with_script(Script(hooks=(keep,))))
+    return track[:result.metrics["steps"]], result.positions[-1].copy()
+
+
+def time_pmform_call(scenario: pmform.Scenario) -> tuple[float, pmform.Result]:
+    """Seconds of ``pmform.simulate(scenario)``, and its Result."""
+    started = time.perf_counter()
+    result = pmform.simulate(scenario)
+    return time.perf_counter() - started, result
+
+
+_LOAD_AND_RUN = """
+import json, resource, sys, time, tomllib
+started = time.perf_counter()
+import pmform
+from pmform.sim.script import Script
+imported = time.perf_counter()
+with open(sys.argv[1], "rb") as file:
+    raw = tomllib.load(file)
+t = time.perf_counter()
+pmform.Scenario.from_dict(raw)
+from_dict = time.perf_counter() - t
+t = time.perf_counter()
+scenario = pmform.load_scenario(sys.argv[1])
+from_file = time.perf_counter() - t
+first = []
+scripted = scenario.with_script(Script(hooks=(lambda view: first or first.append(
+    time.perf_counter()),)))
+t = time.perf_counter()
+result = pmform.simulate(scripted)
+whole = time.perf_counter() - t
+print(json.dumps({"record_every": scenario.data["simulation"]["record_every"],
+                  "import_s": imported - started, "dict_to_scenario_s": from_dict,
+                  "file_to_scenario_s": from_file, "scenario_to_first_step_s": first[0] - t,
+                  "file_to_first_step_s": from_file + first[0] - t, "whole_call_s": whole,
+                  "steps": result.metrics["steps"],
+                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def load_and_peak_memory(scenario: pmform.Scenario) -> dict:
+    """In a fresh process: ``import pmform``, the scenario's TOML to a Scenario (as a dict
+    and as a file), from the loaded Scenario to the end of the first physics step (world
+    build, kernels loaded, first control tick, one step: read by a script hook at step 1),
+    the whole run, and the process's peak resident memory (``resource.getrusage``)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "scenario.toml"
+        path.write_text(scenario.to_toml())
+        done = subprocess.run([sys.executable, "-c", _LOAD_AND_RUN, str(path)],
+                              capture_output=True, text=True, check=True)
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+def bench_pymunk(cases, repeats: int, big_repeats: int, quick: bool) -> list[dict]:
+    """Per case, medians over the repeats (pmform's run and the replay alternating): pmform's
+    whole call and its loop per step, pymunk alone per step (:meth:`PlainSpace.replay` of
+    the velocities of pmform's run), the two ratios, agent-steps per second, the contact
+    episodes of pmform's run and how far the replay ends from pmform's final positions (0:
+    the same motion); for the big case, load time and peak memory in fresh processes."""
+    print(f"against pymunk alone: median ms per physics step over {repeats} repeats "
+          f"({big_repeats} for the big case), {os.cpu_count()} cores")
+    print(f"{'case':<15} {'steps':>6} {'whole':>10} {'loop':>10} {'pymunk':>10} "
+          f"{'whole/pm':>9} {'loop/pm':>8} {'agent-steps/s':>14} {'contacts':>9} "
+          f"{'replay dx':>10}")
+    rows = []
+    for case in cases:
+        scenario = case.scenario(quick)
+        settings = space_settings(scenario)
+        track, final = velocity_track(scenario, PlainSpace(scenario, settings))
+        dt, steps, n = scenario.data["simulation"]["dt"], len(track), scenario.n_agents
+        whole, loop, alone, deviation = [], [], [], 0.0
+        for _ in range(big_repeats if case.big else repeats):
+            seconds, result = time_pmform_call(scenario)
+            if result.metrics["steps"] != steps or not np.array_equal(result.positions[-1],
+                                                                      final):
+                raise RuntimeError(f"{case.name}: pmform's run differs from its tracked run")
+            whole.append(seconds / steps)
+            loop.append(result.metrics["wall_time"] / steps)
+            contacts = len(result.contacts)
+            del result                             # the next run's memory, not this one's
+            plain = PlainSpace(scenario, settings)
+            alone.append(plain.replay(track, dt))
+            deviation = max(deviation, float(np.abs(plain.positions() - final).max()))
+            del plain
+        del track
+        row = {"case": case.name, "label": case.label, "n_agents": n, "steps": steps,
+               "dt": dt, "repeats": len(whole), "whole_ms": 1e3 * statistics.median(whole),
+               "loop_ms": 1e3 * statistics.median(loop),
+               "pymunk_ms": 1e3 * statistics.median(alone), "contact_episodes": contacts,
+               "replay_max_deviation_m": deviation}
+        row["whole_over_pymunk"] = row["whole_ms"] / row["pymunk_ms"]
+        row["loop_over_pymunk"] = row["loop_ms"] / row["pymunk_ms"]
+        row["agent_steps_per_s_whole"] = n * 1e3 / row["whole_ms"]
+        row["agent_steps_per_s_loop"] = n * 1e3 / row["loop_ms"]
+        print(f"{case.name:<15} {steps:>6} {row['whole_ms']:>8.3f}ms {row['loop_ms']:>8.3f}ms "
+              f"{row['pymunk_ms']:>8.3f}ms {row['whole_over_pymunk']:>9.2f} "
+              f"{row['loop_over_pymunk']:>8.2f} {row['agent_steps_per_s_whole']:>14,.0f} "
+              f"{contacts:>9} {deviation:>10.2g}", flush=True)
+        if case.big:
+            row["fresh_process"] = [load_and_peak_memory(scenario.with_overrides(
+                {"simulation.record_every": every})) for every in (
+                scenario.data["simulation"]["record_every"], 1)]
+            for load in row["fresh_process"]:
+                print(f"{'':<15} fresh process, record_every = {load['record_every']}: import "
+                      f"{load['import_s']:.2f} s, TOML to Scenario "
+                      f"{load['file_to_scenario_s']:.2f} s (dict {load['dict_to_scenario_s']:.2f}"
+                      f" s), Scenario to first step {load['scenario_to_first_step_s']:.2f} s, "
+                      f"file to first step {load['file_to_first_step_s']:.2f} s, "
+                      f"{load['steps']} steps in {load['whole_call_s']:.1f} s, peak RSS "
+                      f"{load['peak_rss_mb']:.0f} MB", flush=True)
+        rows.append(row)
+    return rows
 
 
 # ------------------------------------------------------------------------- safety filter
@@ -245,7 +562,7 @@ def safety_states(n: int) -> tuple[pmform.Scenario, list[tuple[np.ndarray, np.nd
     return sc, states
 
 
-def bench_safety(sizes, repeats: int) -> None:
+def bench_safety(sizes, repeats: int) -> list[dict]:
     """Per control period, median over the recorded states: the controller with the filter
     off (the law: consensus, detection, planner, teammates) and the filter alone, for both
     solvers; the filter's cost as a multiple of the law's."""
@@ -253,6 +570,7 @@ def bench_safety(sizes, repeats: int) -> None:
           f"{repeats} passes (the same states for every column)")
     print(f"{'N':>6} {'law':>10} {'local':>10} {'clarabel':>10} {'local/law':>10} "
           f"{'clarabel/law':>13}")
+    rows = []
     for n in sizes:
         sc, states = safety_states(n)
         controllers = {name: FormationController.from_scenario(sc.with_overrides(o))
@@ -271,6 +589,12 @@ def bench_safety(sizes, repeats: int) -> None:
         print(f"{n:>6} {law * 1e3:>8.3f}ms {(local - law) * 1e3:>8.3f}ms "
               f"{(qp - law) * 1e3:>8.3f}ms {(local - law) / law:>10.2f} "
               f"{(qp - law) / law:>13.2f}", flush=True)
+        rows.append({"n_agents": n, "periods": SAFETY_PERIODS, "repeats": repeats,
+                     "law_ms": law * 1e3, "local_filter_ms": (local - law) * 1e3,
+                     "clarabel_filter_ms": (qp - law) * 1e3,
+                     "local_over_law": (local - law) / law,
+                     "clarabel_over_law": (qp - law) / law})
+    return rows
 
 
 # ----------------------------------------------------------------------------- rendering
@@ -334,11 +658,14 @@ def peak_rss_mb(run: Path, every: int, folder: Path) -> float:
     return int(done.stdout.split()[-1]) / 1024
 
 
-def bench_render(sizes, repeats: int, n_frames: int) -> None:
+def bench_render(sizes, repeats: int, n_frames: int) -> list[dict]:
+    """Per size, frames per second of (p) and (r) with one and two workers, their ratios,
+    and the peak memory of a one-worker render of few and of many frames."""
     print(f"rendering: median frames per second over {repeats} runs of up to {n_frames} "
           f"frames ({FrameStyle().size[0]}x{FrameStyle().size[1]} px), {os.cpu_count()} cores")
     print(f"{'N':>6} {'(p) plain':>10} {'(r) x1':>8} {'(r) x2':>8} {'r2/p':>6} {'r1/p':>6}"
           f"   peak RSS, x1: {n_frames // 2} / {2 * n_frames} frames")
+    rows = []
     for n in sizes:
         result = render_case(n)
         every = math.ceil(len(result.t) / n_frames)
@@ -356,6 +683,12 @@ def bench_render(sizes, repeats: int, n_frames: int) -> None:
         p, r1, r2 = (1 / statistics.median(s) for s in (plain, one, two))
         print(f"{n:>6} {p:>8.1f}/s {r1:>6.1f}/s {r2:>6.1f}/s {r2 / p:>6.2f} {r1 / p:>6.2f}"
               f"   {memory[0]:.0f} MB / {memory[1]:.0f} MB", flush=True)
+        rows.append({"n_agents": n, "frames": len(samples), "repeats": repeats,
+                     "plain_fps": p, "pmform_1_worker_fps": r1, "pmform_2_workers_fps": r2,
+                     "r2_over_p": r2 / p, "r1_over_p": r1 / p,
+                     "peak_rss_mb_few_frames": memory[0],
+                     "peak_rss_mb_many_frames": memory[1]})
+    return rows
 
 
 # ----------------------------------------------------------------------------- sweeps
@@ -379,7 +712,7 @@ def time_sweep(base: pmform.Scenario, runs: int, *, workers: int | None = None,
         return elapsed, time.perf_counter() - started, rows
 
 
-def bench_sweep(runs: int, repeats: int) -> None:
+def bench_sweep(runs: int, repeats: int) -> dict:
     """Sweeps of the paper scenario: runs per second with 1 and 2 local workers (alternating,
     in one run); the sweep's time beyond its runs' own time (their loops' ``wall_time``,
     measured in the same sweep, so the machine's load weighs on both), all included and
@@ -414,6 +747,15 @@ def bench_sweep(runs: int, repeats: int) -> None:
           f"task: {statistics.median(machine):.2f}x", flush=True)
     print(f"  rerun, all complete     {statistics.median(resume):7.3f} s (plan, resume check, "
           f"table, plot)", flush=True)
+    numbers = {"runs": runs, "repeats": repeats,
+               "runs_per_s_1_worker": runs / statistics.median(one),
+               "runs_per_s_2_workers": runs / statistics.median(two),
+               "two_over_one": statistics.median(ratios), "two_over_one_each": ratios,
+               "plain_task_two_over_one": statistics.median(machine),
+               "beyond_runs_all_included": statistics.median(overhead),
+               "beyond_runs_per_run": statistics.median(per_run),
+               "per_sweep_cost_s": statistics.median(fixed),
+               "rerun_complete_s": statistics.median(resume)}
     try:
         t_dask, _, dask_rows = time_sweep(base, runs, workers=2, dask="local")
     except pmform.PmformError as exc:
@@ -423,7 +765,9 @@ def bench_sweep(runs: int, repeats: int) -> None:
             _without_wall_time(r) for r in rows]
         print(f"  dask local, 2 workers   {runs / t_dask:7.3f} runs/s   (cluster start "
               f"included), rows equal to local processes: {same}", flush=True)
+        numbers.update(dask_runs_per_s=runs / t_dask, dask_rows_equal=same)
     print(f"  load average after: {_load_average()}")
+    return numbers
 
 
 def _busy(n: int) -> int:
@@ -454,27 +798,49 @@ def _without_wall_time(row: dict) -> dict:
     return {k: v for k, v in row.items() if k != "wall_time"}
 
 
-def main() -> None:
+SECTIONS = ("loop", "pymunk", "safety", "render", "sweep")
+QUICK = {"sizes": [4, 100], "repeats": 1, "big_repeats": 1, "render_sizes": [4],
+         "render_repeats": 1, "frames": 8, "sweep_runs": 4, "sweep_repeats": 1}
+"""The defaults under ``--quick`` (a smoke run of every section); the pymunk section's
+cases then simulate a few steps (:data:`PYMUNK_CASES`)."""
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """Run the sections asked for; returns (and with ``--json`` writes) their numbers."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[4, 100, 1000])
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--sections", nargs="+",
-                        choices=["loop", "safety", "render", "sweep"],
-                        default=["loop", "safety", "render", "sweep"])
+    parser.add_argument("--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS))
+    parser.add_argument("--cases", nargs="+", choices=[c.name for c in PYMUNK_CASES],
+                        default=[c.name for c in PYMUNK_CASES])
+    parser.add_argument("--big-repeats", type=int, default=2)
     parser.add_argument("--render-sizes", type=int, nargs="+", default=[4, 1000])
     parser.add_argument("--render-repeats", type=int, default=3)
     parser.add_argument("--frames", type=int, default=RENDER_FRAMES)
     parser.add_argument("--sweep-runs", type=int, default=SWEEP_RUNS)
     parser.add_argument("--sweep-repeats", type=int, default=3)
-    args = parser.parse_args()
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--json", type=Path, metavar="PATH")
+    if parser.parse_known_args(argv)[0].quick:
+        parser.set_defaults(**QUICK)                # what is given explicitly still wins
+    args = parser.parse_args(argv)
+    numbers: dict = {"cores": os.cpu_count(), "load_average_before": os.getloadavg(),
+                     "quick": args.quick}
     if "loop" in args.sections:
-        bench_loop(args.sizes, args.repeats)
+        numbers["loop"] = bench_loop(args.sizes, args.repeats)
+    if "pymunk" in args.sections:
+        cases = [c for c in PYMUNK_CASES if c.name in args.cases]
+        numbers["pymunk"] = bench_pymunk(cases, args.repeats, args.big_repeats, args.quick)
     if "safety" in args.sections:
-        bench_safety(args.sizes, args.repeats)
+        numbers["safety"] = bench_safety(args.sizes, args.repeats)
     if "render" in args.sections:
-        bench_render(args.render_sizes, args.render_repeats, args.frames)
+        numbers["render"] = bench_render(args.render_sizes, args.render_repeats, args.frames)
     if "sweep" in args.sections:
-        bench_sweep(args.sweep_runs, args.sweep_repeats)
+        numbers["sweep"] = bench_sweep(args.sweep_runs, args.sweep_repeats)
+    numbers["load_average_after"] = os.getloadavg()
+    if args.json is not None:
+        args.json.write_text(json.dumps(numbers, indent=2) + "\n")
+    return numbers
 
 
 if __name__ == "__main__":
