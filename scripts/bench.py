@@ -58,8 +58,8 @@ import tempfile
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pymunk
@@ -290,16 +290,18 @@ def in_formation_raw(n: int, duration: float, record_every: int = 1) -> dict:
     }
 
 
-@dataclass(frozen=True)
-class PymunkCase:
-    """One case of the section: its name, what it is, and its scenario."""
+class PymunkCase(NamedTuple):
+    """One case of the pymunk section."""
 
     name: str
+    """Its name for ``--cases``."""
     label: str
+    """What it is, in words."""
     scenario: Callable[[bool], pmform.Scenario]
     """The scenario, given whether the run is ``--quick``."""
     big: bool = False
-    """Measured with ``--big-repeats`` and, in a fresh process, load time and peak memory."""
+    """Measured ``--big-repeats`` times and, in fresh processes, for load time and peak
+    memory."""
 
 
 def _paper(quick: bool) -> pmform.Scenario:
@@ -439,8 +441,17 @@ def time_pmform_call(scenario: pmform.Scenario) -> tuple[float, pmform.Result]:
     return time.perf_counter() - started, result
 
 
-_LOAD_AND_RUN = """
-import json, resource, sys, time, tomllib
+_PEAK_MB = '''
+def peak_mb():
+    """Peak resident memory of this process (MB): VmHWM, which starts afresh at exec, where
+    getrusage's ru_maxrss would keep the peak of the parent the process was forked from."""
+    with open("/proc/self/status") as status:
+        return next(int(line.split()[1]) for line in status if line.startswith("VmHWM")) / 1024
+'''
+"""The function the measuring child processes print their peak memory with (Linux)."""
+
+_LOAD_AND_RUN = _PEAK_MB + """
+import json, sys, time, tomllib
 started = time.perf_counter()
 import pmform
 from pmform.sim.script import Script
@@ -464,7 +475,7 @@ print(json.dumps({"record_every": scenario.data["simulation"]["record_every"],
                   "file_to_scenario_s": from_file, "scenario_to_first_step_s": first[0] - t,
                   "file_to_first_step_s": from_file + first[0] - t, "whole_call_s": whole,
                   "steps": result.metrics["steps"],
-                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+                  "peak_rss_mb": peak_mb()}))
 """
 
 
@@ -472,7 +483,7 @@ def load_and_peak_memory(scenario: pmform.Scenario) -> dict:
     """In a fresh process: ``import pmform``, the scenario's TOML to a Scenario (as a dict
     and as a file), from the loaded Scenario to the end of the first physics step (world
     build, kernels loaded, first control tick, one step: read by a script hook at step 1),
-    the whole run, and the process's peak resident memory (``resource.getrusage``)."""
+    the whole run, and the process's peak resident memory (:data:`_PEAK_MB`)."""
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "scenario.toml"
         path.write_text(scenario.to_toml())
@@ -600,13 +611,13 @@ def bench_safety(sizes, repeats: int) -> list[dict]:
 # ----------------------------------------------------------------------------- rendering
 
 RENDER_FRAMES = 96
-_PEAK_RSS = """
-import resource, sys
+_PEAK_RSS = _PEAK_MB + """
+import sys
 import pmform
 from pmform import render
 render.render_frames(pmform.Result.load(sys.argv[1]), sys.argv[2], every=int(sys.argv[3]),
                      workers=1)
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+print(peak_mb())
 """
 
 
@@ -655,7 +666,7 @@ def peak_rss_mb(run: Path, every: int, folder: Path) -> float:
     """Peak resident memory (MB) of a fresh process rendering a saved run with one worker."""
     done = subprocess.run([sys.executable, "-c", _PEAK_RSS, str(run), str(folder), str(every)],
                           capture_output=True, text=True, check=True)
-    return int(done.stdout.split()[-1]) / 1024
+    return float(done.stdout.split()[-1])
 
 
 def bench_render(sizes, repeats: int, n_frames: int) -> list[dict]:
