@@ -12,6 +12,43 @@ obstacles, control every physics step, 1000 steps), median seconds per step of
 and the ratios a/b (pmform's overhead over bare pymunk), a/b0 (over pymunk without the
 Python contact callbacks) and c/a (speed-up over the plain loop).
 
+Against pymunk alone (``--sections pymunk``), for the cases of ``PYMUNK_CASES`` (N = 1000
+forming a grid from a random 150 m box through 20 obstacles, 8 s, contact-heavy; N = 1000,
+10 000 and 100 000 starting in a grid formation with N/50 obstacles among the rows, 3, 3
+and 10 s; the bundled paper run, N = 4), median milliseconds per physics step over the
+repeats of
+
+    whole:  ``pmform.simulate(scenario)`` from a loaded Scenario: world build, the loop,
+            contacts, metrics, the Result;
+    loop:   its stepping loop alone (``Result.metrics["wall_time"]``, which ``simulate``
+            times around the loop);
+    pymunk: a plain ``pymunk.Space`` built here (``PlainSpace``: the same bodies, masses,
+            circles, static obstacle circles and wall segments, added in pmform's order,
+            with the space settings of pmform's World; no collision handler) replaying the
+            velocities of pmform's run: per step one ``Buffer.set_float_buf`` on that
+            step's precomputed rows (no copy), one ``pymunk.batch.set_space_bodies`` of
+            the velocities (``cpBodySetVelocity`` for every body, in C) and
+            ``Space.step(dt)``; no Python per body, building the space not timed;
+
+the ratios whole/pymunk and loop/pymunk, agent-steps per second, pmform's contact
+episodes, and how far the replay ends from pmform's final positions ("replay dx").
+
+Why the denominator is fair: Chipmunk moves a body by its velocity plus the solver's
+penetration correction, which depends on the geometry, the masses and the space's settings
+only; so with pmform's velocity written before every step the replay's positions equal
+pmform's bit for bit (replay dx = 0 checks it), it finds the same contacts and solves them
+with the same iterations. Only the velocities after each step differ (no force is applied;
+they are overwritten before the next step). One bulk write per step is the least anything
+driving pymunk through a motion must do; pmform does one bulk write (forces) and one bulk
+read (state). The velocities are read by a script hook in an untimed run, which is checked
+to end where the timed run ends. The garbage collector runs before each timing, so that no
+timing pays for freeing the spaces of the runs before it (pymunk's objects are cyclic).
+
+For the big case, fresh processes measure ``import pmform``, the TOML file or dict to a
+Scenario, the Scenario to the end of the first step, the whole run, and peak memory (VmHWM
+of ``/proc/self/status``: ``getrusage``'s ``ru_maxrss`` in a child reports the parent's
+peak when that was larger, on Linux), for the case's ``record_every`` and for 1.
+
 Safety filter, for the same sizes (the loop's scenario with ``control.safety = "cbf"`` and
 an acceleration limit of 20 m/s², 40 recorded control periods): median milliseconds per
 control period of the controller without the filter (the law) and the filter's own cost
@@ -26,7 +63,7 @@ frames per second of
     (r) pmform.output.render.render_frames with every layer on (heat map, graph, trails, contacts,
         status), with one worker process (x1) and two (x2), start-up included;
 
-the ratios r2/p and r1/p, and the peak memory of a one-worker render of few and of many
+the ratios r2/p and r1/p, and the peak memory (VmHWM) of a one-worker render of few and of many
 frames (equal when memory does not grow with the number of frames).
 
 Sweeps of the paper scenario (32 runs): runs per second with 1 and 2 local worker processes
@@ -40,14 +77,22 @@ Usage::
     python scripts/bench.py                 # all sections
     python scripts/bench.py --sizes 4 100   # fewer sizes
     python scripts/bench.py --repeats 7
+    python scripts/bench.py --sections pymunk --repeats 3
+    python scripts/bench.py --sections pymunk --cases formation-100k --big-repeats 2
+    python scripts/bench.py --quick --json numbers.json    # every section, small
     python scripts/bench.py --sections safety --sizes 100 1000 --repeats 3
     python scripts/bench.py --sections render --render-sizes 4 1000 --frames 96
     python scripts/bench.py --sections sweep --sweep-runs 32 --sweep-repeats 3
+
+``--json PATH`` writes the numbers of every section run (the rows printed, unrounded) as
+JSON; ``--quick`` makes the defaults small (one repeat, few sizes, frames and runs, a few
+steps per pymunk case) for a smoke run.
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import os
@@ -511,6 +556,7 @@ def bench_pymunk(cases, repeats: int, big_repeats: int, quick: bool) -> list[dic
         dt, steps, n = scenario.data["simulation"]["dt"], len(track), scenario.n_agents
         whole, loop, alone, deviation = [], [], [], 0.0
         for _ in range(big_repeats if case.big else repeats):
+            gc.collect()            # pymunk objects are freed by the collector: not in a timing
             seconds, result = time_pmform_call(scenario)
             if result.metrics["steps"] != steps or not np.array_equal(result.positions[-1],
                                                                       final):
@@ -520,6 +566,7 @@ def bench_pymunk(cases, repeats: int, big_repeats: int, quick: bool) -> list[dic
             contacts = len(result.contacts)
             del result                             # the next run's memory, not this one's
             plain = PlainSpace(scenario, settings)
+            gc.collect()
             alone.append(plain.replay(track, dt))
             deviation = max(deviation, float(np.abs(plain.positions() - final).max()))
             del plain
