@@ -4,13 +4,14 @@ Simulation loop, for N = 4, 100, 1000 agents (grid formation, k-nearest graph, N
 obstacles, control every physics step, 1000 steps), median seconds per step of
 
     (a) pmform.simulate, everything included (control, recording, clearance, goal checks);
-    (b) the bare physics: the same World replaying the forces (a) applied, step by step;
-    (b0) the same without pmform's contact callbacks (pymunk alone, no contact recording);
+    (b) the bare physics: the same World replaying the forces (a) applied, step by step,
+        contact episodes recorded;
+    (b0) the same with pmform's contact handler taken off (no contact recording);
     (c) a plain per-body Python loop doing the same control (consensus, detection, planner)
         and setting forces one body at a time;
 
-and the ratios a/b (pmform's overhead over bare pymunk), a/b0 (over pymunk without the
-Python contact callbacks) and c/a (speed-up over the plain loop).
+and the ratios a/b (pmform's overhead over its bare physics), a/b0 (over the same space
+without contact recording) and c/a (speed-up over the plain loop).
 
 Against pymunk alone (``--sections pymunk``), for the cases of ``PYMUNK_CASES`` (N = 1000
 forming a grid from a random 150 m box through 20 obstacles, 8 s, contact-heavy; N = 1000,
@@ -177,9 +178,9 @@ def time_bare_physics(sc: pmform.Scenario, accelerations: list[np.ndarray]) -> f
     return (time.perf_counter() - started) / len(accelerations)
 
 
-def time_pymunk_alone(sc: pmform.Scenario, accelerations: list[np.ndarray]) -> float:
-    """(b0) seconds per step of (b) with pmform's contact callbacks (begin, post_solve,
-    separate) taken off the space: what pymunk itself spends."""
+def time_without_recording(sc: pmform.Scenario, accelerations: list[np.ndarray]) -> float:
+    """(b0) seconds per step of (b) with pmform's contact handlers reset to pymunk's empty
+    callbacks, so that no contact is recorded."""
     world, dt = build_world(sc), sc.data["simulation"]["dt"]
     for kind in (OBSTACLE, AGENT, WALL):
         world.space.on_collision(AGENT, kind, begin=pymunk.empty_callback,
@@ -260,7 +261,7 @@ def bench_loop(sizes, repeats: int) -> list[dict]:
     """Per size, the median seconds per step of (a), (b), (b0), (c) and their ratios."""
     rows = []
     print(f"simulation loop: median seconds per step over {repeats} runs of {STEPS} steps")
-    print(f"{'N':>6} {'(a) pmform':>12} {'(b) bare':>12} {'(b0) pymunk':>12} "
+    print(f"{'N':>6} {'(a) pmform':>12} {'(b) bare':>12} {'(b0) no rec':>12} "
           f"{'(c) plain':>12} {'a/b':>6} {'a/b0':>6} {'c/a':>6}")
     for n in sizes:
         sc = grid_scenario(n)
@@ -269,14 +270,14 @@ def bench_loop(sizes, repeats: int) -> list[dict]:
         for _ in range(repeats):            # interleaved, so drifts in load hit all four
             a.append(time_pmform(sc))
             b.append(time_bare_physics(sc, forces))
-            b0.append(time_pymunk_alone(sc, forces))
+            b0.append(time_without_recording(sc, forces))
             c.append(time_plain_loop(sc))
         ma, mb, mb0, mc = (statistics.median(s) for s in (a, b, b0, c))
         print(f"{n:>6} {ma * 1e3:>10.3f}ms {mb * 1e3:>10.3f}ms {mb0 * 1e3:>10.3f}ms "
               f"{mc * 1e3:>10.3f}ms {ma / mb:>6.2f} {ma / mb0:>6.2f} {mc / ma:>6.2f}",
               flush=True)
         rows.append({"n_agents": n, "steps": STEPS, "repeats": repeats, "pmform_ms": ma * 1e3,
-                     "bare_ms": mb * 1e3, "pymunk_no_callbacks_ms": mb0 * 1e3,
+                     "bare_ms": mb * 1e3, "no_recording_ms": mb0 * 1e3,
                      "plain_ms": mc * 1e3, "a_over_b": ma / mb, "a_over_b0": ma / mb0,
                      "c_over_a": mc / ma})
     return rows
