@@ -80,10 +80,17 @@ Usage::
     python scripts/bench.py --repeats 7
     python scripts/bench.py --sections pymunk --repeats 3
     python scripts/bench.py --sections pymunk --cases formation-100k --big-repeats 2
+    python scripts/bench.py --sections stages --cases formation-1k form-up-1k
     python scripts/bench.py --quick --json numbers.json    # every section, small
     python scripts/bench.py --sections safety --sizes 100 1000 --repeats 3
     python scripts/bench.py --sections render --render-sizes 4 1000 --frames 96
     python scripts/bench.py --sections sweep --sweep-runs 32 --sweep-repeats 3
+
+Stages of the loop (``--sections stages``, not in the default run), for the same cases: the
+milliseconds per physics step of each part of pmform's loop (``LOOP_STAGES``: pymunk's
+``Space.step``, the batch state read and force write, the contact episodes, the controller,
+the clearances, the formation summary, the recording, the stop checks) in one run, timed by
+a wrapper around each, and the rest of the loop.
 
 ``--json PATH`` writes the numbers of every section run (the rows printed, unrounded) as
 JSON; ``--quick`` makes the defaults small (one repeat, few sizes, frames and runs, a few
@@ -93,6 +100,8 @@ steps per pymunk case) for a smoke run.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
 import gc
 import json
 import math
@@ -102,7 +111,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import NamedTuple
@@ -120,6 +129,7 @@ from pmform.output.render import (
     frame_samples,
     render_frames,
 )
+from pmform.sim import kernels, loop, proximity, world
 from pmform.sim.control import FormationController
 from pmform.sim.loop import build_world
 from pmform.sim.script import Script
@@ -601,6 +611,87 @@ def bench_pymunk(cases, repeats: int, big_repeats: int, quick: bool) -> list[dic
     return rows
 
 
+# ------------------------------------------------------------------ stages of the loop
+
+LOOP_STAGES = (
+    ("pymunk Space.step", pymunk.Space, "step"),
+    ("state read (BatchIO.state)", world.BatchIO, "state"),
+    ("force write (BatchIO.set_forces)", world.BatchIO, "set_forces"),
+    ("contact episodes (BatchContactRecorder.record)", world.BatchContactRecorder, "record"),
+    ("controller (FormationController.__call__)", FormationController, "__call__"),
+    ("closest agent pairs (AgentClearance.min_gap)", proximity.AgentClearance, "min_gap"),
+    ("obstacle gaps (ObstacleNeighbours.min_gap)", proximity.ObstacleNeighbours, "min_gap"),
+    ("wall gaps (ObstacleNeighbours.min_wall_gap)", proximity.ObstacleNeighbours,
+     "min_wall_gap"),
+    ("formation summary (kernels.formation_summary)", kernels, "formation_summary"),
+    ("recording (_Recorder.append)", loop._Recorder, "append"),
+    ("stop checks (_Run.checks)", loop._Run, "checks"),
+)
+"""The parts of a physics step the stages section times: (label, owner, attribute). None
+calls another, so their times add up; the rest of the loop is what they leave."""
+
+
+@contextlib.contextmanager
+def timed_stages() -> Iterator[dict[str, float]]:
+    """While in the block, every part of :data:`LOOP_STAGES` adds the seconds of each of its
+    calls to the dict yielded (a wrapper around each, about half a microsecond per call),
+    counted afresh when a run has started (``_Run.start``: the first control tick and
+    sample, before ``simulate`` times its loop)."""
+    spent = dict.fromkeys((label for label, _, _ in LOOP_STAGES), 0.0)
+    originals = [(owner, name, getattr(owner, name)) for _, owner, name in LOOP_STAGES]
+    start = loop._Run.start
+
+    def start_afresh(run):
+        state = start(run)
+        spent.update(dict.fromkeys(spent, 0.0))
+        return state
+
+    def timed(label, function):
+        @functools.wraps(function)
+        def wrapper(*args, **kwargs):
+            started = time.perf_counter()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                spent[label] += time.perf_counter() - started
+        return wrapper
+
+    for (label, _, _), (owner, name, function) in zip(LOOP_STAGES, originals, strict=True):
+        setattr(owner, name, timed(label, function))
+    loop._Run.start = start_afresh
+    try:
+        yield spent
+    finally:
+        for owner, name, function in originals:
+            setattr(owner, name, function)
+        loop._Run.start = start
+
+
+def bench_stages(cases, quick: bool) -> list[dict]:
+    """Per case, milliseconds per physics step of each part of pmform's loop
+    (:data:`LOOP_STAGES`) in one run after an untimed one, and the rest of the loop."""
+    print("stages of the loop: ms per physics step, one run under timing wrappers")
+    rows = []
+    for case in cases:
+        scenario = case.scenario(quick)
+        pmform.simulate(scenario)
+        gc.collect()
+        with timed_stages() as spent:
+            result = pmform.simulate(scenario)
+        steps, loop_s = result.metrics["steps"], result.metrics["wall_time"]
+        per_step = {label: 1e3 * seconds / steps for label, seconds in spent.items()}
+        row = {"case": case.name, "steps": steps, "loop_ms": 1e3 * loop_s / steps,
+               "stages_ms": per_step,
+               "rest_of_loop_ms": 1e3 * (loop_s - sum(spent.values())) / steps}
+        print(f"{case.name}: {steps} steps, loop {row['loop_ms']:.4f} ms")
+        for label, ms in sorted(per_step.items(), key=lambda item: -item[1]):
+            if ms > 0:
+                print(f"  {label:<48} {ms:9.4f} ms")
+        print(f"  {'rest of the loop':<48} {row['rest_of_loop_ms']:9.4f} ms", flush=True)
+        rows.append(row)
+    return rows
+
+
 # ------------------------------------------------------------------------- safety filter
 
 SAFETY_PERIODS = 40
@@ -857,7 +948,7 @@ def _without_wall_time(row: dict) -> dict:
     return {k: v for k, v in row.items() if k != "wall_time"}
 
 
-SECTIONS = ("loop", "pymunk", "safety", "render", "sweep")
+SECTIONS = ("loop", "pymunk", "stages", "safety", "render", "sweep")
 QUICK = {"sizes": [4, 100], "repeats": 1, "big_repeats": 1, "render_sizes": [4],
          "render_repeats": 1, "frames": 8, "sweep_runs": 4, "sweep_repeats": 1}
 """The defaults under ``--quick`` (a smoke run of every section); the pymunk section's
@@ -869,7 +960,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[4, 100, 1000])
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS))
+    parser.add_argument("--sections", nargs="+", choices=SECTIONS,
+                        default=[name for name in SECTIONS if name != "stages"])
     parser.add_argument("--cases", nargs="+", choices=[c.name for c in PYMUNK_CASES],
                         default=[c.name for c in PYMUNK_CASES])
     parser.add_argument("--big-repeats", type=int, default=2)
@@ -890,6 +982,9 @@ def main(argv: list[str] | None = None) -> dict:
     if "pymunk" in args.sections:
         cases = [c for c in PYMUNK_CASES if c.name in args.cases]
         numbers["pymunk"] = bench_pymunk(cases, args.repeats, args.big_repeats, args.quick)
+    if "stages" in args.sections:
+        cases = [c for c in PYMUNK_CASES if c.name in args.cases]
+        numbers["stages"] = bench_stages(cases, args.quick)
     if "safety" in args.sections:
         numbers["safety"] = bench_safety(args.sizes, args.repeats)
     if "render" in args.sections:

@@ -106,3 +106,15 @@ def test_script_writes_every_number_of_the_section_as_json(tmp_path):
         assert row["agent_steps_per_s_loop"] == pytest.approx(
             row["n_agents"] * 1e3 / row["loop_ms"])
     assert "form-up-1k" in done.stdout and "paper" in done.stdout
+
+
+def test_timed_stages_add_up_within_the_loop_and_are_taken_off_after(bench):
+    originals = [getattr(owner, name) for _, owner, name in bench.LOOP_STAGES]
+    scenario = pmform.load_scenario(pmform.PAPER_SCENARIO).with_overrides(
+        {"simulation.duration": 2.0})
+    with bench.timed_stages() as spent:
+        result = pmform.simulate(scenario)
+    assert [getattr(owner, name) for _, owner, name in bench.LOOP_STAGES] == originals
+    assert spent["pymunk Space.step"] > 0 and spent["controller (FormationController.__call__)"] > 0
+    assert sum(spent.values()) < result.metrics["wall_time"]   # only what the loop timed
+    assert spent["wall gaps (ObstacleNeighbours.min_wall_gap)"] == 0    # the run has no walls
