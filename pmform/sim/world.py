@@ -540,14 +540,15 @@ class World:
         self._obstacles: dict[int, pymunk.Shape] = {}
         self._moving: dict[int, pymunk.Body] = {}
         self._walls: dict[int, pymunk.Shape] = {}
-        for j, (center, r, moves) in enumerate(zip(centers, radii, moving, strict=True)):
-            self._add_obstacle(j, center, r, moves)
         starts, ends, thickness = walls if walls is not None else ((), (), ())
-        for w, (a, b, r) in enumerate(zip(starts, ends, thickness, strict=True)):
-            body = pymunk.Body(body_type=pymunk.Body.STATIC)
-            self._walls[w] = pymunk.Segment(body, tuple(map(float, a)), tuple(map(float, b)),
-                                            float(r))
-            self._add(self._walls[w], WALL, w, body)
+        with _collector_paused():      # thousands of pymunk objects, each a reference cycle
+            for j, (center, r, moves) in enumerate(zip(centers, radii, moving, strict=True)):
+                self._add_obstacle(j, center, r, moves)
+            for w, (a, b, r) in enumerate(zip(starts, ends, thickness, strict=True)):
+                body = pymunk.Body(body_type=pymunk.Body.STATIC)
+                self._walls[w] = pymunk.Segment(body, tuple(map(float, a)),
+                                                tuple(map(float, b)), float(r))
+                self._add(self._walls[w], WALL, w, body)
 
         self._forces = np.zeros((n, 2))
         self._changed()
