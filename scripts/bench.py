@@ -616,7 +616,7 @@ def bench_pymunk(cases, repeats: int, big_repeats: int, quick: bool) -> list[dic
 LOOP_STAGES = (
     ("pymunk Space.step", pymunk.Space, "step"),
     ("state read (BatchIO.state)", world.BatchIO, "state"),
-    ("force write (BatchIO.set_forces)", world.BatchIO, "set_forces"),
+    ("force write (BatchIO.push_forces)", world.BatchIO, "push_forces"),
     ("contact episodes (BatchContactRecorder.record)", world.BatchContactRecorder, "record"),
     ("controller (FormationController.__call__)", FormationController, "__call__"),
     ("closest agent pairs (AgentClearance.min_gap)", proximity.AgentClearance, "min_gap"),
