@@ -142,3 +142,18 @@ def test_a_leader_trapped_in_a_local_minimum_stops_as_stalled():
     assert res.positions[-1, 0, 0] < 40.0 - 5.0          # still in front of the obstacle
     assert "stall_time" in res.metrics["reason"]
     assert res.contact_count() == 0
+
+
+def test_recorded_rows_are_put_in_place_chunk_by_chunk_and_hold_what_is_written():
+    from pmform.sim.loop import _RecordedRows
+
+    rows = _RecordedRows((300, 1000, 2))                # 4.8 MB: a mapping
+    small = _RecordedRows((10, 4, 2))                   # a plain array
+    assert rows.mapped and not small.mapped and rows.array.shape == (300, 1000, 2)
+    rows.CHUNK = 1 << 20                                # four rows of 16 kB a page set
+    for k in (0, 1, 70, 299):
+        rows.ready(k)
+        if rows.mapped:                                 # (an older kernel faults instead)
+            assert (k + 1) * 16000 <= rows._ready <= len(rows._map)
+        rows.array[k] = k
+    assert [rows.array[k, 0, 0] for k in (0, 1, 70, 299)] == [0.0, 1.0, 70.0, 299.0]

@@ -108,28 +108,61 @@ class _RunState:
     time_to_goal: float | None = None
 
 
-#: Arrays of at least this many bytes are mapped with their pages in place
-#: (:func:`_populated_empty`).
-_POPULATE_BYTES = 1 << 20
+_MADV_POPULATE_WRITE = 23
+"""Linux's ``madvise`` advice (5.14 and later) that maps a range's pages writable at once;
+Python's :mod:`mmap` does not name it."""
 
 
-def _populated_empty(shape: tuple[int, ...]) -> np.ndarray:
-    """``numpy.empty(shape)`` of floats whose memory pages are in place before the loop
-    writes them.
+class _RecordedRows:
+    """A preallocated float array of ``shape`` whose memory pages are put in place ahead of
+    the rows written, a chunk at a time.
 
     The first write to each 4 KiB page of a fresh array traps to the kernel, which maps and
-    zeroes it; where page faults are slow (virtual machines and sandboxes: about 20 µs a
-    page here, 0.2 ms a step for the two recorded (N, 2) rows at N = 1000, more than a
-    pymunk step) that is the largest cost of recording. A large array is therefore
-    mapped anonymously with ``MAP_POPULATE`` (Linux), which maps every page in one system
-    call, about ten times faster per page; elsewhere, and for small arrays, it is a plain
-    ``numpy.empty``.
+    zeroes it. Where page faults are slow (virtual machines and sandboxes under load: up to
+    20 µs a page here, 0.2 ms a step for the two recorded (N, 2) rows at N = 1000, more than
+    a pymunk step) that is the largest cost of recording. A large array is therefore an
+    anonymous mapping whose pages are asked for in chunks of :data:`CHUNK` bytes with one
+    ``madvise(MADV_POPULATE_WRITE)`` call each, before the rows in them are written: the
+    same pages in far fewer kernel entries, paid as the run goes (a run that stops early
+    never pays for the rest, and the first step waits for no more than a chunk). Elsewhere
+    (no such advice, or a small array) it is a plain ``numpy.empty``.
     """
-    size = int(np.prod(shape)) * 8
-    if size < _POPULATE_BYTES or not hasattr(mmap, "MAP_POPULATE"):
-        return np.empty(shape)
-    flags = mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | mmap.MAP_POPULATE
-    return np.frombuffer(mmap.mmap(-1, size, flags=flags), dtype=float).reshape(shape)
+
+    CHUNK = 32 << 20
+    """Bytes put in place at a time."""
+
+    SMALLEST = 1 << 20
+    """Bytes below which an array is a plain ``numpy.empty`` (its faults cost little)."""
+
+    def __init__(self, shape: tuple[int, ...]) -> None:
+        size = int(np.prod(shape)) * 8
+        self._map: mmap.mmap | None = None
+        if size >= self.SMALLEST and hasattr(mmap.mmap, "madvise"):
+            self._map = mmap.mmap(-1, size, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
+            self.array = np.frombuffer(self._map, dtype=float).reshape(shape)
+        else:
+            self.array = np.empty(shape)
+        self._row_bytes = self.array[0].nbytes if len(self.array) else 0
+        self._ready = 0                                # bytes in place so far
+
+    @property
+    def mapped(self) -> bool:
+        """Whether the pages are put in place chunk by chunk (else faulted one by one)."""
+        return self._map is not None
+
+    def ready(self, row: int) -> None:
+        """Put the pages of ``row`` (and of the chunk after it) in place, if not yet."""
+        end = (row + 1) * self._row_bytes
+        if self._map is None or end <= self._ready:
+            return
+        stop = min(len(self._map), max(end, self._ready + self.CHUNK))
+        stop = min(len(self._map), -(-stop // mmap.PAGESIZE) * mmap.PAGESIZE)
+        try:
+            self._map.madvise(_MADV_POPULATE_WRITE, self._ready, stop - self._ready)
+        except OSError:                                # an older kernel: fault page by page
+            self._map = None
+            return
+        self._ready = stop
 
 
 class _Recorder:
@@ -143,8 +176,9 @@ class _Recorder:
     def __init__(self, capacity: int, n: int, scene: _Scene | None, walls: bool,
                  horizon: float, robots: World | None = None) -> None:
         self.t = np.empty(capacity)
-        self.positions = _populated_empty((capacity, n, 2))
-        self.velocities = _populated_empty((capacity, n, 2))
+        rows = _RecordedRows((capacity, n, 2)), _RecordedRows((capacity, n, 2))
+        self.positions, self.velocities = (r.array for r in rows)
+        self._mapped = tuple(r for r in rows if r.mapped)    # those put in place as we go
         self._lent: np.ndarray | None = None
         self.modes = np.empty((capacity, n), dtype=np.int8)
         self.formation_error = np.empty(capacity)
@@ -171,6 +205,8 @@ class _Recorder:
         self.t[k] = t
         x = s.x
         if x is not self._lent:                        # else read into its row already
+            for rows in self._mapped:
+                rows.ready(k)
             self.positions[k] = x
             self.velocities[k] = s.v
         self.modes[k] = s.modes
@@ -191,6 +227,8 @@ class _Recorder:
         """The rows of ``positions`` and ``velocities`` the next sample goes to, for the
         state to be read into (then :meth:`append` copies nothing)."""
         k = self.size
+        for rows in self._mapped:
+            rows.ready(k)
         self._lent = self.positions[k]
         return self._lent, self.velocities[k]
 
