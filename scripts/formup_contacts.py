@@ -1,0 +1,80 @@
+"""Agent–agent contacts of 1000 agents forming a grid from a random box, method by method.
+
+The scenario: 1000 agents of radius 0.5 m start at random in a 150 m box with 20 obstacles
+of radius 2 m inside it and form a grid 3 m apart (a k-nearest graph, k = 4; blended mode;
+the target 150 m beyond the box), for 8 s: the formation is far from formed, and agents
+cross one another's paths at up to 20 m/s. Each method runs once; the table gives pymunk's
+contact episodes by kind, the smallest agent–agent gap, the safety filter's infeasible
+control periods and the wall time.
+
+Usage::
+
+    python scripts/formup_contacts.py                  # the quick methods (about a minute)
+    python scripts/formup_contacts.py --team-qp        # and the team QP (about 20 minutes)
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+import pmform
+
+
+def formup(overrides: dict) -> pmform.Scenario:
+    """The form-up scenario with ``overrides`` (dotted paths)."""
+    rng = np.random.default_rng(3)
+    centers = rng.uniform([20, 20], [130, 130], (20, 2))
+    return pmform.Scenario.from_dict({
+        "simulation": {"duration": 8.0, "seed": 1},
+        "agents": {"count": 1000, "radius": 0.5, "leader": 0, "box": [0, 0, 150, 150]},
+        "graph": {"kind": "knn", "k": 4},
+        "formation": {"shape": "grid", "spacing": 3.0},
+        "control": {"mode": "blended"},
+        "obstacles": [{"x": float(x), "y": float(y), "radius": 2.0} for x, y in centers],
+        "goal": {"x": 300.0, "y": 75.0},
+    }).with_overrides(overrides)
+
+
+METHODS = {
+    "team avoidance off": {"control.team_avoidance": False},
+    "team avoidance (default)": {},
+    "+cbf, local, range 6 m (default)": {"control.safety": "cbf"},
+    "+cbf, local, range 20 m": {"control.safety": "cbf", "control.cbf_range": 20.0},
+    "+cbf, local, range 20 m, a_max 20": {"control.safety": "cbf", "control.cbf_range": 20.0,
+                                          "control.accel_limit": 20.0},
+}
+TEAM_QP = {
+    "+cbf, team QP, range 6 m, a_max 20": {"control.safety": "cbf",
+                                           "control.cbf_solver": "clarabel",
+                                           "control.accel_limit": 20.0},
+    "+cbf, team QP, range 20 m, a_max 20": {"control.safety": "cbf",
+                                            "control.cbf_solver": "clarabel",
+                                            "control.cbf_range": 20.0,
+                                            "control.accel_limit": 20.0},
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--team-qp", action="store_true",
+                        help="also the team QP (Clarabel), slow at this size")
+    args = parser.parse_args()
+    methods = {**METHODS, **(TEAM_QP if args.team_qp else {})}
+    print(f"{'method':38} {'agent-agent':>11} {'obstacle':>8} {'min agent gap':>13} "
+          f"{'infeasible':>10} {'wall':>8}")
+    for name, overrides in methods.items():
+        started = time.perf_counter()
+        metrics = pmform.simulate(formup(overrides)).metrics
+        infeasible = metrics.get("safety_infeasible_periods")
+        print(f"{name:38} {metrics['contacts_agent_agent']:>11} "
+              f"{metrics['contacts_agent_obstacle']:>8} "
+              f"{metrics['min_clearance_agents']:>12.3f}m "
+              f"{'' if infeasible is None else infeasible:>10} "
+              f"{time.perf_counter() - started:>7.1f}s", flush=True)
+
+
+if __name__ == "__main__":
+    main()
