@@ -133,6 +133,7 @@ from pmform.sim import kernels, loop, proximity, world
 from pmform.sim.control import FormationController
 from pmform.sim.loop import build_world
 from pmform.sim.script import Script
+from pmform.sim.unicycle import ControlPoints
 from pmform.sim.world import AGENT, OBSTACLE, WALL
 
 STEPS = 1000
@@ -166,8 +167,11 @@ def time_pmform(sc: pmform.Scenario) -> float:
 
 
 def recorded_accelerations(sc: pmform.Scenario) -> list[np.ndarray]:
-    """The accelerations pmform's controller applies at every step (untimed)."""
+    """The accelerations pmform's controller applies at every step (untimed); for unicycle
+    robots those of their points ahead, as the loop computes them."""
     world, controller = build_world(sc), FormationController.from_scenario(sc)
+    if sc.unicycle is not None:
+        controller = ControlPoints(controller, world)
     dt, out = sc.data["simulation"]["dt"], []
     for step in range(STEPS):
         x, v = world.state()

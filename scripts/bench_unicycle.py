@@ -39,12 +39,10 @@ import numpy as np
 
 import pmform
 from pmform.scenario import LIBRARY
-from pmform.sim.control import FormationController
 from pmform.sim.loop import build_world
-from pmform.sim.unicycle import ControlPoints
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench import STEPS, grid_scenario  # the loop benchmark's scenario
+from bench import STEPS, grid_scenario, recorded_accelerations  # shared with the loop's
 
 ROBOTS = "unicycles"
 CASES = {"point masses": {},
@@ -65,23 +63,6 @@ def time_pmform(sc: pmform.Scenario) -> float:
     """(a) seconds per step of ``pmform.simulate``."""
     res = pmform.simulate(sc)
     return res.metrics["wall_time"] / res.metrics["steps"]
-
-
-def recorded_accelerations(sc: pmform.Scenario) -> list[np.ndarray]:
-    """The accelerations the controller applies at every step (untimed); for unicycles
-    those of the points ahead, as the loop computes them."""
-    world = build_world(sc)
-    controller = FormationController.from_scenario(sc)
-    if sc.unicycle is not None:
-        controller = ControlPoints(controller, world)
-    dt, out = sc.data["simulation"]["dt"], []
-    for step in range(STEPS):
-        x, v = world.state()
-        u, _ = controller(x, v, step * dt)
-        world.apply_accelerations(u)
-        world.step(dt)
-        out.append(u)
-    return out
 
 
 def time_bare_physics(sc: pmform.Scenario, accelerations: list[np.ndarray]) -> float:
