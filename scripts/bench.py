@@ -182,13 +182,17 @@ def recorded_accelerations(sc: pmform.Scenario) -> list[np.ndarray]:
     return out
 
 
-def time_bare_physics(sc: pmform.Scenario, accelerations: list[np.ndarray]) -> float:
-    """(b) seconds per step of replaying the same forces: batch force write + space.step."""
+def time_bare_physics(sc: pmform.Scenario, accelerations: list[np.ndarray],
+                      read_state: bool = False) -> float:
+    """(b) seconds per step of replaying the same forces: batch force write + space.step
+    (and a state read after each step with ``read_state``, which unicycles' drive needs)."""
     world, dt = build_world(sc), sc.data["simulation"]["dt"]
     started = time.perf_counter()
     for u in accelerations:
         world.apply_accelerations(u)
         world.step(dt)
+        if read_state:
+            world.state()
     return (time.perf_counter() - started) / len(accelerations)
 
 

@@ -42,7 +42,12 @@ from pmform.scenario import LIBRARY
 from pmform.sim.loop import build_world
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench import STEPS, grid_scenario, recorded_accelerations  # shared with the loop's
+from bench import (  # shared with the loop's benchmark
+    STEPS,
+    grid_scenario,
+    recorded_accelerations,
+    time_bare_physics,
+)
 
 ROBOTS = "unicycles"
 CASES = {"point masses": {},
@@ -63,17 +68,6 @@ def time_pmform(sc: pmform.Scenario) -> float:
     """(a) seconds per step of ``pmform.simulate``."""
     res = pmform.simulate(sc)
     return res.metrics["wall_time"] / res.metrics["steps"]
-
-
-def time_bare_physics(sc: pmform.Scenario, accelerations: list[np.ndarray]) -> float:
-    """(b) seconds per step of replaying the accelerations: state read, drive, step."""
-    world, dt = build_world(sc), sc.data["simulation"]["dt"]
-    started = time.perf_counter()
-    for u in accelerations:
-        world.apply_accelerations(u)
-        world.step(dt)
-        world.state()
-    return (time.perf_counter() - started) / len(accelerations)
 
 
 def time_per_body_slip(sc: pmform.Scenario, accelerations: list[np.ndarray]) -> float:
@@ -107,7 +101,7 @@ def bench_cost(sizes: list[int], repeats: int) -> None:
         for _ in range(repeats):            # interleaved, so drifts in load hit every case
             for name, sc in cases.items():
                 a[name].append(time_pmform(sc))
-                b[name].append(time_bare_physics(sc, replays[name]))
+                b[name].append(time_bare_physics(sc, replays[name], read_state=True))
             d.append(time_per_body_slip(cases[ROBOTS], replays[ROBOTS]))
         ma = {name: statistics.median(a[name]) for name in CASES}
         mb = {name: statistics.median(b[name]) for name in CASES}
