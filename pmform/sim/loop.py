@@ -113,6 +113,22 @@ _MADV_POPULATE_WRITE = 23
 Python's :mod:`mmap` does not name it."""
 
 
+def anonymous_memory(shape: tuple[int, ...],
+                     dtype: type = float) -> tuple[mmap.mmap, np.ndarray]:
+    """An uninitialised array in an anonymous memory mapping of its own, and the mapping.
+
+    Its memory is ordinary 4 KiB pages: NumPy asks the kernel for transparent huge pages for
+    large arrays, and where memory is fragmented each first write to 2 MB of those waits
+    for the kernel to find and clear a huge page (measured here: 25 µs against 3 µs per
+    4 KiB). The recordings of a run (:class:`_RecordedRows`) and of a pack of runs
+    (:mod:`pmform.sim.packed`) live in such memory.
+    """
+    count = math.prod(shape)
+    mapping = mmap.mmap(-1, max(1, count * np.dtype(dtype).itemsize),
+                        flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
+    return mapping, np.frombuffer(mapping, dtype=dtype, count=count).reshape(shape)
+
+
 class _RecordedRows:
     """A preallocated float array of ``shape`` whose memory pages are put in place ahead of
     the rows written, a chunk at a time.
@@ -138,8 +154,7 @@ class _RecordedRows:
         size = int(np.prod(shape)) * 8
         self._map: mmap.mmap | None = None
         if size >= self.SMALLEST and hasattr(mmap.mmap, "madvise"):
-            self._map = mmap.mmap(-1, size, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
-            self.array = np.frombuffer(self._map, dtype=float).reshape(shape)
+            self._map, self.array = anonymous_memory(shape)
         else:
             self.array = np.empty(shape)
         self._row_bytes = self.array[0].nbytes if len(self.array) else 0

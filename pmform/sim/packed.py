@@ -74,7 +74,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import mmap
 import time
 from collections.abc import Callable, Sequence
 
@@ -100,6 +99,7 @@ from .loop import (
     MEASURABLE,
     _Run,
     _RunState,
+    anonymous_memory,
     build_world,
     divergence,
     finished_result,
@@ -337,16 +337,10 @@ def passes_fit(scenarios: Sequence[Scenario]) -> bool:
 
 
 def _recording(shape: tuple[int, ...], dtype: type = float) -> np.ndarray:
-    """An uninitialised array for a pack's recording, in anonymous memory of ordinary pages.
-
-    A pack's recording is large (K runs' samples) and written a few rows at a time over the
-    whole run. NumPy asks the kernel for transparent huge pages for large arrays, so each
-    first write to 2 MB of them waits for the kernel to find and clear a huge page, which
-    where memory is fragmented cost ten times the ordinary pages' first writes (measured:
-    25 µs against 3 µs per 4 KB); the memory of a mapping of its own is ordinary pages."""
-    size = max(1, math.prod(shape) * np.dtype(dtype).itemsize)
-    return np.frombuffer(mmap.mmap(-1, size), dtype=dtype,
-                         count=math.prod(shape)).reshape(shape)
+    """An uninitialised array for a pack's recording (K runs' samples, written a few rows
+    at a time over the whole run), in memory of ordinary pages
+    (:func:`pmform.sim.loop.anonymous_memory`)."""
+    return anonymous_memory(shape, dtype)[1]
 
 
 class _Passes:
