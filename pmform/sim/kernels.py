@@ -1012,8 +1012,8 @@ RUNNING, GOAL, DIVERGED, STALLED = 0, 1, 2, 3
 
 @njit(cache=True)
 def packed_measure(x: np.ndarray, h: np.ndarray, n: int, leader: np.ndarray,
-                   goal: np.ndarray, pair_agent: np.ndarray, pair_gap: np.ndarray,
-                   wall_agent: np.ndarray, wall_gap: np.ndarray, radius: np.ndarray,
+                   goal: np.ndarray, pair_agent: np.ndarray, pair_capsule: np.ndarray,
+                   pair_gap: np.ndarray, is_wall: np.ndarray, radius: np.ndarray,
                    runaway: np.ndarray, tolerance: np.ndarray,
                    formation_tolerance: np.ndarray, patience: np.ndarray, best: np.ndarray,
                    since: np.ndarray, checking: bool, tick: bool, t: float, gaps: np.ndarray,
@@ -1025,9 +1025,10 @@ def packed_measure(x: np.ndarray, h: np.ndarray, n: int, leader: np.ndarray,
     ``leader[r]``, -1 for none, and ``goal[r]``). Then, when ``checking``: ``status[r] =
     DIVERGED`` if its spread is not below ``runaway[r]`` (nothing else is measured then);
     else the running minima ``gaps[r] = (obstacle, agent, wall)`` take the run's smallest
-    listed agent-obstacle gap (``pair_gap`` of the pairs of ``pair_agent``), agent-agent
-    gap (every pair of its agents: what :class:`pmform.sim.proximity.AgentClearance`
-    keeps exactly, here by brute force) and agent-wall gap; ``status[r] = GOAL`` if
+    listed agent-obstacle and agent-wall gaps (``pair_gap`` of the agent-capsule pairs
+    ``(pair_agent, pair_capsule)``, a wall where ``is_wall[capsule]``) and agent-agent gap
+    (every pair of its agents: what :class:`pmform.sim.proximity.AgentClearance` keeps
+    exactly, here by brute force); ``status[r] = GOAL`` if
     :func:`pmform.core.stops.in_goal`, else at a control ``tick`` for a run with a leader
     ``STALLED`` if :func:`pmform.core.stops.stall_check` (``best``, ``since`` updated).
     """
@@ -1060,19 +1061,11 @@ def packed_measure(x: np.ndarray, h: np.ndarray, n: int, leader: np.ndarray,
                                                     tolerance[r], patience[r])
             if stuck:
                 status[r] = STALLED
-    _run_minima(pair_agent, pair_gap, n, status, gaps, 0)
-    _run_minima(wall_agent, wall_gap, n, status, gaps, 2)
-
-
-@njit(cache=True)
-def _run_minima(agent: np.ndarray, gap: np.ndarray, n: int, status: np.ndarray,
-                gaps: np.ndarray, column: int) -> None:
-    """``gaps[r, column]``: the smallest of its value and the ``gap`` of every pair whose
-    ``agent`` is in run r (``agent // n``), for the runs that did not diverge."""
-    for k in range(agent.shape[0]):
-        r = agent[k] // n
-        if status[r] != DIVERGED and gap[k] < gaps[r, column]:
-            gaps[r, column] = gap[k]
+    for k in range(pair_agent.shape[0]):         # the listed obstacle and wall gaps
+        r = pair_agent[k] // n
+        column = 2 if is_wall[pair_capsule[k]] else 0
+        if status[r] != DIVERGED and pair_gap[k] < gaps[r, column]:
+            gaps[r, column] = pair_gap[k]
 
 
 @njit(cache=True)

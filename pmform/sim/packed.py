@@ -443,13 +443,12 @@ class _Passes:
         pack, rows, ids = self.pack, self.rows, self.ids
         x, v = pack.x, pack.v
         agent, capsule, gap = self.lists.gaps(x)
-        wall = self.obstacles.is_wall[capsule]
-        agent, gap, wall_agent, wall_gap = agent[~wall], gap[~wall], agent[wall], gap[wall]
         status = np.zeros(len(ids), dtype=np.int8)
         gaps, best, since, summary = (self.gaps[ids], self.best[ids], self.since[ids],
                                       self.summary[ids])
-        kernels.packed_measure(x, rows["h"], self.n, rows["leader"], rows["goal"], agent, gap,
-                               wall_agent, wall_gap, rows["radius"], rows["runaway"],
+        kernels.packed_measure(x, rows["h"], self.n, rows["leader"], rows["goal"], agent,
+                               capsule, gap, self.obstacles.is_wall, rows["radius"],
+                               rows["runaway"],
                                rows["tolerance"], rows["formation_tolerance"],
                                rows["patience"], best, since, checking,
                                step % pack.substeps == 0, t, gaps, summary, status)
