@@ -1,6 +1,9 @@
 """Scenarios: the data that describes one run, validated once, with clear errors.
 
+- :mod:`~pmform.scenario.keys`: a key and the checks of its values;
 - :mod:`~pmform.scenario.schema`: every key, its default, accepted values and meaning;
+- :mod:`~pmform.scenario.shapes`: the obstacle shapes, one list section each
+  (``[[obstacles]]``, ``[[walls]]``), and the circles and walls their tables stand for;
 - :mod:`~pmform.scenario.derive`: from the resolved table to the arrays a run uses;
 - :mod:`~pmform.scenario.model`: the :class:`Scenario` itself and its overrides;
 - :mod:`~pmform.scenario.load`: TOML and Python files, ``--set`` values, the library;

@@ -17,7 +17,8 @@ from ..core.motion import Paths
 from ..core.potentials import PotentialParams, wall_distance
 from ..core.unicycle import UnicycleParams
 from ..errors import ScenarioError
-from .schema import MAX_DENSE_GRAPH, MAX_RECORDING_BYTES, MAX_STEPS
+from . import shapes
+from .schema import MAX_DENSE_GRAPH, MAX_ITEMS, MAX_RECORDING_BYTES, MAX_STEPS
 
 
 def _per_agent(values: float | list[float], n: int) -> np.ndarray:
@@ -39,10 +40,11 @@ def derive(data: dict, source: str) -> dict:
         raise ScenarioError(source, "agents.leader", leader,
                             f'an agent index 0..{n - 1} or "none"')
 
-    centers = np.array([[o["x"], o["y"]] for o in data["obstacles"]], dtype=float).reshape(-1, 2)
-    radii = np.array([o["radius"] for o in data["obstacles"]], dtype=float)
-    moving, paths = _motion(data["obstacles"], source)
-    walls = _walls(data["walls"], source)
+    circles, wall_pieces = _pieces(data, source)
+    centers = np.array([[c.x, c.y] for c in circles], dtype=float).reshape(-1, 2)
+    radii = np.array([c.radius for c in circles], dtype=float)
+    moving, paths = _motion(circles)
+    walls = _walls(wall_pieces)
 
     offsets = formation_offsets(data["formation"], n, leader, source)
     if agents["start"] == "formation":
@@ -125,32 +127,33 @@ def check_control(ctl: dict, source: str, prefix: str = "control") -> None:
                             f"at least control.cruise_speed = {ctl['cruise_speed']}")
 
 
-def _motion(obstacles: list[dict], source: str) -> tuple[np.ndarray, Paths | None]:
+def _pieces(data: dict, source: str) -> tuple[list[shapes.Circle], list[shapes.Wall]]:
+    """The circles and walls of every shape section (:func:`pmform.scenario.shapes.pieces`),
+    at most :data:`~pmform.scenario.schema.MAX_ITEMS` of each."""
+    circles, walls = shapes.pieces(data, source)
+    for what, items in (("circles", circles), ("walls", walls)):
+        if len(items) > MAX_ITEMS:
+            raise ScenarioError(source, ", ".join(f"[[{name}]]" for name in shapes.names()),
+                                f"({len(items)} {what})", f"at most {MAX_ITEMS} {what} in all")
+    return circles, walls
+
+
+def _motion(circles: list[shapes.Circle]) -> tuple[np.ndarray, Paths | None]:
     """Which obstacles move, and their :class:`~pmform.motion.Paths` (None if none moves)."""
-    for j, o in enumerate(obstacles):
-        if o["velocity"] is not None and o["path"] is not None:
-            raise ScenarioError(source, f"obstacles.{j}.path", o["path"],
-                                f"no path when obstacles.{j}.velocity is given (one or the "
-                                "other)")
-    moving = np.array([o["velocity"] is not None or o["path"] is not None for o in obstacles],
+    moving = np.array([c.velocity is not None or c.path is not None for c in circles],
                       dtype=bool)
     if not moving.any():
         return moving, None
-    chosen = [o for o, m in zip(obstacles, moving, strict=True) if m]
-    return moving, Paths([[o["x"], o["y"]] for o in chosen],
-                         [o["path"] or [] for o in chosen],
-                         [o["velocity"] or [0.0, 0.0] for o in chosen])
+    chosen = [c for c, m in zip(circles, moving, strict=True) if m]
+    return moving, Paths([[c.x, c.y] for c in chosen], [c.path or [] for c in chosen],
+                         [c.velocity or [0.0, 0.0] for c in chosen])
 
 
-def _walls(walls: list[dict], source: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _walls(walls: list[shapes.Wall]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Wall end points (W, 2) twice and half-thicknesses (W,)."""
-    for j, w in enumerate(walls):
-        if w["a"] == w["b"]:
-            raise ScenarioError(source, f"walls.{j}.b", w["b"], f"a point other than "
-                                f"walls.{j}.a = {w['a']} (a wall needs a length)")
-    starts = np.array([w["a"] for w in walls], dtype=float).reshape(-1, 2)
-    ends = np.array([w["b"] for w in walls], dtype=float).reshape(-1, 2)
-    return starts, ends, np.array([w["radius"] for w in walls], dtype=float)
+    starts = np.array([w.a for w in walls], dtype=float).reshape(-1, 2)
+    ends = np.array([w.b for w in walls], dtype=float).reshape(-1, 2)
+    return starts, ends, np.array([w.radius for w in walls], dtype=float)
 
 
 def _adjacency(spec: dict, n: int, positions: np.ndarray, leader: int | None,

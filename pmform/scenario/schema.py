@@ -8,16 +8,26 @@ from __future__ import annotations
 import difflib
 import math
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
 from typing import Any
 
 from ..core import formation, graph, kinds, laws, unicycle
 from ..core.registry import NumberKey, Registry
 from ..errors import ScenarioError
 from ..errors import short as _short
-
-_MISSING = object()
-
+from . import shapes
+from .keys import (
+    LENGTH_TEXT,
+    MAX_LENGTH,
+    MAX_SPEED,
+    MISSING,
+    Key,
+    finite_number,
+    is_number,
+    number_in,
+    positive_length,
+    positive_up_to,
+    xy_velocity,
+)
 
 MAX_AGENTS = 1_000_000
 """Largest ``agents.count``."""
@@ -30,14 +40,6 @@ star: 800 MB at this size); larger teams use ``knn``, ``edges`` or a sparse adja
 
 MAX_HEADINGS = 3600
 """Largest ``potential.headings``."""
-
-
-MAX_LENGTH = 1.0e6
-"""Largest coordinate, size or distance (m) anywhere in a scenario: 1000 km."""
-
-
-MAX_SPEED = 1.0e4
-"""Largest speed (m/s)."""
 
 
 MAX_GAIN = 1.0e6
@@ -74,41 +76,8 @@ MAX_DEPTH = 16
 
 
 MAX_ITEMS = 100_000
-"""Most ``[[obstacles]]`` and most ``[[walls]]``."""
-
-
-@dataclass(frozen=True)
-class Key:
-    """One scenario key: its default, what it is (shown in errors), a checker, and docs."""
-
-    default: Any
-    expected: str
-    check: Callable[[Any], bool]
-    doc: str
-
-
-def _is_number(v: Any) -> bool:
-    return (isinstance(v, (int, float)) and not isinstance(v, bool)
-            and (isinstance(v, int) or not math.isnan(v)))
-
-
-def _within(low: float, high: float, *, open_low: bool = False) -> Callable[[Any], bool]:
-    """A number in [low, high] (or (low, high] with ``open_low``)."""
-    def check(v: Any) -> bool:
-        return _is_number(v) and (low < v if open_low else low <= v) and v <= high
-    return check
-
-
-def _positive_up_to(high: float) -> Callable[[Any], bool]:
-    return _within(0, high, open_low=True)
-
-
-def _finite(v: Any) -> bool:
-    return _within(-MAX_LENGTH, MAX_LENGTH)(v)
-
-
-def _length(v: Any) -> bool:
-    return _positive_up_to(MAX_LENGTH)(v)
+"""Most tables of one list section (``[[obstacles]]``, ``[[walls]]``, ...), and most circles
+and most walls that all the sections together stand for."""
 
 
 def _int_in(low: int, high: int) -> Callable[[Any], bool]:
@@ -121,7 +90,7 @@ def _one_of(*choices: str) -> Callable[[Any], bool]:
 
 def _points(v: Any) -> bool:
     return (isinstance(v, list) and len(v) > 0
-            and all(isinstance(p, list) and len(p) == 2 and all(map(_finite, p)) for p in v))
+            and all(isinstance(p, list) and len(p) == 2 and all(map(finite_number, p)) for p in v))
 
 
 def _per_agent_number(check: Callable[[Any], bool]) -> Callable[[Any], bool]:
@@ -133,26 +102,27 @@ def _per_agent_number(check: Callable[[Any], bool]) -> Callable[[Any], bool]:
 def _angles(v: Any) -> bool:
     """A list of angles in radians, each in [-1e6, 1e6] (N is checked later)."""
     return (isinstance(v, list) and 0 < len(v) <= MAX_AGENTS
-            and all(_within(-MAX_LENGTH, MAX_LENGTH)(a) for a in v))
+            and all(number_in(-MAX_LENGTH, MAX_LENGTH)(a) for a in v))
 
 
 def _box(v: Any) -> bool:
-    return (isinstance(v, list) and len(v) == 4 and all(map(_finite, v))
+    return (isinstance(v, list) and len(v) == 4 and all(map(finite_number, v))
             and v[0] < v[2] and v[1] < v[3])
 
 
 def _size(v: Any) -> bool:
-    return _length(v) or (isinstance(v, list) and len(v) == 2 and all(map(_length, v)))
+    return positive_length(v) or (isinstance(v, list) and len(v) == 2
+                                  and all(map(positive_length, v)))
 
 
 def _matrix(v: Any) -> bool:
-    weight = _within(0, MAX_WEIGHT)
+    weight = number_in(0, MAX_WEIGHT)
     return isinstance(v, list) and 0 < len(v) <= MAX_DENSE_GRAPH and all(
         isinstance(row, list) and all(map(weight, row)) for row in v)
 
 
 def _edges(v: Any) -> bool:
-    weight = _within(-MAX_WEIGHT, MAX_WEIGHT)
+    weight = number_in(-MAX_WEIGHT, MAX_WEIGHT)
     return isinstance(v, list) and all(
         isinstance(e, list) and len(e) in (2, 3) and all(map(weight, e)) for e in v)
 
@@ -161,25 +131,8 @@ def _leader(v: Any) -> bool:
     return v == "none" or _int_in(0, MAX_AGENTS - 1)(v)
 
 
-def _point(v: Any) -> bool:
-    return isinstance(v, list) and len(v) == 2 and all(map(_finite, v))
-
-
-def _velocity(v: Any) -> bool:
-    return isinstance(v, list) and len(v) == 2 and all(map(_within(-MAX_SPEED, MAX_SPEED), v))
-
-
 def _velocities(v: Any) -> bool:
-    return isinstance(v, list) and len(v) > 0 and all(map(_velocity, v))
-
-
-def _waypoints(v: Any) -> bool:
-    return (isinstance(v, list) and len(v) > 0
-            and all(isinstance(w, list) and len(w) == 3 and all(map(_finite, w)) for w in v)
-            and v[0][0] > 0 and all(a[0] < b[0] for a, b in zip(v, v[1:], strict=False)))
-
-
-_LENGTH = "a positive distance up to 1e6 m"
+    return isinstance(v, list) and len(v) > 0 and all(map(xy_velocity, v))
 
 
 _GAIN = "a number in [0, 1e6]"
@@ -193,40 +146,40 @@ _SPEED = "a positive speed up to 1e4 m/s"
 
 SCHEMA: dict[str, dict[str, Key]] = {
     "simulation": {
-        "dt": Key(0.01, "a number of seconds in [1e-6, 1]", _within(*DT_RANGE),
+        "dt": Key(0.01, "a number of seconds in [1e-6, 1]", number_in(*DT_RANGE),
                   "physics step (s)"),
         "control_period": Key(0.05, "a positive multiple of simulation.dt, at most 10 s",
-                              _positive_up_to(10.0),
+                              positive_up_to(10.0),
                               "controller sampling period T, zero-order hold (s), §III.B"),
         "duration": Key(150.0, "a positive number of seconds up to 1e6",
-                        _positive_up_to(MAX_DURATION),
+                        positive_up_to(MAX_DURATION),
                         "longest simulated time (s); the run stops earlier at the goal"),
         "seed": Key(0, "an integer in [0, 2**63 - 1]", _int_in(0, 2**63 - 1),
                     "seed of the random initial positions (agents.box)"),
         "record_every": Key(1, "an integer in [1, 1e9]", _int_in(1, MAX_STEPS),
                             "record the state every this many physics steps"),
-        "elasticity": Key(0.5, "a number in [0, 1]", _within(0, 1),
+        "elasticity": Key(0.5, "a number in [0, 1]", number_in(0, 1),
                           "contact elasticity of all shapes"),
-        "friction": Key(0.0, "a number in [0, 100]", _within(0, 100),
+        "friction": Key(0.0, "a number in [0, 100]", number_in(0, 100),
                         "contact friction of all shapes"),
         "batch": Key(True, "true or false", lambda v: isinstance(v, bool),
                      "read state and write forces through pymunk.batch (else per body)"),
         "stall_time": Key(30.0, "a number of seconds in [0, 1e6] (0: never give up)",
-                          _within(0, MAX_DURATION),
+                          number_in(0, MAX_DURATION),
                           "stop as stalled when the leader gets no closer for this long"),
-        "clearance_horizon": Key(5.0, _LENGTH, _length,
+        "clearance_horizon": Key(5.0, LENGTH_TEXT, positive_length,
                                  "clearances are measured exactly up to this distance"),
         "runaway_distance": Key(1.0e4, "a positive number of metres (inf: never)",
-                                _positive_up_to(math.inf),
+                                positive_up_to(math.inf),
                                 "stop as diverged when an agent gets this far from the goal"),
     },
     "agents": {
         "count": Key(4, f"an integer in [1, {MAX_AGENTS}]", _int_in(1, MAX_AGENTS),
                      "number of agents N"),
         "radius": Key(1.0, "a positive number up to 1e6 m, or a list of N of them",
-                      _per_agent_number(_length), "agent radius R (m), eq. 21"),
+                      _per_agent_number(positive_length), "agent radius R (m), eq. 21"),
         "mass": Key(1.0, "a mass in [1e-6, 1e6] kg, or a list of N of them",
-                    _per_agent_number(_within(*MASS_RANGE)),
+                    _per_agent_number(number_in(*MASS_RANGE)),
                     "agent mass (kg); force = mass * acceleration"),
         "positions": Key(None, "a list of N [x, y] pairs, each in [-1e6, 1e6] m", _points,
                          "initial positions; when absent, drawn at random inside agents.box"),
@@ -247,13 +200,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "headings": Key(None, "a list of N angles in radians, each in [-1e6, 1e6]", _angles,
                         "initial headings of unicycle robots (rad); when absent, drawn at "
                         "random from simulation.seed"),
-        "lookahead": Key(0.5, _LENGTH, _length,
+        "lookahead": Key(0.5, LENGTH_TEXT, positive_length,
                          "distance l of a unicycle's controlled point ahead of its axle "
                          "(m), eq. U1"),
-        "wheelbase": Key(1.6, _LENGTH, _length,
+        "wheelbase": Key(1.6, LENGTH_TEXT, positive_length,
                          "distance b between a unicycle's wheels (m), eq. U4"),
         "max_wheel_speed": Key(4.0, "a positive speed up to 1e4 m/s (inf: no limit)",
-                               lambda v: _positive_up_to(MAX_SPEED)(v) or v == math.inf,
+                               lambda v: positive_up_to(MAX_SPEED)(v) or v == math.inf,
                                "largest speed of either wheel of a unicycle (m/s)"),
     },
     "graph": {
@@ -276,32 +229,32 @@ SCHEMA: dict[str, dict[str, Key]] = {
                      _one_of(*formation.FORMATION_SHAPES), "formation shape, §III.A"),
         "size": Key(None, "a positive number or [width, height], up to 1e6 m", _size,
                     "rectangle [width, height] or polygon circumradius (m); default: spacing"),
-        "spacing": Key(4.0, _LENGTH, _length,
+        "spacing": Key(4.0, LENGTH_TEXT, positive_length,
                        "distance between neighbours in line, wedge and grid formations"),
-        "rotation": Key(0.0, "a number of degrees in [-1e6, 1e6]", _finite,
+        "rotation": Key(0.0, "a number of degrees in [-1e6, 1e6]", finite_number,
                         "rotation of the formation, counter-clockwise (degrees)"),
         "offsets": Key(None, "a list of N [x, y] pairs, each in [-1e6, 1e6] m", _points,
                        'explicit offsets h for shape = "offsets"'),
     },
     "control": {
         "mode": None,           # from the registry of control laws, below
-        "alpha": Key(1.0, _GAIN, _within(0, MAX_GAIN), "position gain alpha, eq. 6"),
-        "beta": Key(2.0, _GAIN, _within(0, MAX_GAIN), "velocity gain beta, eq. 6"),
+        "alpha": Key(1.0, _GAIN, number_in(0, MAX_GAIN), "position gain alpha, eq. 6"),
+        "beta": Key(2.0, _GAIN, number_in(0, MAX_GAIN), "velocity gain beta, eq. 6"),
         "detection_radius": Key(10.0, "a distance in [0, 1e6] m (0 switches avoidance off)",
-                                _within(0, MAX_LENGTH),
+                                number_in(0, MAX_LENGTH),
                                 "paper mode: surface distance below which an agent plans round "
                                 "obstacles (m), §IV; blended mode: only the recorded mode"),
-        "cruise_speed": Key(2.0, _SPEED, _positive_up_to(MAX_SPEED), "leader cruise speed"),
-        "max_speed": Key(4.0, _SPEED, _positive_up_to(MAX_SPEED),
+        "cruise_speed": Key(2.0, _SPEED, positive_up_to(MAX_SPEED), "leader cruise speed"),
+        "max_speed": Key(4.0, _SPEED, positive_up_to(MAX_SPEED),
                          "paper mode: top speed of an avoiding follower heading to its slot"),
-        "track_gain": Key(2.0, "a positive rate up to 1e6 (1/s)", _positive_up_to(MAX_GAIN),
+        "track_gain": Key(2.0, "a positive rate up to 1e6 (1/s)", positive_up_to(MAX_GAIN),
                           "velocity-tracking gain k_v: u = k_v (v_desired - v)"),
-        "slow_radius": Key(10.0, _LENGTH, _length,
+        "slow_radius": Key(10.0, LENGTH_TEXT, positive_length,
                            "the leader slows down linearly inside this distance of the goal"),
         "accel_limit": Key(math.inf, "a positive number (inf for no limit)",
-                           lambda v: _is_number(v) and v > 0,
+                           lambda v: is_number(v) and v > 0,
                            "largest acceleration magnitude of any agent (m/s^2)"),
-        "obstacle_gain": Key(2.0, _GAIN, _within(0, MAX_GAIN),
+        "obstacle_gain": Key(2.0, _GAIN, number_in(0, MAX_GAIN),
                              "blended mode: weight of the potential force -grad U_ob"),
         "team_avoidance": Key(True, "true or false", lambda v: isinstance(v, bool),
                               "agents avoid one another (potential.team_*); false: the "
@@ -309,20 +262,20 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "escape": Key("none", '"none" or "boundary"', _one_of("none", "boundary"),
                       "way out of a local minimum: boundary = the leader follows the level "
                       "set of the obstacle potential (Bug2, Lumelsky & Stepanov 1987)"),
-        "escape_time": Key(5.0, "a number of seconds in (0, 1e6]", _positive_up_to(1e6),
+        "escape_time": Key(5.0, "a number of seconds in (0, 1e6]", positive_up_to(1e6),
                            "escape: the leader is trapped after this long without progress"),
-        "escape_progress": Key(1.0, _LENGTH, _length,
+        "escape_progress": Key(1.0, LENGTH_TEXT, positive_length,
                                "escape: progress toward the goal that counts (m)"),
-        "escape_limit": Key(120.0, "a number of seconds in (0, 1e6]", _positive_up_to(1e6),
+        "escape_limit": Key(120.0, "a number of seconds in (0, 1e6]", positive_up_to(1e6),
                             "escape: longest boundary following (s)"),
         "safety": None,         # from the registry of safety filters, below
-        "cbf_k0": Key(4.0, "a positive rate up to 1e6 (1/s^2)", _positive_up_to(MAX_GAIN),
+        "cbf_k0": Key(4.0, "a positive rate up to 1e6 (1/s^2)", positive_up_to(MAX_GAIN),
                       "safety = cbf: k0 of h'' + k1 h' + k0 h >= 0"),
-        "cbf_k1": Key(4.0, "a positive rate up to 1e6 (1/s)", _positive_up_to(MAX_GAIN),
+        "cbf_k1": Key(4.0, "a positive rate up to 1e6 (1/s)", positive_up_to(MAX_GAIN),
                       "safety = cbf: k1 of h'' + k1 h' + k0 h >= 0"),
-        "cbf_margin": Key(0.1, "a distance in [0, 1e6] m", _within(0, MAX_LENGTH),
+        "cbf_margin": Key(0.1, "a distance in [0, 1e6] m", number_in(0, MAX_LENGTH),
                           "safety = cbf: extra distance kept between surfaces (m)"),
-        "cbf_range": Key(6.0, _LENGTH, _length,
+        "cbf_range": Key(6.0, LENGTH_TEXT, positive_length,
                          "safety = cbf: surface distance within which pairs are constrained"),
         "cbf_solver": Key("local", '"clarabel" or "local"', _one_of("clarabel", "local"),
                           "safety = cbf: one QP for the team (Clarabel), or one per agent "
@@ -330,49 +283,46 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "potential": {
         "kind": None,           # from the registry of potential kinds, below
-        "w_a": Key(0.05, _WEIGHT, _within(0, MAX_WEIGHT), "attraction weight w_a, eq. 20"),
-        "team_weight": Key(100.0, _WEIGHT, _within(0, MAX_WEIGHT),
+        "w_a": Key(0.05, _WEIGHT, number_in(0, MAX_WEIGHT), "attraction weight w_a, eq. 20"),
+        "team_weight": Key(100.0, _WEIGHT, number_in(0, MAX_WEIGHT),
                            "teammate repulsion: weight of eq. 21 between two agents"),
-        "team_sigma": Key(1.5, _LENGTH, _length, "teammate repulsion: width sigma of eq. 21"),
-        "team_range": Key(3.0, _LENGTH, _length,
+        "team_sigma": Key(1.5, LENGTH_TEXT, positive_length,
+                          "teammate repulsion: width sigma of eq. 21"),
+        "team_range": Key(3.0, LENGTH_TEXT, positive_length,
                           "teammate repulsion: surface distance within which agents repel"),
         "headings": Key(9, f"an integer in [2, {MAX_HEADINGS}]", _int_in(2, MAX_HEADINGS),
                         "paper mode: planner headings K, 360/K degrees apart, eq. 19"),
-        "step": Key(1.0, _LENGTH, _length, "paper mode: planner look-ahead lambda"),
+        "step": Key(1.0, LENGTH_TEXT, positive_length, "paper mode: planner look-ahead lambda"),
     },
     "goal": {
-        "x": Key(100.0, "a number in [-1e6, 1e6]", _finite, "target x (m)"),
-        "y": Key(100.0, "a number in [-1e6, 1e6]", _finite, "target y (m)"),
-        "tolerance": Key(1.0, _LENGTH, _length,
+        "x": Key(100.0, "a number in [-1e6, 1e6]", finite_number, "target x (m)"),
+        "y": Key(100.0, "a number in [-1e6, 1e6]", finite_number, "target y (m)"),
+        "tolerance": Key(1.0, LENGTH_TEXT, positive_length,
                          "the formation reference must come this close to the target"),
-        "formation_tolerance": Key(0.5, _LENGTH, _length,
+        "formation_tolerance": Key(0.5, LENGTH_TEXT, positive_length,
                                    "formation error below which the formation holds"),
     },
 }
 
 
-OBSTACLE_KEYS: dict[str, Key] = {
-    "x": Key(_MISSING, "a number in [-1e6, 1e6]", _finite,
-             "centre x (m) (at t = 0 if it moves)"),
-    "y": Key(_MISSING, "a number in [-1e6, 1e6]", _finite,
-             "centre y (m) (at t = 0 if it moves)"),
-    "radius": Key(_MISSING, _LENGTH, _length, "radius r (m), eq. 21"),
-    "velocity": Key(None, "[vx, vy], two numbers in [-1e4, 1e4]", _velocity,
-                    "moves on at this velocity from (x, y) (m/s); a kinematic body"),
-    "path": Key(None, "a list of [t, x, y] with times > 0 strictly increasing", _waypoints,
-                "moves in straight lines through these timed waypoints, then rests"),
-}
+LISTS: dict[str, dict[str, Key]] = {}
+"""The list sections (``[[obstacles]]``, ``[[walls]]``, and every other registered
+:mod:`obstacle shape <pmform.scenario.shapes>`): section name to its tables' keys, kept in
+step with :data:`pmform.scenario.shapes.SHAPES`."""
 
 
-WALL_KEYS: dict[str, Key] = {
-    "a": Key(_MISSING, "[x, y], two numbers in [-1e6, 1e6]", _point, "one end of the wall (m)"),
-    "b": Key(_MISSING, "[x, y], two numbers in [-1e6, 1e6]", _point, "the other end (m)"),
-    "radius": Key(0.25, _LENGTH, _length,
-                  "half-thickness (m): the wall is every point this close to the segment"),
-}
+def _follow_shapes() -> None:
+    LISTS.clear()
+    LISTS.update((shape.name, shape.keys) for shape in shapes.SHAPES)
 
 
-LISTS = {"obstacles": OBSTACLE_KEYS, "walls": WALL_KEYS}
+shapes.SHAPES.on_change(_follow_shapes)
+
+OBSTACLE_KEYS: dict[str, Key] = shapes.get("obstacles").keys
+"""The keys of an ``[[obstacles]]`` table (:mod:`pmform.scenario.shapes.circle`)."""
+
+WALL_KEYS: dict[str, Key] = shapes.get("walls").keys
+"""The keys of a ``[[walls]]`` table (:mod:`pmform.scenario.shapes.wall`)."""
 
 
 def _choice_key(registry: Registry, default: str, doc: str) -> Key:
@@ -414,7 +364,6 @@ def _follow(registry: Registry, section: str, choice: str, default: str) -> None
 _follow(laws.LAWS, "control", "mode", "paper")
 _follow(laws.FILTERS, "control", "safety", "none")
 _follow(kinds.KINDS, "potential", "kind", "gaussian")
-"""The list sections: ``[[obstacles]]`` and ``[[walls]]`` tables."""
 
 
 def describe_keys() -> str:
@@ -422,7 +371,8 @@ def describe_keys() -> str:
     (``pmform keys``), after the limits that hold across keys."""
     lines = [f"# limits: agents.count <= {MAX_AGENTS}; complete, cycle, path and star graphs "
              f"for at most {MAX_DENSE_GRAPH} agents (dense matrices; knn beyond); "
-             f"at most {MAX_ITEMS} obstacles and {MAX_ITEMS} walls; "
+             f"at most {MAX_ITEMS} tables in a list section, and {MAX_ITEMS} circles and "
+             f"{MAX_ITEMS} walls in all; "
              f"duration / dt <= {MAX_STEPS:.0e} steps; a recording of at most "
              f"{MAX_RECORDING_BYTES / 2**30:.0f} GiB; nesting at most {MAX_DEPTH} levels deep"]
     for section, keys in SCHEMA.items():
@@ -431,9 +381,9 @@ def describe_keys() -> str:
             default = "(none)" if key.default is None else _short(key.default)
             lines.append(f"  {name:<20} {default:<22} {key.doc}; {key.expected}")
     for section, keys in LISTS.items():
-        lines.append(f"[[{section}]]   (a list of tables)")
+        lines.append(f"[[{section}]]   (a list of tables: {shapes.get(section).summary})")
         for name, key in keys.items():
-            default = "(required)" if key.default is _MISSING else (
+            default = "(required)" if key.default is MISSING else (
                 "(none)" if key.default is None else _short(key.default))
             lines.append(f"  {name:<20} {default:<22} {key.doc}; {key.expected}")
     return "\n".join(lines)
@@ -498,7 +448,7 @@ def check_table(given: dict, keys: dict[str, Key], prefix: str, source: str) -> 
     table = {}
     for name, key in keys.items():
         value = given.get(name, key.default)
-        if value is _MISSING:
+        if value is MISSING:
             raise ScenarioError(source, f"{prefix}.{name}", "(missing)", key.expected)
         if value is None and key.default is not None:
             raise ScenarioError(source, f"{prefix}.{name}", None, key.expected,

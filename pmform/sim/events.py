@@ -94,10 +94,11 @@ class Plan:
         self.offsets, self.goal = scenario.offsets, scenario.goal
         self.control = ControlParams.from_table(scenario.data["control"])
         self.potential = scenario.potential
-        self.obstacles = {j: Obstacle((o["x"], o["y"]), o["radius"], bool(moves))
-                          for j, (o, moves) in enumerate(zip(scenario.data["obstacles"],
-                                                             scenario.obstacle_moving,
-                                                             strict=True))}
+        self.obstacles = {j: Obstacle((float(x), float(y)), float(r), bool(moves))
+                          for j, ((x, y), r, moves) in enumerate(zip(scenario.obstacle_centers,
+                                                                     scenario.obstacle_radii,
+                                                                     scenario.obstacle_moving,
+                                                                     strict=True))}
         self.changed: set[str] = set()
         self.obstacle_changes: list[tuple[str, int]] = []
 

@@ -143,9 +143,12 @@ def unpackable(scenario: Scenario) -> ScenarioError | None:
                              "alone: pmform.simulate)")
     if scenario.obstacle_moving.any():
         j = int(np.flatnonzero(scenario.obstacle_moving)[0])
-        key, value = next((k, v) for k, v in scenario.data["obstacles"][j].items()
-                          if k in ("velocity", "path") and v is not None)
-        return ScenarioError(scenario.source, f"obstacles.{j}.{key}", value,
+        where, value = f"obstacle {j}", "(moves)"    # a circle of a shape of one's own
+        if j < len(scenario.data["obstacles"]):     # the [[obstacles]] come first
+            where, value = next((f"obstacles.{j}.{k}", v)
+                                for k, v in scenario.data["obstacles"][j].items()
+                                if k in ("velocity", "path") and v is not None)
+        return ScenarioError(scenario.source, where, value,
                              "standing obstacles only in a packed run (moving ones run "
                              "alone: pmform.simulate)")
     return None
