@@ -1,5 +1,6 @@
-"""The extension points (docs/extending.md): a potential kind and a control law, each one
-file in docs/examples/, registered, checked against its own statement and run."""
+"""The extension points (docs/extending.md): a potential kind, a control law and an obstacle
+shape, each one file in docs/examples/, registered, checked against its own statement and
+run."""
 
 from __future__ import annotations
 
@@ -14,10 +15,11 @@ import pytest
 import pmform
 from pmform.core import kinds, potentials
 from pmform.core.laws import LAWS
-from pmform.scenario import schema
+from pmform.scenario import schema, shapes
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "docs" / "examples"
+MODULES = ("exponential_potential", "brake_law", "exponential_paper", "box_shape", "box_paper")
 
 
 @pytest.fixture
@@ -26,14 +28,16 @@ def examples(monkeypatch):
     the schema are left as they were afterwards."""
     monkeypatch.syspath_prepend(str(EXAMPLES))
     before = schema.describe_keys()
-    for name in ("exponential_potential", "brake_law", "exponential_paper"):
+    for name in MODULES:
         sys.modules.pop(name, None)
     kind = importlib.import_module("exponential_potential")
     law = importlib.import_module("brake_law")
-    yield kind, law
+    shape = importlib.import_module("box_shape")
+    yield kind, law, shape
     kinds.KINDS.unregister("exponential")
     LAWS.unregister("brake")
-    for name in ("exponential_potential", "brake_law", "exponential_paper"):
+    shapes.SHAPES.unregister("boxes")
+    for name in MODULES:
         sys.modules.pop(name, None)
     assert schema.describe_keys() == before
 
@@ -43,7 +47,9 @@ def test_the_page_shows_the_example_files_as_they_are():
     shown = re.findall(r"<!-- file: (\S+) -->\n```python\n(.*?)```", page, flags=re.S)
     assert {name for name, _ in shown} == {"docs/examples/exponential_potential.py",
                                             "docs/examples/exponential_paper.py",
-                                            "docs/examples/brake_law.py"}
+                                            "docs/examples/brake_law.py",
+                                            "docs/examples/box_shape.py",
+                                            "docs/examples/box_paper.py"}
     for name, text in shown:
         assert text == (ROOT / name).read_text(), name
 
@@ -70,7 +76,7 @@ def test_an_unknown_kind_or_mode_is_refused_not_replaced(examples):
 def test_the_kind_against_its_formula_and_finite_differences(examples):
     from pmform.sim import kernels
 
-    kind, _ = examples
+    kind, _, _ = examples
     A, B = 300.0, 4.0
     d = np.linspace(0.2, 30.0, 40)
     R, r = 0.5, 2.0
@@ -143,3 +149,72 @@ def test_the_brake_law_brakes_the_agents_near_an_obstacle_and_stalls(examples):
     np.testing.assert_array_equal(u[~near], controller.consensus(x, v)[~near])
     result = pmform.simulate(sc.with_overrides({"simulation.duration": 60.0}))
     assert not result.metrics["reached_goal"]
+
+
+# ----------------------------------------------------------------------------- the shape
+
+BOX = {"x": 1.0, "y": 2.0, "width": 4.0, "height": 2.0, "rotation": 90.0, "radius": 0.5}
+
+
+def _with_boxes(boxes, walls=()):
+    paper = pmform.load_scenario(pmform.PAPER_SCENARIO)
+    return pmform.Scenario.from_dict({**paper.data, "obstacles": [], "walls": list(walls),
+                                      "boxes": boxes})
+
+
+def test_a_registered_shape_is_a_list_section_with_its_keys(examples):
+    keys = schema.describe_keys()
+    assert "[[boxes]]   (a list of tables: rectangles outlined by four walls)" in keys
+    sc = _with_boxes([BOX])
+    assert sc.with_overrides({"boxes.0.width": 6.0}).wall_radii.shape == (4,)
+    for override, field in (({"boxes.0.width": 0.0}, "boxes.0.width"),
+                            ({"boxes.0.depth": 1.0}, "boxes.0.depth")):
+        with pytest.raises(pmform.ScenarioError, match=field):
+            sc.with_overrides(override)
+    with pytest.raises(pmform.ScenarioError, match="boxes.0.x"):
+        _with_boxes([{k: v for k, v in BOX.items() if k != "x"}])
+
+
+def test_an_unregistered_shape_is_refused_as_an_unknown_section():
+    paper = pmform.load_scenario(pmform.PAPER_SCENARIO)
+    with pytest.raises(pmform.ScenarioError, match="boxes.*one of the sections"):
+        pmform.Scenario.from_dict({**paper.data, "boxes": [BOX]})
+
+
+def test_the_box_is_the_four_walls_of_its_corners_computed_by_hand(examples):
+    wall = {"a": [-30.0, 0.0], "b": [-30.0, 5.0], "radius": 0.25}
+    sc = _with_boxes([BOX], walls=[wall])
+    # centre (1, 2), 4 x 2, turned 90 degrees: the corners (-2,-1), (2,-1), (2,1), (-2,1)
+    # about the centre become (2, 0), (2, 4), (0, 4), (0, 0)
+    corners = np.array([[2.0, 0.0], [2.0, 4.0], [0.0, 4.0], [0.0, 0.0]])
+    np.testing.assert_allclose(sc.wall_starts, [wall["a"], *corners], atol=1e-12)
+    np.testing.assert_allclose(sc.wall_ends, [wall["b"], *np.roll(corners, -1, axis=0)],
+                               atol=1e-12)
+    np.testing.assert_array_equal(sc.wall_radii, [0.25, 0.5, 0.5, 0.5, 0.5])
+
+
+def _gap_to_segments(points, starts, ends, radii):
+    """Brute force: each point's distance to the nearest of the segments, less its radius."""
+    gaps = []
+    for a, b, r in zip(starts, ends, radii, strict=True):
+        t = np.clip(((points - a) @ (b - a)) / ((b - a) @ (b - a)), 0.0, 1.0)
+        nearest = a + t[..., None] * (b - a)
+        gaps.append(np.linalg.norm(points - nearest, axis=-1) - r)
+    return np.min(gaps, axis=0)
+
+
+def test_the_paper_scenario_avoids_the_box_and_the_ablation_hits_it(examples):
+    sc = pmform.load_scenario(EXAMPLES / "box_paper.py").with_overrides(
+        {"simulation.clearance_horizon": 20.0})       # record the wall clearance unclipped
+    assert len(sc.obstacle_radii) == 0 and len(sc.wall_radii) == 4
+    result = pmform.simulate(sc)
+    assert result.metrics["status"] == "goal_reached"
+    assert result.contact_count() == 0
+    surface = _gap_to_segments(result.positions, sc.wall_starts, sc.wall_ends, sc.wall_radii)
+    brute = (surface - sc.radius).min(axis=1)
+    close = brute < 20.0                        # beyond it the record is capped at 20 m
+    assert close.sum() > 1000
+    np.testing.assert_allclose(result.clearance_walls[close], brute[close], atol=1e-9)
+    assert result.clearance_walls.min() > 0
+    off = pmform.simulate(sc.with_overrides({"control.detection_radius": 0.0}))
+    assert off.contact_count("agent-wall") > 0

@@ -1,5 +1,6 @@
-"""Registries of named extensions: potential kinds (:mod:`pmform.core.kinds`) and control
-laws (:mod:`pmform.core.laws`), and the numeric scenario keys an extension brings.
+"""Registries of named extensions: potential kinds (:mod:`pmform.core.kinds`), control laws
+(:mod:`pmform.core.laws`) and obstacle shapes (:mod:`pmform.scenario.shapes`), and the
+numeric scenario keys an extension brings.
 
 A registry maps a name (the value of a scenario key such as ``potential.kind``) to an
 entry; an unknown name is a ValueError naming the key, the value and the registered names,
@@ -49,11 +50,12 @@ class NumberKey:
 
 
 class Named(Protocol):
-    """What a registry holds: a named entry with a one-line summary and its keys."""
+    """What a registry holds: a named entry with a one-line summary and its scenario keys
+    (:class:`NumberKey`, or the scenario's own key type for a shape's tables)."""
 
     name: str
     summary: str
-    keys: dict[str, NumberKey]
+    keys: dict[str, Any]
 
 
 T = TypeVar("T", bound=Named)
