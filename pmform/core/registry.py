@@ -11,8 +11,10 @@ imports nothing of pmform.
 
 from __future__ import annotations
 
+import importlib
 import math
-from collections.abc import Callable, Iterator
+import pkgutil
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any, Generic, Protocol, TypeVar
 
@@ -145,3 +147,15 @@ class Registry(Generic[T]):
 
     def __iter__(self) -> Iterator[T]:
         return iter(tuple(self._entries.values()))
+
+    def register_package(self, package: str, path: Iterable[str], attribute: str,
+                         entry_type: type, first: tuple[str, ...]) -> None:
+        """Register the ``attribute`` of every module of ``package`` (found on ``path``)
+        that is an ``entry_type``: the modules named in ``first`` in that order, the others
+        by name. A package's ``__init__`` calls it last, with its ``__name__`` and
+        ``__path__``."""
+        others = sorted(m.name for m in pkgutil.iter_modules(path) if m.name not in first)
+        for module in (*first, *others):
+            found = getattr(importlib.import_module(f"{package}.{module}"), attribute, None)
+            if isinstance(found, entry_type):
+                self.register(found)

@@ -19,8 +19,6 @@ import NumPy and nothing of pmform above ``pmform.core``.
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -83,14 +81,4 @@ get = KINDS.get
 names = KINDS.names
 
 
-def _discover() -> None:
-    """Register the ``KIND`` of every module of this package, built-in kinds first."""
-    builtin = ("gaussian", "classical")
-    others = sorted(m.name for m in pkgutil.iter_modules(__path__) if m.name not in builtin)
-    for module in (*builtin, *others):
-        found = getattr(importlib.import_module(f"{__name__}.{module}"), "KIND", None)
-        if isinstance(found, PotentialKind):
-            register(found)
-
-
-_discover()
+KINDS.register_package(__name__, __path__, "KIND", PotentialKind, first=("gaussian", "classical"))

@@ -19,8 +19,6 @@ obstacles of ``[[obstacles]]`` come first, so their numbers (used by script even
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -99,14 +97,4 @@ def pieces(data: dict, source: str) -> tuple[list[Circle], list[Wall]]:
     return circles, walls
 
 
-def _discover() -> None:
-    """Register the ``SHAPE`` of every module of this package, built-in shapes first."""
-    builtin = ("circle", "wall")
-    others = sorted(m.name for m in pkgutil.iter_modules(__path__) if m.name not in builtin)
-    for module in (*builtin, *others):
-        found = getattr(importlib.import_module(f"{__name__}.{module}"), "SHAPE", None)
-        if isinstance(found, ObstacleShape):
-            register(found)
-
-
-_discover()
+SHAPES.register_package(__name__, __path__, "SHAPE", ObstacleShape, first=("circle", "wall"))
