@@ -148,11 +148,11 @@ def escapes(name, within):
 
 
 def check_u_trap():
-    escapes("u_trap.toml", within=260.0)
+    escapes("u_trap.toml", within=190.0)
 
 
 def check_narrow_gap():
-    escapes("narrow_gap.toml", within=180.0)
+    escapes("narrow_gap.toml", within=80.0)
 
 
 CHECKS = {"paper.toml": check_paper, "cluttered.toml": check_cluttered,

@@ -93,6 +93,78 @@ def test_a_formation_that_holds_feels_no_repulsion_and_a_squeezed_pair_does():
     np.testing.assert_allclose(force[0], -force[1])
 
 
+def _escape_pair(positions):
+    """A leader (agent 0) and a follower whose slot is 4 m behind it, a circle of radius 3
+    at (6, 0) and the goal at (40, 0)."""
+    from pmform.sim.control import FormationController
+
+    sc = pmform.Scenario.from_dict({
+        "agents": {"count": 2, "leader": 0, "positions": positions},
+        "graph": {"kind": "complete"},
+        "formation": {"shape": "offsets", "offsets": [[0.0, 0.0], [-4.0, 0.0]]},
+        "control": {"escape": "boundary", "escape_time": 1.0},
+        "obstacles": [{"x": 6.0, "y": 0.0, "radius": 3.0}],
+        "goal": {"x": 40.0, "y": 0.0}})
+    return FormationController.from_scenario(sc)
+
+
+FOLLOWER = [0.0, -0.5]
+"""Standing 2 m from the circle with the circle between it and its slot (beyond it)."""
+
+
+def test_a_follower_behind_a_moving_formation_is_not_trapped():
+    """A follower standing still while its slot moves (the leader drives on) is being
+    brought along by its law, not trapped; once the slot holds still, it is."""
+    controller = _escape_pair([[16.0, 0.0], FOLLOWER])
+    v = np.zeros((2, 2))
+    for t in np.arange(0.0, 3.01, 0.25):                   # leader 2 m/s: slot moves
+        controller(np.array([[16.0 + 2.0 * t, 0.0], FOLLOWER]), v, t)
+    assert not controller.escape.following.any()
+    x = np.array([[22.0, 0.0], FOLLOWER])
+    for t in np.arange(3.25, 5.01, 0.25):                  # leader holds: slot holds
+        controller(x, v, t)
+    assert controller.escape.following[1] and not controller.escape.following[0]
+
+
+def test_a_follower_leaves_the_boundary_when_its_slot_moves_on():
+    controller = _escape_pair([[16.0, 0.0], FOLLOWER])
+    x, v = np.array([[16.0, 0.0], FOLLOWER]), np.zeros((2, 2))
+    for t in (0.0, 0.5, 1.5):
+        controller(x, v, t)
+    assert controller.escape.following[1]
+    controller(np.array([[17.5, 0.0], FOLLOWER]), v, 1.75)      # slot moved 1.5 m > 1 m
+    assert not controller.escape.following[1]
+
+
+def test_an_agent_with_a_free_way_or_no_obstacle_near_is_not_trapped():
+    """Standing still beyond the circle (the way to the goal does not climb its potential),
+    or far from every obstacle, is no trap to follow round."""
+    for leader in ([12.0, 0.0], [-30.0, 0.0]):             # past the circle; 35 m before it
+        x, v = np.array([leader, [leader[0], leader[1] - 8.0]]), np.zeros((2, 2))
+        controller = _escape_pair(x.tolist())
+        for t in (0.0, 0.5, 1.5, 2.5):
+            controller(x, v, t)
+        assert not controller.escape.following[0], leader
+    assert controller.escape.episodes == 0                  # far from it: the follower too
+
+
+def test_closer_to_the_target_is_not_enough_to_leave_while_the_way_climbs_the_potential():
+    """Bug2's leave: 1 m closer and a free direction. Pressed toward the circle, closer but
+    facing it, the leader keeps following; round its side, the way to the goal is free."""
+    controller = _escape_pair([[0.0, -0.5], [-4.0, -0.5]])
+    v = np.zeros((2, 2))
+    x = np.array([[0.0, -0.5], [-4.0, -0.5]])
+    for t in (0.0, 0.5, 1.5):
+        controller(x, v, t)
+    assert controller.escape.following[0]
+    facing = np.array([[1.5, -0.5], [-2.5, -0.5]])        # 1.5 m closer, toward the circle
+    controller(facing, v, 1.75)
+    assert controller.escape.following[0]
+    past = np.array([[9.0, -6.0], [5.0, -6.0]])            # round its side: the way is free
+    controller(past, v, 2.0)
+    assert not controller.escape.following[0]
+
+
 def test_a_trapped_agent_follows_the_level_set_round_the_obstacle():
     """Boundary following (control.escape): beside one circle the escape velocity is the
     circle's tangent (perpendicular to x - c, by hand), on the side toward the target."""

@@ -266,7 +266,7 @@ class FormationController:
         self.new_state()
         u, modes = self.law(self, x, v, near, anyone)
         if self.escape is not None:
-            u = self.escape.adjust(self, x, v, t, u)
+            u = self.escape.adjust(self, x, v, t, u, near)
         u = self.safety(self, x, v, u)
         return limit_acceleration(u, self.params.accel_limit), modes
 

@@ -8,17 +8,29 @@ Stepanov, "Path-planning strategies for a point mobile automaton moving amidst u
 obstacles of arbitrary shape", *Algorithmica* 2, 1987), along a level set of the obstacle
 potential rather than along a sensed surface:
 
-* **trapped**: the agent has moved less than ``escape_progress`` in ``escape_time`` seconds
-  while farther than ``2·escape_progress`` from its target (the leader: farther than
-  ``slow_radius`` from the goal), with some obstacle potential where it stands;
+* **trapped**: the agent has moved less than ``escape_progress`` in ``escape_time`` seconds,
+  and so has its target (a follower's slot moves with the leader: a follower that lags
+  behind a moving formation is not trapped, its law is bringing it along), while it is
+  farther than ``2·escape_progress`` from its target (the leader: farther than
+  ``slow_radius`` from the goal), within the detection radius of an obstacle or a wall,
+  and the way to its target climbs the obstacle potential (``(target − x)·g > 0``, ``g``
+  below): an obstacle is what holds it. An agent held by its teammates, or with a free way
+  it does not take, has no boundary to follow round;
 * **following**: it tracks the velocity ``speed · unit(τ - κ·(U - U_hit)/|g| · ĝ)`` with
   ``g = ∇U_ob`` where it is, ``ĝ = g/|g|``, ``τ = ±ĝ⊥`` (the side closer to its target's
-  direction when trapped, kept to the end), ``U_hit`` the obstacle potential where it was
+  direction when trapped, or the side of a teammate beside it that follows a boundary
+  already, so that two trapped side by side go one way and do not block each other; kept
+  to the end), ``U_hit`` the obstacle potential where it was
   trapped and ``κ = 1/m`` pulling it back to that level set; ``speed`` is the cruise speed
   for the leader and ``max_speed`` for a follower;
 * **leave**: once it is ``escape_progress`` closer to its target than where it was trapped
-  (Bug2's leave condition, on distance), or after ``escape_limit`` seconds; then its law
-  takes over again.
+  and the way to the target no longer climbs the obstacle potential (``(target − x)·g ≤ 0``;
+  Bug2's leave condition, on distance and a free direction, as the tangent of the boundary
+  leads away from the obstacle), once its target has moved ``escape_progress``
+  away from where it was then (the formation moves on: the distance it was trapped at no
+  longer measures progress, and the law leads it again), once no obstacle or wall is within
+  its detection radius (the boundary is behind it), or after ``escape_limit`` seconds; then
+  its law takes over again.
 
 The simulation loop's stall watch waits while the leader follows a boundary.
 """
@@ -58,6 +70,8 @@ class BoundaryEscape:
     def __init__(self, params: EscapeParams, n: int) -> None:
         self.params = params
         self.anchor = np.full((n, 2), np.nan)
+        self.target_anchor = np.full((n, 2), np.nan)
+        self.hit_target = np.zeros((n, 2))
         self.since = np.zeros(n)
         self.following = np.zeros(n, dtype=bool)
         self.hit = np.zeros(n)
@@ -90,28 +104,42 @@ class BoundaryEscape:
         return targets
 
     def adjust(self, controller: FormationController, x: np.ndarray, v: np.ndarray, t: float,
-               u: np.ndarray) -> np.ndarray:
-        """``u`` with the inputs of the agents that follow a boundary replaced."""
+               u: np.ndarray, near: np.ndarray) -> np.ndarray:
+        """``u`` with the inputs of the agents that follow a boundary replaced; ``near``
+        marks the agents within the detection radius of an obstacle or a wall."""
         c, prm = controller, self.params
         target = self._targets(c, x)
         distance = np.hypot(*(target - x).T)
-        moved = ~(np.hypot(*(x - self.anchor).T) <= prm.progress)     # nan anchors: moved
-        self.anchor[moved], self.since[moved] = x[moved], t
+        moved = ~((np.hypot(*(x - self.anchor).T) <= prm.progress)          # nan: moved
+                  & (np.hypot(*(target - self.target_anchor).T) <= prm.progress))
+        self.anchor[moved], self.target_anchor[moved] = x[moved], target[moved]
+        self.since[moved] = t
         far = distance > 2.0 * prm.progress
         if c.leader is not None:
             far[c.leader] = distance[c.leader] > c.params.slow_radius
-        for i in np.flatnonzero(~self.following & far & (t - self.since > prm.time)):
+        for i in np.flatnonzero(~self.following & far & near & (t - self.since > prm.time)):
             level, g = self._obstacle_field(c, x[i], c.radius[i])
-            if not np.hypot(*g) > 0:
-                continue                       # nothing to follow round
+            if not (target[i] - x[i]) @ g > 0:
+                continue                       # no obstacle stands in its way
             self.following[i], self.episodes = True, self.episodes + 1
             self.hit[i], self.level[i], self.started[i] = distance[i], level, t
-            tangent = np.array([-g[1], g[0]])
-            self.side[i] = 1.0 if tangent @ (target[i] - x[i]) >= 0 else -1.0
-        done = self.following & ((distance < self.hit - prm.progress)
+            self.hit_target[i] = target[i]
+            start, other, _, _ = c.teammates(x)
+            along = other[start[i]:start[i + 1]][self.following[other[start[i]:start[i + 1]]]]
+            if len(along):                     # go the way a teammate beside it goes
+                self.side[i] = self.side[along[0]]
+            else:
+                tangent = np.array([-g[1], g[0]])
+                self.side[i] = 1.0 if tangent @ (target[i] - x[i]) >= 0 else -1.0
+        done = self.following & (~near
+                                 | (np.hypot(*(target - self.hit_target).T) > prm.progress)
                                  | (t - self.started > prm.limit))
+        for i in np.flatnonzero(self.following & ~done & (distance < self.hit - prm.progress)):
+            _, g = self._obstacle_field(c, x[i], c.radius[i])
+            done[i] = (target[i] - x[i]) @ g <= 0.0          # the way to the target is free
         self.following[done] = False
-        self.anchor[done], self.since[done] = x[done], t
+        self.anchor[done], self.target_anchor[done] = x[done], target[done]
+        self.since[done] = t
         if not self.following.any():
             return u
         u = u.copy()
