@@ -149,6 +149,8 @@ def escapes(name, within):
 
 def check_u_trap():
     escapes("u_trap.toml", within=190.0)
+    for alpha in (0.9, 1.1):                  # its gain 10 % off: the team still gets out
+        arrives(run("u_trap.toml", {"control.alpha": alpha}), within=290.0)
 
 
 def check_narrow_gap():
