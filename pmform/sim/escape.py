@@ -125,7 +125,8 @@ class BoundaryEscape:
             self.hit[i], self.level[i], self.started[i] = distance[i], level, t
             self.hit_target[i] = target[i]
             start, other, _, _ = c.teammates(x)
-            along = other[start[i]:start[i + 1]][self.following[other[start[i]:start[i + 1]]]]
+            beside = other[start[i]:start[i + 1]]
+            along = beside[self.following[beside]]
             if len(along):                     # go the way a teammate beside it goes
                 self.side[i] = self.side[along[0]]
             else:
