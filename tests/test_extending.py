@@ -177,7 +177,8 @@ def test_a_registered_shape_is_a_list_section_with_its_keys(examples):
 
 def test_an_unregistered_shape_is_refused_as_an_unknown_section():
     paper = pmform.load_scenario(pmform.PAPER_SCENARIO)
-    with pytest.raises(pmform.ScenarioError, match="boxes.*one of the sections"):
+    with pytest.raises(pmform.ScenarioError,
+                       match="boxes.*one of the sections.*obstacle shape not registered"):
         pmform.Scenario.from_dict({**paper.data, "boxes": [BOX]})
 
 

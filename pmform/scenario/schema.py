@@ -393,9 +393,12 @@ def resolve(raw: dict, source: str) -> dict:
     data: dict[str, Any] = {}
     for section in raw:
         if section not in SCHEMA and section not in LISTS:
+            hint = did_you_mean(section, [*SCHEMA, *LISTS])
+            if not hint and isinstance(raw[section], list):
+                hint = ("a list section of an obstacle shape not registered here? the Python "
+                        "scenario or module that registers it must be imported first")
             raise ScenarioError(source, section, raw[section],
-                                "one of the sections " + ", ".join([*SCHEMA, *LISTS]),
-                                did_you_mean(section, [*SCHEMA, *LISTS]))
+                                "one of the sections " + ", ".join([*SCHEMA, *LISTS]), hint)
     _check_lengths(raw, source)
     for section, keys in SCHEMA.items():
         given = raw.get(section, {})
