@@ -562,3 +562,26 @@ def test_compiled_rows_and_split_are_the_numpy_statements(seed):
         np.testing.assert_array_equal(split[2], want[2])
         dropped = len(b) + len(pairs) - len(want[2])
         assert dropped > 0 if limit == 3.0 else dropped == 0     # rows that cannot bind
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_local_inputs_on_indexed_capsules_are_filter_inputs(seed):
+    """The controller's call (capsule pairs as indices into the capsule arrays, no checks)
+    gives what filter_inputs gives on the gathered pairs, bit for bit, braking included."""
+    u_nom, x, v, radius, pairs, capsules = crowd(40, seed, obstacles=True, walls=True)
+    params = BarrierParams(k0=1.3, k1=2.7, margin=0.05, accel_limit=3.0, solver="local")
+    want = filter_inputs(u_nom, x, v, radius, pairs, capsules, params)
+    assert want.infeasible and want.intervened > 2
+    cp = safety._pairs(pairs, capsules, len(x))[1]
+    perm = np.random.default_rng(seed).permutation(len(cp.agent))
+    u, feasible, smallest = safety.local_inputs(
+        u_nom, x, v, np.full(len(x), radius), pairs[:, 0], pairs[:, 1], cp.agent,
+        np.argsort(perm), cp.starts[perm], cp.ends[perm], cp.velocities[perm],
+        cp.radii[perm], params)
+    np.testing.assert_array_equal(u, want.u)
+    h = safety.barrier_rows(x, v, np.full(len(x), radius), pairs, capsules, params)[4]
+    assert smallest == want.smallest_barrier
+    assert smallest == pytest.approx(h.min(), rel=1e-12)
+    brake = ~feasible
+    assert brake.any() and feasible.any()
+    np.testing.assert_array_equal(u[brake], safety.braking_inputs(v[brake], params))

@@ -928,6 +928,47 @@ def planar_qp(u0: np.ndarray, start: np.ndarray, coef: np.ndarray, rhs: np.ndarr
 
 
 @njit(cache=True)
+def local_filter(u_law: np.ndarray, x: np.ndarray, v: np.ndarray, radius: np.ndarray,
+                 first: np.ndarray, second: np.ndarray, agent: np.ndarray,
+                 capsule: np.ndarray, starts: np.ndarray, ends: np.ndarray,
+                 velocities: np.ndarray, radii: np.ndarray, k0: float, k1: float,
+                 margin: float, limit: float,
+                 brake_gain: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """The decentralised filter of :func:`pmform.sim.safety.filter_inputs`
+    (``solver = "local"``) in one call: the rows (:func:`barrier_rows`, the capsule pairs
+    ``(agent[q], capsule[q])`` indexing the capsule arrays), each agent's share of them
+    (:func:`agent_rows`), its 2-D QP (:func:`planar_qp`), and for an agent with no solution
+    the braking law ``-brake_gain v`` scaled down to ``limit``
+    (:func:`pmform.sim.safety.braking_inputs`).
+
+    Returns
+    -------
+    u : (N, 2) array
+    feasible : (N,) bool array
+    smallest_barrier : float
+        ``min h`` over the pairs, ``inf`` with none.
+    """
+    n = x.shape[0]
+    grad, b, h = barrier_rows(x, v, radius, first, second, agent, starts[capsule],
+                              ends[capsule], velocities[capsule], radii[capsule], k0, k1,
+                              margin)
+    owner = np.concatenate((first, agent, second))
+    start, coef, rhs = agent_rows(n, owner, first.shape[0], grad, b, limit)
+    u, feasible = planar_qp(u_law, start, coef, rhs, limit)
+    for i in range(n):
+        if not feasible[i]:
+            bx, by = -brake_gain * v[i, 0], -brake_gain * v[i, 1]
+            if math.isfinite(limit):
+                scale = min(1.0, limit / max(math.hypot(bx, by), 1e-300))
+                bx, by = bx * scale, by * scale
+            u[i, 0], u[i, 1] = bx, by
+    smallest = np.inf
+    for k in range(h.shape[0]):
+        smallest = min(smallest, h[k])
+    return u, feasible, smallest
+
+
+@njit(cache=True)
 def formation_summary(x: np.ndarray, h: np.ndarray, leader: int,
                       goal: np.ndarray) -> tuple[float, float, float, float, float]:
     """What the loop checks after every step, in one pass over the agents.

@@ -601,49 +601,74 @@ def local_rows(n: int, first: np.ndarray, second: np.ndarray, grad: np.ndarray,
     return start, coef[order], rhs[order]
 
 
-def _local_filter(u_nom: np.ndarray, x: np.ndarray, v: np.ndarray, radius: ArrayLike | float,
-                  agent_pairs: ArrayLike | None, capsule_pairs: CapsulePairs | None,
-                  params: BarrierParams) -> SafetyOutcome:
-    """``solver = "local"``: the decentralised filter of Wang, Ames & Egerstedt (2017).
+def local_inputs(u_nom: np.ndarray, x: np.ndarray, v: np.ndarray, radius: np.ndarray,
+                 first: np.ndarray, second: np.ndarray, agent: np.ndarray,
+                 capsule: np.ndarray, starts: np.ndarray, ends: np.ndarray,
+                 velocities: np.ndarray, radii: np.ndarray,
+                 params: BarrierParams) -> tuple[np.ndarray, np.ndarray, float]:
+    """``solver = "local"``: the decentralised filter of Wang, Ames & Egerstedt (2017), on
+    arrays as the controller holds them (no checks; :func:`filter_inputs` checks).
 
     Each agent solves its own QP in two variables: its obstacle and wall rows whole, and of
     every agent pair's row ``grad · (u_i - u_j) >= b`` the half ``grad · u_i >= b/2`` (agent
     j takes ``-grad · u_j >= b/2``), so that two agents meeting their halves meet the pair's
     condition (:func:`local_rows`); with the acceleration limit, the 2-D problem is solved
-    exactly in a compiled loop (:func:`pmform.sim.kernels.planar_qp`). The rows and their
-    split are compiled too (:func:`pmform.sim.kernels.barrier_rows`,
-    :func:`pmform.sim.kernels.agent_rows`, which compute what :func:`barrier_rows` and
-    :func:`local_rows` state). An agent whose problem has no solution
-    brakes (:func:`braking_inputs`); the others keep their optimum. O(N + pairs) work, no
-    solver library.
+    exactly (:func:`pmform.sim.kernels.planar_qp`). An agent whose problem has no solution
+    brakes (:func:`braking_inputs`); the others keep their optimum. All of it is one
+    compiled call (:func:`pmform.sim.kernels.local_filter`, whose rows and split compute
+    what :func:`barrier_rows` and :func:`local_rows` state): O(N + pairs) work, no solver
+    library.
+
+    Parameters
+    ----------
+    u_nom, x, v : (N, 2) float arrays
+    radius : (N,) float array
+    first, second : (P,) int arrays
+        The agent pairs.
+    agent, capsule : (Q,) int arrays
+        The agent–capsule pairs: agent ``agent[q]`` and row ``capsule[q]`` of ``starts``,
+        ``ends``, ``velocities`` and ``radii`` (the capsules of
+        :class:`pmform.core.capsules`).
+    params : BarrierParams
+
+    Returns
+    -------
+    u : (N, 2) array
+        The filtered inputs; with no pair at all, ``u_nom`` limited (:func:`limit_inputs`).
+    feasible : (N,) bool array
+    smallest_barrier : float
     """
     from . import kernels
 
+    if not (len(first) or len(agent)):
+        return limit_inputs(u_nom, params.accel_limit), np.ones(len(x), dtype=bool), math.inf
+    return kernels.local_filter(u_nom, x, v, radius, first, second, agent, capsule, starts,
+                                ends, velocities, radii, params.k0, params.k1, params.margin,
+                                params.accel_limit, params.brake_gain)
+
+
+def _local_filter(u_nom: np.ndarray, x: np.ndarray, v: np.ndarray, radius: ArrayLike | float,
+                  agent_pairs: ArrayLike | None, capsule_pairs: CapsulePairs | None,
+                  params: BarrierParams) -> SafetyOutcome:
+    """:func:`filter_inputs` with ``solver = "local"``: :func:`local_inputs` on the checked
+    inputs."""
     n = len(x)
     pairs, cp = _pairs(agent_pairs, capsule_pairs, n)
     r = np.ascontiguousarray(np.broadcast_to(np.asarray(radius, dtype=float), (n,)))
-    grad, b, h = kernels.barrier_rows(x, v, r, pairs[:, 0], pairs[:, 1], cp.agent, cp.starts,
-                                      cp.ends, cp.velocities, cp.radii, params.k0,
-                                      params.k1, params.margin)
-    u = limit_inputs(u_nom, params.accel_limit)
-    if not len(b):
-        status, infeasible = "unconstrained", np.zeros(n, dtype=bool)
+    u, feasible, smallest = local_inputs(u_nom, x, v, r, pairs[:, 0], pairs[:, 1], cp.agent,
+                                         np.arange(len(cp.agent)), cp.starts, cp.ends,
+                                         cp.velocities, cp.radii, params)
+    infeasible = not feasible.all()
+    if not (len(pairs) or len(cp.agent)):
+        status = "unconstrained"
+    elif infeasible:
+        status = "infeasible"
     else:
-        owner = np.concatenate([pairs[:, 0], cp.agent, pairs[:, 1]])
-        start, coef, rhs = kernels.agent_rows(n, owner, len(pairs), grad, b,
-                                              params.accel_limit)
-        z, feasible = kernels.planar_qp(u_nom, start, coef, rhs, params.accel_limit)
-        infeasible = ~feasible
-        if infeasible.any():
-            z[infeasible] = braking_inputs(v[infeasible], params)
-            status = "infeasible"
-        else:
-            status = "nominal" if np.array_equal(z, u) else "solved"
-        u = z
+        status = "nominal" if np.array_equal(u, limit_inputs(u_nom, params.accel_limit)) \
+            else "solved"
     diff = np.hypot(*(u - u_nom).T)
     tolerance = INTERVENTION_TOLERANCE * np.maximum(1.0, np.hypot(*u_nom.T))
     return SafetyOutcome(
         u=u, intervened=int(np.count_nonzero(diff > tolerance)),
-        change=float(np.max(diff, initial=0.0)), infeasible=bool(infeasible.any()),
-        smallest_barrier=float(np.min(h, initial=math.inf)), status=status)
-
+        change=float(np.max(diff, initial=0.0)), infeasible=infeasible,
+        smallest_barrier=smallest, status=status)

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..control import limit_acceleration
-from ..safety import BarrierParams, CapsulePairs, filter_inputs
+from ..safety import BarrierParams, CapsulePairs, filter_inputs, local_inputs
 
 if TYPE_CHECKING:
     from ..control import FormationController
@@ -82,22 +82,28 @@ def barrier_filter(controller: FormationController, x: np.ndarray, v: np.ndarray
         return u
     agent, capsule = c.obstacle_pairs(x, reach)
     obs = c.obstacles
-    capsules = CapsulePairs(agent, obs.starts[capsule], obs.ends[capsule],
-                            obs.capsule_velocities[capsule], obs.capsule_radii[capsule])
     limited = limit_acceleration(u, p.accel_limit)      # the filter's own changes counted
-    outcome = filter_inputs(limited, x, v, c.radius, np.stack([first, second], axis=1),
-                            capsules, c.barrier)
+    if c.barrier.solver == "local":
+        safe, feasible, smallest = local_inputs(
+            limited, x, v, c.radius, first, second, agent, capsule, obs.starts, obs.ends,
+            obs.capsule_velocities, obs.capsule_radii, c.barrier)
+        infeasible = not feasible.all()
+    else:
+        capsules = CapsulePairs(agent, obs.starts[capsule], obs.ends[capsule],
+                                obs.capsule_velocities[capsule], obs.capsule_radii[capsule])
+        outcome = filter_inputs(limited, x, v, c.radius, np.stack([first, second], axis=1),
+                                capsules, c.barrier)
+        safe, infeasible, smallest = outcome.u, outcome.infeasible, outcome.smallest_barrier
     record = c.safety_record
     record.periods += 1
-    changed = int(np.count_nonzero(np.abs(outcome.u - limited).max(axis=1, initial=0.0)
-                                   > 1e-9))
+    change = np.abs(safe - limited).max(axis=1, initial=0.0)
+    changed = int(np.count_nonzero(change > 1e-9))
     record.interventions += changed > 0
     record.agent_interventions += changed
-    record.largest_change = max(record.largest_change,
-                                float(np.abs(outcome.u - limited).max(initial=0.0)))
-    record.infeasible += bool(outcome.infeasible)
-    record.smallest_barrier = min(record.smallest_barrier, float(outcome.smallest_barrier))
-    return outcome.u
+    record.largest_change = max(record.largest_change, float(change.max(initial=0.0)))
+    record.infeasible += bool(infeasible)
+    record.smallest_barrier = min(record.smallest_barrier, float(smallest))
+    return safe
 
 
 def barrier_params(controller: FormationController) -> BarrierParams:
