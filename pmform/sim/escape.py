@@ -44,6 +44,7 @@ import numpy as np
 
 from ..core import potentials
 from ..core.switching import velocity_tracking
+from . import kernels
 
 if TYPE_CHECKING:
     from .control import FormationController
@@ -93,36 +94,21 @@ class BoundaryEscape:
             grad = grad + potentials.wall_gradient(p, *obs.walls, radius, pot)
         return float(value), np.asarray(grad, dtype=float)
 
-    def _targets(self, controller: FormationController, x: np.ndarray) -> np.ndarray:
-        """Each agent's target: the goal for the leader (and for all without one), else its
-        formation slot ``x_leader - h_leader + h_i`` (§IV)."""
-        c = controller
-        if c.leader is None:
-            return np.broadcast_to(c.goal, x.shape)
-        targets = x[c.leader] - c.offsets[c.leader] + c.offsets
-        targets[c.leader] = c.goal
-        return targets
-
     def adjust(self, controller: FormationController, x: np.ndarray, v: np.ndarray, t: float,
                u: np.ndarray, near: np.ndarray) -> np.ndarray:
         """``u`` with the inputs of the agents that follow a boundary replaced; ``near``
         marks the agents within the detection radius of an obstacle or a wall."""
         c, prm = controller, self.params
-        target = self._targets(c, x)
-        distance = np.hypot(*(target - x).T)
-        moved = ~((np.hypot(*(x - self.anchor).T) <= prm.progress)          # nan: moved
-                  & (np.hypot(*(target - self.target_anchor).T) <= prm.progress))
-        self.anchor[moved], self.target_anchor[moved] = x[moved], target[moved]
-        self.since[moved] = t
-        far = distance > 2.0 * prm.progress
-        if c.leader is not None:
-            far[c.leader] = distance[c.leader] > c.params.slow_radius
-        for i in np.flatnonzero(~self.following & far & near & (t - self.since > prm.time)):
+        target, trap, leave, stop, busy = kernels.escape_watch(
+            x, c.offsets, c.goal, -1 if c.leader is None else c.leader, self.anchor,
+            self.target_anchor, self.since, self.following, self.hit, self.hit_target,
+            self.started, near, t, prm.progress, prm.time, prm.limit, c.params.slow_radius)
+        for i in trap:
             level, g = self._obstacle_field(c, x[i], c.radius[i])
             if not (target[i] - x[i]) @ g > 0:
                 continue                       # no obstacle stands in its way
             self.following[i], self.episodes = True, self.episodes + 1
-            self.hit[i], self.level[i], self.started[i] = distance[i], level, t
+            self.hit[i], self.level[i], self.started[i] = np.hypot(*(target[i] - x[i])), level, t
             self.hit_target[i] = target[i]
             start, other, _, _ = c.teammates(x)
             beside = other[start[i]:start[i + 1]]
@@ -132,16 +118,13 @@ class BoundaryEscape:
             else:
                 tangent = np.array([-g[1], g[0]])
                 self.side[i] = 1.0 if tangent @ (target[i] - x[i]) >= 0 else -1.0
-        done = self.following & (~near
-                                 | (np.hypot(*(target - self.hit_target).T) > prm.progress)
-                                 | (t - self.started > prm.limit))
-        for i in np.flatnonzero(self.following & ~done & (distance < self.hit - prm.progress)):
+        self.following[stop] = False
+        for i in leave:
             _, g = self._obstacle_field(c, x[i], c.radius[i])
-            done[i] = (target[i] - x[i]) @ g <= 0.0          # the way to the target is free
-        self.following[done] = False
-        self.anchor[done], self.target_anchor[done] = x[done], target[done]
-        self.since[done] = t
-        if not self.following.any():
+            if (target[i] - x[i]) @ g <= 0.0:  # the way to the target is free
+                self.following[i] = False
+                self.anchor[i], self.target_anchor[i], self.since[i] = x[i], target[i], t
+        if not (busy or len(trap)) or not self.following.any():
             return u
         u = u.copy()
         team = c.team_force(x) if len(c.teammates(x)[2]) else np.zeros_like(x)

@@ -969,6 +969,75 @@ def local_filter(u_law: np.ndarray, x: np.ndarray, v: np.ndarray, radius: np.nda
 
 
 @njit(cache=True)
+def escape_watch(x: np.ndarray, offsets: np.ndarray, goal: np.ndarray, leader: int,
+                 anchor: np.ndarray, target_anchor: np.ndarray, since: np.ndarray,
+                 following: np.ndarray, hit: np.ndarray, hit_target: np.ndarray,
+                 started: np.ndarray, near: np.ndarray, t: float, progress: float,
+                 wait: float, limit: float,
+                 slow_radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                              bool]:
+    """The bookkeeping of :class:`pmform.sim.escape.BoundaryEscape` for one control period,
+    in one pass; the anchors are updated in place.
+
+    Each agent's target is the goal (the leader, or every agent when ``leader < 0``) or its
+    slot ``x_leader - h_leader + h_i``. An agent that has moved, or whose target has moved,
+    more than ``progress`` from its anchors gets new anchors at time ``t``. A following agent
+    stops following (new anchors) when it is not ``near`` an obstacle, its target has moved
+    ``progress`` from where it was trapped, or it has followed ``limit`` seconds.
+    ``following`` is read, not changed.
+
+    Returns
+    -------
+    target : (N, 2) array
+    trap : int array
+        The agents not following, farther from their target than ``2·progress`` (the leader:
+        than ``slow_radius``), ``near`` an obstacle and without moving for more than
+        ``wait`` seconds: trapped if the way to their target climbs the potential.
+    leave : int array
+        The following agents ``progress`` closer to their target than where they were trapped:
+        they leave if the way to their target is free.
+    stop : int array
+        The following agents that stop following.
+    busy : bool
+        Whether an agent goes on following.
+    """
+    n = x.shape[0]
+    target = np.empty((n, 2))
+    trap = np.zeros(n, np.bool_)
+    leave = np.zeros(n, np.bool_)
+    stop = np.zeros(n, np.bool_)
+    for i in range(n):
+        if leader < 0 or i == leader:
+            tx, ty = goal[0], goal[1]
+        else:
+            tx = x[leader, 0] - offsets[leader, 0] + offsets[i, 0]
+            ty = x[leader, 1] - offsets[leader, 1] + offsets[i, 1]
+        target[i, 0], target[i, 1] = tx, ty
+        distance = math.hypot(tx - x[i, 0], ty - x[i, 1])
+        still = (math.hypot(x[i, 0] - anchor[i, 0], x[i, 1] - anchor[i, 1]) <= progress
+                 and math.hypot(tx - target_anchor[i, 0], ty - target_anchor[i, 1])
+                 <= progress)                                  # nan anchors: moved
+        reset = not still
+        if following[i]:
+            if (not near[i] or t - started[i] > limit
+                    or math.hypot(tx - hit_target[i, 0], ty - hit_target[i, 1]) > progress):
+                stop[i] = True
+                reset = True
+            elif distance < hit[i] - progress:
+                leave[i] = True
+        elif still and near[i] and t - since[i] > wait:
+            trap[i] = distance > (slow_radius if i == leader else 2.0 * progress)
+        if reset:
+            anchor[i, 0], anchor[i, 1] = x[i, 0], x[i, 1]
+            target_anchor[i, 0], target_anchor[i, 1] = tx, ty
+            since[i] = t
+    busy = False
+    for i in range(n):
+        busy = busy or (following[i] and not stop[i])
+    return target, np.flatnonzero(trap), np.flatnonzero(leave), np.flatnonzero(stop), busy
+
+
+@njit(cache=True)
 def formation_summary(x: np.ndarray, h: np.ndarray, leader: int,
                       goal: np.ndarray) -> tuple[float, float, float, float, float]:
     """What the loop checks after every step, in one pass over the agents.
