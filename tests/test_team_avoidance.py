@@ -165,6 +165,26 @@ def test_closer_to_the_target_is_not_enough_to_leave_while_the_way_climbs_the_po
     assert not controller.escape.following[0]
 
 
+def test_a_leader_gives_up_after_escape_limit_and_the_run_stalls():
+    """A leader that follows for escape_limit seconds without getting out is not trapped
+    again (its target, the goal, does not move), so the stall watch ends the run. With the
+    limit too short to get round u_trap's walls, it ends stalled (without the give-up rule
+    the leader was trapped again after escape_time, over and over, to the 300 s limit)."""
+    controller = _escape_pair([[0.0, -0.5], [-4.0, -0.5]])
+    controller.escape.params = type(controller.escape.params)(1.0, 1.0, 1.0)  # limit 1 s
+    x, v = np.array([[0.0, -0.5], [-4.0, -0.5]]), np.zeros((2, 2))
+    for t in (0.0, 0.5, 1.5):
+        controller(x, v, t)
+    assert controller.escape.following[0]
+    for t in np.arange(1.75, 10.0, 0.25):                  # held still: it never gets out
+        controller(x, v, t)
+    assert not controller.escape.following[0] and controller.escape.gave_up[0]
+    res = pmform.simulate(pmform.load_scenario("u_trap").with_overrides(
+        {"control.escape_limit": 10.0}))
+    assert res.metrics["status"] == "stalled" and res.t[-1] < 150.0
+    assert res.metrics["escape_episodes"] >= 1
+
+
 def test_a_trapped_agent_follows_the_level_set_round_the_obstacle():
     """Boundary following (control.escape): beside one circle the escape velocity is the
     circle's tangent (perpendicular to x - c, by hand), on the side toward the target."""

@@ -30,9 +30,11 @@ potential rather than along a sensed surface:
   away from where it was then (the formation moves on: the distance it was trapped at no
   longer measures progress, and the law leads it again), once no obstacle or wall is within
   its detection radius (the boundary is behind it), or after ``escape_limit`` seconds; then
-  its law takes over again.
-
-The simulation loop's stall watch waits while the leader follows a boundary.
+  its law takes over again;
+* **give up**: an agent that followed for ``escape_limit`` seconds is not trapped again
+  until its target moves ``escape_progress`` from where it was trapped. The leader's target
+  is the goal, so a leader that finds no way out follows once: the simulation loop's stall
+  watch, which waits while the leader follows a boundary, then ends the run ``stalled``.
 """
 
 from __future__ import annotations
@@ -79,6 +81,7 @@ class BoundaryEscape:
         self.level = np.zeros(n)
         self.side = np.ones(n)
         self.started = np.zeros(n)
+        self.gave_up = np.zeros(n, dtype=bool)
         self.episodes = 0
 
     @staticmethod
@@ -102,7 +105,8 @@ class BoundaryEscape:
         target, trap, leave, stop, busy = kernels.escape_watch(
             x, c.offsets, c.goal, -1 if c.leader is None else c.leader, self.anchor,
             self.target_anchor, self.since, self.following, self.hit, self.hit_target,
-            self.started, near, t, prm.progress, prm.time, prm.limit, c.params.slow_radius)
+            self.started, self.gave_up, near, t, prm.progress, prm.time, prm.limit,
+            c.params.slow_radius)
         for i in trap:
             level, g = self._obstacle_field(c, x[i], c.radius[i])
             if not (target[i] - x[i]) @ g > 0:

@@ -972,7 +972,8 @@ def local_filter(u_law: np.ndarray, x: np.ndarray, v: np.ndarray, radius: np.nda
 def escape_watch(x: np.ndarray, offsets: np.ndarray, goal: np.ndarray, leader: int,
                  anchor: np.ndarray, target_anchor: np.ndarray, since: np.ndarray,
                  following: np.ndarray, hit: np.ndarray, hit_target: np.ndarray,
-                 started: np.ndarray, near: np.ndarray, t: float, progress: float,
+                 started: np.ndarray, gave_up: np.ndarray, near: np.ndarray, t: float,
+                 progress: float,
                  wait: float, limit: float,
                  slow_radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                               bool]:
@@ -983,8 +984,10 @@ def escape_watch(x: np.ndarray, offsets: np.ndarray, goal: np.ndarray, leader: i
     slot ``x_leader - h_leader + h_i``. An agent that has moved, or whose target has moved,
     more than ``progress`` from its anchors gets new anchors at time ``t``. A following agent
     stops following (new anchors) when it is not ``near`` an obstacle, its target has moved
-    ``progress`` from where it was trapped, or it has followed ``limit`` seconds.
-    ``following`` is read, not changed.
+    ``progress`` from where it was trapped, or it has followed ``limit`` seconds; in the
+    last case it has given up (``gave_up``) and is not trapped again until its target moves
+    ``progress`` from where it was trapped (a leader, whose target is the goal, never is:
+    the stall watch then ends the run). ``following`` is read, not changed.
 
     Returns
     -------
@@ -1018,13 +1021,16 @@ def escape_watch(x: np.ndarray, offsets: np.ndarray, goal: np.ndarray, leader: i
                  and math.hypot(tx - target_anchor[i, 0], ty - target_anchor[i, 1])
                  <= progress)                                  # nan anchors: moved
         reset = not still
+        target_moved = math.hypot(tx - hit_target[i, 0], ty - hit_target[i, 1]) > progress
         if following[i]:
-            if (not near[i] or t - started[i] > limit
-                    or math.hypot(tx - hit_target[i, 0], ty - hit_target[i, 1]) > progress):
+            if not near[i] or t - started[i] > limit or target_moved:
                 stop[i] = True
                 reset = True
+                gave_up[i] = not (not near[i] or target_moved)
             elif distance < hit[i] - progress:
                 leave[i] = True
+        elif gave_up[i]:
+            gave_up[i] = not target_moved
         elif still and near[i] and t - since[i] > wait:
             trap[i] = distance > (slow_radius if i == leader else 2.0 * progress)
         if reset:
