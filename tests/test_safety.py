@@ -582,6 +582,64 @@ def test_local_inputs_on_indexed_capsules_are_filter_inputs(seed):
     h = safety.barrier_rows(x, v, np.full(len(x), radius), pairs, capsules, params)[4]
     assert smallest == want.smallest_barrier
     assert smallest == pytest.approx(h.min(), rel=1e-12)
-    brake = ~feasible
-    assert brake.any() and feasible.any()
-    np.testing.assert_array_equal(u[brake], safety.braking_inputs(v[brake], params))
+    assert (~feasible).any() and feasible.any()
+
+
+def test_a_squeezed_agent_takes_the_least_shifted_halves_by_hand():
+    """Agent 0 at rest between agents 1 and 2, both 1.3 m away closing on it at 3 m/s
+    (discs 0.5 m, margin 0.1 m, k0 = k1 = 4): each pair's row is ``2.6 (u_0 - u_j)_x`` on
+    either side against ``b = -(2·9 - 4·7.8 + 4·0.48) = 11.28``, so its halves ask
+    ``u_0x <= -5.64/2.6`` and ``u_0x >= 5.64/2.6``: no input meets both. Shifted by
+    ``t = 5.64/2.6`` m/s² both meet at ``u_0x = 0``, and the nearest point to
+    ``u_nom = (1, 1)`` there is ``(0, 1)``; agents 1 and 2 keep their whole halves."""
+    x = np.array([[0.0, 0.0], [1.3, 0.0], [-1.3, 0.0]])
+    v = np.array([[0.0, 0.0], [-3.0, 0.0], [3.0, 0.0]])
+    u_nom = np.array([[1.0, 1.0], [0.0, 0.0], [0.0, 0.0]])
+    params = BarrierParams(k0=4.0, k1=4.0, margin=0.1, accel_limit=5.0, solver="local")
+    out = filter_inputs(u_nom, x, v, 0.5, [[0, 1], [0, 2]], params=params)
+    assert out.infeasible and out.status == "infeasible"
+    np.testing.assert_allclose(out.u[0], [0.0, 1.0], atol=1e-9)
+    np.testing.assert_allclose(out.u[1], [5.64 / 2.6, 0.0], rtol=1e-9)   # its half, met
+    np.testing.assert_allclose(out.u[2], [-5.64 / 2.6, 0.0], rtol=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_relaxed_halves_are_the_optimum_an_independent_solver_finds(seed):
+    """An agent whose rows have no common point: the smallest shift ``t`` of its halves
+    (its obstacle and wall rows kept whole) that leaves one, and the point nearest its
+    nominal input there, against SLSQP on the same rows."""
+    from pmform.sim import kernels
+
+    u_nom, x, v, radius, pairs, capsules = crowd(40, seed, obstacles=True, walls=True,
+                                                 speed=1.5)
+    params = BarrierParams(k0=1.3, k1=2.7, margin=0.05, accel_limit=3.0, solver="local")
+    cp = safety._pairs(pairs, capsules, len(x))[1]
+    r = np.full(len(x), radius)
+    grad, b, _ = kernels.barrier_rows(x, v, r, pairs[:, 0], pairs[:, 1], cp.agent, cp.starts,
+                                      cp.ends, cp.velocities, cp.radii, 1.3, 2.7, 0.05)
+    owner = np.concatenate([pairs[:, 0], cp.agent, pairs[:, 1]])
+    start, coef, rhs, half = kernels.agent_rows(len(x), owner, len(pairs), grad, b, 3.0)
+    out = filter_inputs(u_nom, x, v, radius, pairs, capsules, params)
+    _, feasible = kernels.planar_qp(u_nom, start, coef, rhs, 3.0)
+    checked = 0
+    for i in np.flatnonzero(~feasible):
+        rows = slice(start[i], start[i + 1])
+        g, c, soft = coef[rows], rhs[rows], half[rows]
+        norm = np.hypot(*g.T)
+        whole = ~soft
+
+        def rows_met(z, g=g, c=c, norm=norm, soft=soft):
+            return g @ z[:2] - c + np.where(soft, z[2] * norm, 0.0)
+
+        constraints = [{"type": "ineq", "fun": rows_met},
+                       {"type": "ineq", "fun": lambda z: 9.0 - z[:2] @ z[:2]}]
+        least = minimize(lambda z: z[2], [0.0, 0.0, 50.0], constraints=constraints,
+                         method="SLSQP", options={"ftol": 1e-12, "maxiter": 500})
+        if not least.success:
+            continue
+        got = out.u[i]
+        assert np.all(g[whole] @ got >= c[whole] - 1e-7 * (1 + np.abs(c[whole])))
+        shift = np.max((c[soft] - g[soft] @ got) / norm[soft])
+        assert shift == pytest.approx(least.x[2], rel=1e-5, abs=1e-6)
+        checked += 1
+    assert checked > 0

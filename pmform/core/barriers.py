@@ -75,3 +75,44 @@ def gains_suit_period(k0: float, k1: float, period: float) -> tuple[bool, str]:
                 f"s_max*T = {s_max * T:.4g} {verdict} {s_max * t_star:.4g} (T = {T:g} s "
                 f"{verdict} {t_star:.4g} s); sampled barrier eigenvalues {z_low:.4g}, "
                 f"{z_high:.4g} {'in' if ok else 'not in'} (0, 1)")
+
+
+def entry_gap(closing_speed: float, contact: float, k0: float, k1: float) -> float:
+    """The surface gap from which a pair closing at ``closing_speed`` is inside the set the
+    barrier condition keeps.
+
+    With ``h = d^2 - D^2`` (``D = contact``, the distance between centres at which the
+    margins touch) and the roots ``-s1, -s2`` of ``s^2 + k1 s + k0`` (``s1`` the slower),
+    ``h'' + k1 h' + k0 h >= 0`` keeps ``h >= 0`` from every state with ``h >= 0`` and
+    ``h' + s1 h >= 0`` (the nested barriers of the filter's module docstring). A pair at
+    centre distance ``d`` closing at ``c`` has ``h' = -2 d c``, so ``h' + s1 h >= 0`` while
+    ``s1 (d^2 - D^2) >= 2 d c``, i.e. while ``d >= (c + sqrt(c^2 + s1^2 D^2)) / s1``. A
+    pair first constrained farther apart than that, closing no faster than ``c``, is
+    covered by the guarantee; the safety filter widens its range to this gap for the
+    fastest closing speed present. With complex roots (``k1^2 < 4 k0``, which
+    :func:`gains_suit_period` refuses) ``s1`` is taken as their real part ``k1 / 2``.
+
+    Parameters
+    ----------
+    closing_speed : float
+        ``c >= 0`` (m/s).
+    contact : float
+        ``D > 0`` (m).
+    k0, k1 : float
+        The barrier gains, positive.
+
+    Returns
+    -------
+    float
+        ``d - D`` (m), 0 for a pair at rest.
+
+    Examples
+    --------
+    >>> round(entry_gap(0.0, 2.1, 4.0, 4.0), 12)
+    0.0
+    >>> round(entry_gap(12.0, 2.1, 4.0, 4.0), 3)   # s1 = 2: (12 + sqrt(144 + 17.64)) / 2 - 2.1
+    10.256
+    """
+    s1 = 0.5 * k1 - math.sqrt(max(0.25 * k1 * k1 - k0, 0.0))
+    c = max(closing_speed, 0.0)
+    return (c + math.sqrt(c * c + (s1 * contact) ** 2)) / s1 - contact

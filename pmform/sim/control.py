@@ -60,7 +60,7 @@ from ..core.planar import norm
 from ..core.switching import cruise_speed
 from . import kernels
 from .escape import BoundaryEscape, EscapeParams
-from .proximity import AgentPairs, ObstacleNeighbours, Obstacles
+from .proximity import GROWTH, AgentPairs, ObstacleNeighbours, Obstacles
 
 if TYPE_CHECKING:
     from ..scenario import Scenario
@@ -312,17 +312,22 @@ class FormationController:
         return -kernels.team_gradient(x, first, second, self.radius, self.team_slope,
                                       self.team_arguments)
 
-    def agent_pairs(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
-        """``(first, second, finite)``: the agent pairs closer than ``control.cbf_range``
-        (a Verlet list, :class:`pmform.sim.proximity.AgentPairs`), ordered by ``first`` then
-        ``second``; ``finite`` False when a position is not."""
-        first, second, _, finite = self._barrier_pairs.within(x)
+    def agent_pairs(self, x: np.ndarray,
+                    reach: float | None = None) -> tuple[np.ndarray, np.ndarray, bool]:
+        """``(first, second, finite)``: the agent pairs closer than ``reach`` (default
+        ``control.cbf_range``; a Verlet list, :class:`pmform.sim.proximity.AgentPairs`),
+        ordered by ``first`` then ``second``; ``finite`` False when a position is not."""
+        first, second, _, finite = self._barrier_pairs.within(x, reach)
         return first, second, finite
 
     def obstacle_pairs(self, x: np.ndarray, distance: float) -> tuple[np.ndarray, np.ndarray]:
         """``(agent, capsule)``: the agent–obstacle and agent–wall pairs closer than
-        ``distance`` (<= ``control.cbf_range``), from the neighbour lists (capsule rows of
-        :class:`pmform.sim.proximity.Obstacles`)."""
+        ``distance``, from the neighbour lists (capsule rows of
+        :class:`pmform.sim.proximity.Obstacles`); a distance beyond the list's horizon gets
+        a list of its own, ``GROWTH`` times wider."""
+        if distance > self._barrier_lists.horizon:
+            self._barrier_lists = ObstacleNeighbours(self.obstacles, self.radius,
+                                                     horizon=GROWTH * distance)
         return self._barrier_lists.pairs_within(x, distance)
 
     def consensus(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -31,10 +31,11 @@ potential rather than along a sensed surface:
   longer measures progress, and the law leads it again), once no obstacle or wall is within
   its detection radius (the boundary is behind it), or after ``escape_limit`` seconds; then
   its law takes over again;
-* **give up**: an agent that followed for ``escape_limit`` seconds is not trapped again
-  until its target moves ``escape_progress`` from where it was trapped. The leader's target
-  is the goal, so a leader that finds no way out follows once: the simulation loop's stall
-  watch, which waits while the leader follows a boundary, then ends the run ``stalled``.
+* **give up**: the leader (every agent, without a leader), whose target is the goal, is
+  not trapped again once it has followed for ``escape_limit`` seconds: a leader that finds
+  no way out follows once, and the simulation loop's stall watch, which waits while the
+  leader follows a boundary, then ends the run ``stalled``. A follower is trapped again
+  (its slot may lead it elsewhere next time).
 """
 
 from __future__ import annotations

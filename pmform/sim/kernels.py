@@ -485,11 +485,11 @@ def listed_pair_gaps(x: np.ndarray, x0: np.ndarray, first: np.ndarray, second: n
 
 @njit(cache=True)
 def listed_pairs_within(x: np.ndarray, first: np.ndarray, second: np.ndarray,
-                        radius_sum: np.ndarray,
-                        limit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The pairs of a list closer than their own limits: the indices ``k`` with
-    ``|x[first[k]] - x[second[k]]| - radius_sum[k] < limit[k]``, in list order, and those
-    gaps."""
+                        radius_sum: np.ndarray, limit: np.ndarray,
+                        cap: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs of a list closer than their own limits and than ``cap``: the indices ``k``
+    with ``|x[first[k]] - x[second[k]]| - radius_sum[k] < min(limit[k], cap)``, in list
+    order, and those gaps."""
     m = first.shape[0]
     keep = np.empty(m, np.int64)
     gaps = np.empty(m)
@@ -498,7 +498,7 @@ def listed_pairs_within(x: np.ndarray, first: np.ndarray, second: np.ndarray,
         dx = x[first[k], 0] - x[second[k], 0]
         dy = x[first[k], 1] - x[second[k], 1]
         g = math.sqrt(dx * dx + dy * dy) - radius_sum[k]
-        if g < limit[k]:
+        if g < limit[k] and g < cap:
             keep[found] = k
             gaps[found] = g
             found += 1
@@ -810,6 +810,8 @@ def agent_rows(n: int, owner: np.ndarray, pairs: int, grad: np.ndarray, b: np.nd
         Agent i's rows are ``start[i]:start[i+1]``.
     coef : (M, 2) array
     rhs : (M,) array
+    half : (M,) bool array
+        The rows that are an agent pair's half (the others an obstacle's or a wall's).
     """
     rows = b.shape[0]
     total = rows + pairs
@@ -828,6 +830,7 @@ def agent_rows(n: int, owner: np.ndarray, pairs: int, grad: np.ndarray, b: np.nd
     fill = start[:-1].copy()
     coef = np.empty((start[n], 2))
     rhs = np.empty(start[n])
+    half = np.empty(start[n], np.bool_)
     for s in range(total):
         if not keep[s]:
             continue
@@ -836,8 +839,74 @@ def agent_rows(n: int, owner: np.ndarray, pairs: int, grad: np.ndarray, b: np.nd
         slot = fill[owner[s]]
         fill[owner[s]] += 1
         coef[slot, 0], coef[slot, 1] = sign * grad[k, 0], sign * grad[k, 1]
-        rhs[slot] = 0.5 * b[k] if (s >= rows or k < pairs) else b[k]
-    return start, coef, rhs
+        half[slot] = s >= rows or k < pairs
+        rhs[slot] = 0.5 * b[k] if half[slot] else b[k]
+    return start, coef, rhs, half
+
+
+RELAX_STEPS = 40
+"""Bisection steps for the shift of :func:`local_filter`'s relaxed halves (to 2^-40 of it)."""
+
+
+@njit(cache=True)
+def _nearest_feasible(px: float, py: float, coef: np.ndarray, rhs: np.ndarray, lo_row: int,
+                      hi_row: int, shift: float, soft: np.ndarray,
+                      limit: float) -> tuple[float, float, bool]:
+    """The point nearest ``(px, py)`` meeting the rows ``lo_row:hi_row`` of
+    ``coef · u >= rhs`` (each row marked ``soft`` lowered by ``shift·|coef|``, or by
+    ``shift`` where ``coef = 0``: its half-plane moved ``shift`` toward the agent) and
+    ``|u| <= limit``, as :func:`planar_qp` describes; ``ok`` False when there is none
+    (the point is then ``(px, py)`` scaled down to the disc)."""
+    finite = math.isfinite(limit)
+    norm0 = math.sqrt(px * px + py * py)
+    sx, sy = (px * limit / norm0, py * limit / norm0) if finite and norm0 > limit \
+        else (px, py)
+    ux, uy = sx, sy                                      # the optimum over the disc
+    for k in range(lo_row, hi_row):
+        gx, gy = coef[k, 0], coef[k, 1]
+        g2 = gx * gx + gy * gy
+        rk = rhs[k] - shift * (math.sqrt(g2) if g2 > 0.0 else 1.0) if soft[k] else rhs[k]
+        slack = gx * ux + gy * uy - rk
+        if slack >= -1e-12 * (abs(rk) + abs(gx * ux) + abs(gy * uy) + 1e-12):
+            continue                                     # met: still the optimum
+        if g2 == 0.0:                                    # 0 >= rhs > 0: nothing meets it
+            if rk <= 0.0:
+                continue
+            return sx, sy, False
+        # on the line g·u = rhs: u = q + t d, q the projection of u0, d along the line
+        t0 = (rk - gx * px - gy * py) / g2
+        qx, qy = px + t0 * gx, py + t0 * gy
+        norm_g = math.sqrt(g2)
+        dx, dy = -gy / norm_g, gx / norm_g
+        lo, hi = -np.inf, np.inf
+        if finite:                                       # |q + t d| <= limit
+            along = qx * dx + qy * dy
+            rest = limit * limit - (qx * qx + qy * qy) + along * along
+            if rest < 0.0:
+                return sx, sy, False
+            w = math.sqrt(rest)
+            lo, hi = -along - w, -along + w
+        for j in range(lo_row, k):                       # the rows before: a t >= c
+            hx, hy = coef[j, 0], coef[j, 1]
+            h2 = hx * hx + hy * hy
+            rj = rhs[j] - shift * (math.sqrt(h2) if h2 > 0.0 else 1.0) if soft[j] else rhs[j]
+            a = hx * dx + hy * dy
+            c = rj - (hx * qx + hy * qy)
+            scale = 1e-12 * (abs(rj) + abs(hx * qx) + abs(hy * qy) + 1e-12)
+            if abs(a) <= 1e-15 * math.sqrt(hx * hx + hy * hy):
+                if c > scale:                            # parallel and beyond the line
+                    return sx, sy, False
+            elif a > 0.0:
+                lo = max(lo, c / a)
+            else:
+                hi = min(hi, c / a)
+        if lo > hi:
+            if lo - hi > 1e-9 * (1.0 + abs(lo) + abs(hi)):
+                return sx, sy, False
+            lo = hi = 0.5 * (lo + hi)                    # a single point, up to rounding
+        t = min(max(0.0, lo), hi)                        # nearest to the projection
+        ux, uy = qx + t * dx, qy + t * dy
+    return ux, uy, True
 
 
 @njit(cache=True)
@@ -866,64 +935,10 @@ def planar_qp(u0: np.ndarray, start: np.ndarray, coef: np.ndarray, rhs: np.ndarr
     n = u0.shape[0]
     u = np.empty((n, 2))
     feasible = np.ones(n, np.bool_)
-    finite = math.isfinite(limit)
+    hard = np.zeros(coef.shape[0], np.bool_)
     for i in range(n):
-        px, py = u0[i, 0], u0[i, 1]
-        norm0 = math.sqrt(px * px + py * py)
-        sx, sy = (px * limit / norm0, py * limit / norm0) if finite and norm0 > limit \
-            else (px, py)
-        ux, uy = sx, sy                                  # the optimum over the disc
-        ok = True
-        for k in range(start[i], start[i + 1]):
-            gx, gy = coef[k, 0], coef[k, 1]
-            g2 = gx * gx + gy * gy
-            slack = gx * ux + gy * uy - rhs[k]
-            if slack >= -1e-12 * (abs(rhs[k]) + abs(gx * ux) + abs(gy * uy) + 1e-12):
-                continue                                 # met: still the optimum
-            if g2 == 0.0:                                # 0 >= rhs > 0: nothing meets it
-                ok = False
-                break
-            # on the line g·u = rhs: u = q + t d, q the projection of u0, d along the line
-            t0 = (rhs[k] - gx * px - gy * py) / g2
-            qx, qy = px + t0 * gx, py + t0 * gy
-            norm_g = math.sqrt(g2)
-            dx, dy = -gy / norm_g, gx / norm_g
-            lo, hi = -np.inf, np.inf
-            if finite:                                   # |q + t d| <= limit
-                along = qx * dx + qy * dy
-                rest = limit * limit - (qx * qx + qy * qy) + along * along
-                if rest < 0.0:
-                    ok = False
-                    break
-                w = math.sqrt(rest)
-                lo, hi = -along - w, -along + w
-            for j in range(start[i], k):                 # the rows before: a t >= c
-                hx, hy = coef[j, 0], coef[j, 1]
-                a = hx * dx + hy * dy
-                c = rhs[j] - (hx * qx + hy * qy)
-                scale = 1e-12 * (abs(rhs[j]) + abs(hx * qx) + abs(hy * qy) + 1e-12)
-                if abs(a) <= 1e-15 * math.sqrt(hx * hx + hy * hy):
-                    if c > scale:                        # parallel and beyond the line
-                        ok = False
-                        break
-                elif a > 0.0:
-                    lo = max(lo, c / a)
-                else:
-                    hi = min(hi, c / a)
-            if not ok:
-                break
-            if lo > hi:
-                if lo - hi > 1e-9 * (1.0 + abs(lo) + abs(hi)):
-                    ok = False
-                    break
-                lo = hi = 0.5 * (lo + hi)                # a single point, up to rounding
-            t = min(max(0.0, lo), hi)                    # nearest to the projection
-            ux, uy = qx + t * dx, qy + t * dy
-        feasible[i] = ok
-        if ok:
-            u[i, 0], u[i, 1] = ux, uy
-        else:
-            u[i, 0], u[i, 1] = sx, sy
+        u[i, 0], u[i, 1], feasible[i] = _nearest_feasible(
+            u0[i, 0], u0[i, 1], coef, rhs, start[i], start[i + 1], 0.0, hard, limit)
     return u, feasible
 
 
@@ -953,15 +968,34 @@ def local_filter(u_law: np.ndarray, x: np.ndarray, v: np.ndarray, radius: np.nda
                               ends[capsule], velocities[capsule], radii[capsule], k0, k1,
                               margin)
     owner = np.concatenate((first, agent, second))
-    start, coef, rhs = agent_rows(n, owner, first.shape[0], grad, b, limit)
+    start, coef, rhs, half = agent_rows(n, owner, first.shape[0], grad, b, limit)
     u, feasible = planar_qp(u_law, start, coef, rhs, limit)
     for i in range(n):
-        if not feasible[i]:
-            bx, by = -brake_gain * v[i, 0], -brake_gain * v[i, 1]
+        if feasible[i]:
+            continue
+        px, py = u_law[i, 0], u_law[i, 1]
+        ux, uy, ok = _nearest_feasible(px, py, coef, rhs, start[i], start[i + 1], np.inf,
+                                       half, limit)
+        if ok:             # the smallest common shift of the halves that leaves a point
+            lo, hi = 0.0, 1.0
+            while not _nearest_feasible(px, py, coef, rhs, start[i], start[i + 1], hi,
+                                        half, limit)[2]:
+                lo, hi = hi, 2.0 * hi
+            for _ in range(RELAX_STEPS):
+                mid = 0.5 * (lo + hi)
+                if _nearest_feasible(px, py, coef, rhs, start[i], start[i + 1], mid, half,
+                                     limit)[2]:
+                    hi = mid
+                else:
+                    lo = mid
+            ux, uy, _ = _nearest_feasible(px, py, coef, rhs, start[i], start[i + 1], hi,
+                                          half, limit)
+        else:              # its obstacles and walls alone leave none: it brakes
+            ux, uy = -brake_gain * v[i, 0], -brake_gain * v[i, 1]
             if math.isfinite(limit):
-                scale = min(1.0, limit / max(math.hypot(bx, by), 1e-300))
-                bx, by = bx * scale, by * scale
-            u[i, 0], u[i, 1] = bx, by
+                scale = min(1.0, limit / max(math.hypot(ux, uy), 1e-300))
+                ux, uy = ux * scale, uy * scale
+        u[i, 0], u[i, 1] = ux, uy
     smallest = np.inf
     for k in range(h.shape[0]):
         smallest = min(smallest, h[k])
@@ -985,9 +1019,9 @@ def escape_watch(x: np.ndarray, offsets: np.ndarray, goal: np.ndarray, leader: i
     more than ``progress`` from its anchors gets new anchors at time ``t``. A following agent
     stops following (new anchors) when it is not ``near`` an obstacle, its target has moved
     ``progress`` from where it was trapped, or it has followed ``limit`` seconds; in the
-    last case it has given up (``gave_up``) and is not trapped again until its target moves
-    ``progress`` from where it was trapped (a leader, whose target is the goal, never is:
-    the stall watch then ends the run). ``following`` is read, not changed.
+    last case an agent whose target is the goal has given up (``gave_up``) and is not
+    trapped again until the goal moves (the stall watch then ends the run). ``following``
+    is read, not changed.
 
     Returns
     -------
@@ -1026,13 +1060,13 @@ def escape_watch(x: np.ndarray, offsets: np.ndarray, goal: np.ndarray, leader: i
             if not near[i] or t - started[i] > limit or target_moved:
                 stop[i] = True
                 reset = True
-                gave_up[i] = not (not near[i] or target_moved)
+                gave_up[i] = (leader < 0 or i == leader) and near[i] and not target_moved
             elif distance < hit[i] - progress:
                 leave[i] = True
-        elif gave_up[i]:
-            gave_up[i] = not target_moved
-        elif still and near[i] and t - since[i] > wait:
-            trap[i] = distance > (slow_radius if i == leader else 2.0 * progress)
+        else:
+            gave_up[i] = gave_up[i] and not target_moved          # a new goal: try again
+            if still and near[i] and t - since[i] > wait and not gave_up[i]:
+                trap[i] = distance > (slow_radius if i == leader else 2.0 * progress)
         if reset:
             anchor[i, 0], anchor[i, 1] = x[i, 0], x[i, 1]
             target_anchor[i, 0], target_anchor[i, 1] = tx, ty

@@ -277,6 +277,10 @@ class AgentClearance:
         return self._last
 
 
+GROWTH = 1.5
+"""How much wider than asked a list is made again when a query reaches beyond it."""
+
+
 class AgentPairs:
     """The agent pairs closer than their limits, exactly, from a Verlet list.
 
@@ -322,10 +326,16 @@ class AgentPairs:
         self._built_at = x.copy()
         return True
 
-    def within(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    def within(self, x: np.ndarray,
+               reach: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
         """``(first, second, gap, finite)``: every pair ``first[k] < second[k]`` whose gap is
-        below its limit, ordered by ``first`` then ``second`` (however the list was found),
-        with those gaps; all empty and ``finite`` False when a position is not finite."""
+        below its limit and below ``reach`` (default: the list's), ordered by ``first`` then
+        ``second`` (however the list was found), with those gaps; all empty and ``finite``
+        False when a position is not finite. A ``reach`` beyond the list's lists the pairs
+        again, to ``GROWTH`` times it."""
+        cap = self.reach if reach is None else float(reach)
+        if cap > self.reach:
+            self.reach, self._built_at = GROWTH * cap, None
         moved = np.nan
         if self._built_at is not None and len(x) == len(self._built_at):
             moved = kernels.relative_motion(x, self._built_at)
@@ -333,5 +343,5 @@ class AgentPairs:
             empty = np.zeros(0, dtype=np.int64)
             return empty, empty, np.zeros(0), False
         keep, gap = kernels.listed_pairs_within(x, self._first, self._second,
-                                                self._radius_sum, self._limit)
+                                                self._radius_sum, self._limit, cap)
         return self._first[keep], self._second[keep], gap, True

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ...core.barriers import entry_gap
 from ..control import limit_acceleration
 from ..safety import BarrierParams, CapsulePairs, filter_inputs, local_inputs
 
@@ -76,12 +77,12 @@ def barrier_filter(controller: FormationController, x: np.ndarray, v: np.ndarray
     barrier condition, and the acceleration limit (:func:`pmform.sim.safety.filter_inputs`)."""
     c = controller
     p = c.params
-    reach = p.cbf_range
-    first, second, finite = c.agent_pairs(x)
+    obs = c.obstacles
+    team_reach, obstacle_reach = filter_reach(c, v)
+    first, second, finite = c.agent_pairs(x, team_reach)
     if not finite:
         return u
-    agent, capsule = c.obstacle_pairs(x, reach)
-    obs = c.obstacles
+    agent, capsule = c.obstacle_pairs(x, obstacle_reach)
     limited = limit_acceleration(u, p.accel_limit)      # the filter's own changes counted
     if c.barrier.solver == "local":
         safe, feasible, smallest = local_inputs(
@@ -104,6 +105,26 @@ def barrier_filter(controller: FormationController, x: np.ndarray, v: np.ndarray
     record.infeasible += bool(infeasible)
     record.smallest_barrier = min(record.smallest_barrier, float(smallest))
     return safe
+
+
+def filter_reach(controller: FormationController, v: np.ndarray) -> tuple[float, float]:
+    """The surface gaps within which agent pairs and agent–capsule pairs get barriers now:
+    ``control.cbf_range``, or wider where a pair closing at the fastest speed present
+    (twice the fastest agent's speed for two agents; the fastest agent's plus the fastest
+    obstacle's for an obstacle) would already be past :func:`pmform.core.barriers.entry_gap`
+    at that range, so that every pair is first constrained from a state the barrier
+    condition keeps (up to the sampling)."""
+    c = controller
+    p, obs = c.params, c.obstacles
+    speed = float(np.sqrt(np.max(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1], initial=0.0)))
+    smallest = float(c.radius.min(initial=math.inf))
+    team = entry_gap(2.0 * speed, 2.0 * smallest + p.cbf_margin, p.cbf_k0, p.cbf_k1)
+    moving = obs.capsule_velocities
+    obstacle_speed = float(np.sqrt(np.max(moving[:, 0] * moving[:, 0]
+                                          + moving[:, 1] * moving[:, 1], initial=0.0)))
+    contact = smallest + float(obs.capsule_radii.min(initial=0.0)) + p.cbf_margin
+    obstacle = entry_gap(speed + obstacle_speed, contact, p.cbf_k0, p.cbf_k1)
+    return max(p.cbf_range, team), max(p.cbf_range, obstacle)
 
 
 def barrier_params(controller: FormationController) -> BarrierParams:
