@@ -276,7 +276,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "cbf_margin": Key(0.1, "a distance in [0, 1e6] m", number_in(0, MAX_LENGTH),
                           "safety = cbf: extra distance kept between surfaces (m)"),
         "cbf_range": Key(6.0, LENGTH_TEXT, positive_length,
-                         "safety = cbf: surface distance within which pairs are constrained"),
+                         "safety = cbf: surface distance within which pairs are constrained "
+                         "(at least: wider for fast pairs, see docs/avoidance.md)"),
         "cbf_solver": Key("local", '"clarabel" or "local"', _one_of("clarabel", "local"),
                           "safety = cbf: one QP for the team (Clarabel), or one per agent "
                           "with each pair's condition shared (Wang et al. 2017)"),

@@ -44,7 +44,9 @@ point (and always for a disc) the nearest point is fixed on the capsule and
 one row of ``A @ u.ravel() >= b`` (:func:`barrier_constraints`). With the roots ``-s1, -s2``
 of ``s^2 + k1 s + k0`` real and negative, the condition keeps ``h >= 0`` for all time if it
 holds at all times and ``h' + s1 h >= 0`` at the start (the two first-order barriers
-``h`` and ``h' + s1 h`` nested); a pair that starts closing faster than that is not covered.
+``h`` and ``h' + s1 h`` nested); a pair that starts closing faster than that is not covered
+(:func:`pmform.core.barriers.entry_gap` gives the gap from which a closing speed is covered,
+and the controller widens the range of the pairs it gives the filter to it).
 The filter holds under the controller's zero-order hold only approximately: the condition is
 imposed at the sampling instants, and :func:`gains_suit_period` says when the period is short
 enough for the sampled barrier to decay without crossing zero.
@@ -614,7 +616,11 @@ def local_inputs(u_nom: np.ndarray, x: np.ndarray, v: np.ndarray, radius: np.nda
     j takes ``-grad · u_j >= b/2``), so that two agents meeting their halves meet the pair's
     condition (:func:`local_rows`); with the acceleration limit, the 2-D problem is solved
     exactly (:func:`pmform.sim.kernels.planar_qp`). An agent whose problem has no solution
-    brakes (:func:`braking_inputs`); the others keep their optimum. All of it is one
+    (halves of teammates on either side that no input meets) takes the input nearest
+    ``u_nom`` that meets its obstacle and wall rows whole and its halves each shifted toward
+    it by the smallest common ``t`` (m/s², the rows taken per unit normal) that leaves one,
+    found by bisection; only when its obstacle and wall rows alone leave none does it brake
+    (:func:`braking_inputs`). The others keep their optimum. All of it is one
     compiled call (:func:`pmform.sim.kernels.local_filter`, whose rows and split compute
     what :func:`barrier_rows` and :func:`local_rows` state): O(N + pairs) work, no solver
     library.
@@ -636,6 +642,7 @@ def local_inputs(u_nom: np.ndarray, x: np.ndarray, v: np.ndarray, radius: np.nda
     u : (N, 2) array
         The filtered inputs; with no pair at all, ``u_nom`` limited (:func:`limit_inputs`).
     feasible : (N,) bool array
+        False for the agents whose rows had no common point (shifted, or braking).
     smallest_barrier : float
     """
     from . import kernels

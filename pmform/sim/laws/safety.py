@@ -3,7 +3,8 @@
 ``"none"`` passes the inputs on. ``"cbf"`` is the control-barrier-function filter of
 :mod:`pmform.sim.safety` (Ames et al. 2019; Wang, Ames & Egerstedt 2017): once per control
 period, every agent–agent pair, agent–obstacle pair (a moving obstacle with its velocity)
-and agent–wall pair whose surfaces are closer than ``control.cbf_range`` gets the barrier
+and agent–wall pair whose surfaces are closer than the filter's range (``control.cbf_range``,
+wider when agents move fast: :func:`filter_reach`) gets the barrier
 ``h = d² - (r_i + r_j + cbf_margin)²`` with ``h'' + cbf_k1·h' + cbf_k0·h >= 0``, and the
 inputs are the closest to the law's that meet them all, with ``control.accel_limit`` inside
 the problem. The pairs come from Verlet lists (agents: :class:`pmform.sim.proximity.AgentPairs`;
