@@ -206,3 +206,44 @@ def test_a_trapped_agent_follows_the_level_set_round_the_obstacle():
     assert abs(direction @ radial) < 1e-9            # on the level set: tangent to the circle
     assert direction[1] < 0                           # the side the goal lies on (below)
     np.testing.assert_allclose(np.hypot(*u[0]), 2.0 * sc.data["control"]["cruise_speed"])
+
+
+def test_the_entry_gap_is_where_h_dot_plus_s1_h_changes_sign():
+    """core.barriers.entry_gap against the nested barrier it states: at centre distance
+    d = D + gap a pair closing at c has h' + s1 h = -2 d c + s1 (d² - D²) = 0, positive
+    farther out and negative nearer (s1 the slower root of s² + k1 s + k0)."""
+    from pmform.core.barriers import entry_gap
+
+    for k0, k1 in ((4.0, 4.0), (1.0, 3.0), (2.0, 6.0)):
+        s1 = min(np.roots([1.0, k1, k0]).real * -1)
+        for c, contact in ((0.5, 1.1), (12.0, 2.1), (40.0, 1.0)):
+            d = contact + entry_gap(c, contact, k0, k1)
+            psi = [-2 * r * c + s1 * (r * r - contact * contact) for r in (d - 1e-6, d, d + 1e-6)]
+            assert psi[0] < 0 < psi[2] and abs(psi[1]) < 1e-6 * (1 + c * d)
+
+
+def test_the_filter_widens_its_range_for_a_pair_closing_fast():
+    """Two agents 30 m apart driven at each other (their slots swapped, alpha 4) close at
+    up to 45 m/s: with the filter's range held at cbf_range (6 m) they enter it closing
+    faster than the barrier covers and touch; widened to the entry gap, they never do."""
+    import pmform.sim.laws.safety as laws_safety
+
+    sc = pmform.Scenario.from_dict({
+        "simulation": {"duration": 6.0},
+        "agents": {"count": 2, "radius": 0.5, "leader": "none",
+                   "positions": [[0.0, 0.0], [30.0, 0.3]]},
+        "graph": {"kind": "complete"},
+        "formation": {"shape": "offsets", "offsets": [[30.0, 0.0], [0.0, 0.0]]},
+        "control": {"mode": "blended", "team_avoidance": False, "safety": "cbf",
+                    "alpha": 4.0, "beta": 0.5, "accel_limit": 20.0},
+        "goal": {"x": 200.0, "y": 0.0}})
+    widened = pmform.simulate(sc)
+    assert widened.contact_count() == 0 and widened.metrics["min_clearance_agents"] > 0.1
+    assert np.hypot(*widened.velocities.reshape(-1, 2).T).max() > 15.0
+    fixed_range = laws_safety.filter_reach
+    try:
+        laws_safety.filter_reach = lambda c, v: (c.params.cbf_range, c.params.cbf_range)
+        held = pmform.simulate(sc)
+    finally:
+        laws_safety.filter_reach = fixed_range
+    assert held.contact_count("agent-agent") >= 1

@@ -277,7 +277,7 @@ class AgentClearance:
         return self._last
 
 
-GROWTH = 1.5
+GROWTH = 1.1
 """How much wider than asked a list is made again when a query reaches beyond it."""
 
 
