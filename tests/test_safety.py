@@ -591,7 +591,9 @@ def test_a_squeezed_agent_takes_the_least_shifted_halves_by_hand():
     either side against ``b = -(2·9 - 4·7.8 + 4·0.48) = 11.28``, so its halves ask
     ``u_0x <= -5.64/2.6`` and ``u_0x >= 5.64/2.6``: no input meets both. Shifted by
     ``t = 5.64/2.6`` m/s² both meet at ``u_0x = 0``, and the nearest point to
-    ``u_nom = (1, 1)`` there is ``(0, 1)``; agents 1 and 2 keep their whole halves."""
+    ``u_nom = (1, 1)`` there is ``(0, 1)``. Agents 1 and 2 then take up what agent 0 misses,
+    the whole row: ``2.6 u_1x >= 11.28`` (4.34 m/s², inside the 5 m/s² limit), so both
+    pairs' conditions hold in full."""
     x = np.array([[0.0, 0.0], [1.3, 0.0], [-1.3, 0.0]])
     v = np.array([[0.0, 0.0], [-3.0, 0.0], [3.0, 0.0]])
     u_nom = np.array([[1.0, 1.0], [0.0, 0.0], [0.0, 0.0]])
@@ -599,8 +601,10 @@ def test_a_squeezed_agent_takes_the_least_shifted_halves_by_hand():
     out = filter_inputs(u_nom, x, v, 0.5, [[0, 1], [0, 2]], params=params)
     assert out.infeasible and out.status == "infeasible"
     np.testing.assert_allclose(out.u[0], [0.0, 1.0], atol=1e-9)
-    np.testing.assert_allclose(out.u[1], [5.64 / 2.6, 0.0], rtol=1e-9)   # its half, met
-    np.testing.assert_allclose(out.u[2], [-5.64 / 2.6, 0.0], rtol=1e-9)
+    np.testing.assert_allclose(out.u[1], [11.28 / 2.6, 0.0], rtol=1e-9)  # the whole row
+    np.testing.assert_allclose(out.u[2], [-11.28 / 2.6, 0.0], rtol=1e-9)
+    A, b, _ = barrier_constraints(x, v, 0.5, [[0, 1], [0, 2]], params=params)
+    assert np.all(A @ out.u.ravel() >= b - 1e-9 * (1 + np.abs(b)))
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -618,7 +622,8 @@ def test_relaxed_halves_are_the_optimum_an_independent_solver_finds(seed):
     grad, b, _ = kernels.barrier_rows(x, v, r, pairs[:, 0], pairs[:, 1], cp.agent, cp.starts,
                                       cp.ends, cp.velocities, cp.radii, 1.3, 2.7, 0.05)
     owner = np.concatenate([pairs[:, 0], cp.agent, pairs[:, 1]])
-    start, coef, rhs, half = kernels.agent_rows(len(x), owner, len(pairs), grad, b, 3.0)
+    start, coef, rhs, partner = kernels.agent_rows(len(x), owner, len(pairs), grad, b, 3.0)
+    half = partner >= 0
     out = filter_inputs(u_nom, x, v, radius, pairs, capsules, params)
     _, feasible = kernels.planar_qp(u_nom, start, coef, rhs, 3.0)
     checked = 0

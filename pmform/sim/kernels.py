@@ -792,7 +792,7 @@ def barrier_rows(x: np.ndarray, v: np.ndarray, radius: np.ndarray, first: np.nda
 
 @njit(cache=True)
 def agent_rows(n: int, owner: np.ndarray, pairs: int, grad: np.ndarray, b: np.ndarray,
-               limit: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+               limit: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Each agent's own rows of the decentralised filter, grouped by agent for
     :func:`planar_qp`.
 
@@ -810,8 +810,9 @@ def agent_rows(n: int, owner: np.ndarray, pairs: int, grad: np.ndarray, b: np.nd
         Agent i's rows are ``start[i]:start[i+1]``.
     coef : (M, 2) array
     rhs : (M,) array
-    half : (M,) bool array
-        The rows that are an agent pair's half (the others an obstacle's or a wall's).
+    partner : (M,) int array
+        For a row that is an agent pair's half, the pair's other agent; -1 for an
+        obstacle's or a wall's row.
     """
     rows = b.shape[0]
     total = rows + pairs
@@ -830,7 +831,7 @@ def agent_rows(n: int, owner: np.ndarray, pairs: int, grad: np.ndarray, b: np.nd
     fill = start[:-1].copy()
     coef = np.empty((start[n], 2))
     rhs = np.empty(start[n])
-    half = np.empty(start[n], np.bool_)
+    partner = np.empty(start[n], np.int64)
     for s in range(total):
         if not keep[s]:
             continue
@@ -839,9 +840,9 @@ def agent_rows(n: int, owner: np.ndarray, pairs: int, grad: np.ndarray, b: np.nd
         slot = fill[owner[s]]
         fill[owner[s]] += 1
         coef[slot, 0], coef[slot, 1] = sign * grad[k, 0], sign * grad[k, 1]
-        half[slot] = s >= rows or k < pairs
-        rhs[slot] = 0.5 * b[k] if half[slot] else b[k]
-    return start, coef, rhs, half
+        partner[slot] = owner[k] if s >= rows else (owner[rows + k] if k < pairs else -1)
+        rhs[slot] = 0.5 * b[k] if partner[slot] >= 0 else b[k]
+    return start, coef, rhs, partner
 
 
 RELAX_STEPS = 40
@@ -943,6 +944,42 @@ def planar_qp(u0: np.ndarray, start: np.ndarray, coef: np.ndarray, rhs: np.ndarr
 
 
 @njit(cache=True)
+def _take_up_shortfalls(u: np.ndarray, u_law: np.ndarray, feasible: np.ndarray,
+                        start: np.ndarray, coef: np.ndarray, rhs: np.ndarray,
+                        partner: np.ndarray, limit: float) -> None:
+    """Where an agent ``i`` without a feasible input misses its half of a pair's condition
+    ``g·(u_i - u_j) >= b``, its partner ``j`` (feasible) takes up the rest if it can: its
+    half ``-g·u_j >= b/2`` becomes ``-g·u_j >= b - g·u_i`` (raised by the shortfall
+    ``b/2 - g·u_i``, never lowered), and ``j`` solves its problem again with those rows; if
+    that has no solution it keeps its first input. In place on ``u``."""
+    work_coef = np.empty((coef.shape[0], 2))
+    work_rhs = np.empty(coef.shape[0])
+    whole = np.zeros(coef.shape[0], np.bool_)
+    n = u.shape[0]
+    for j in range(n):
+        if not feasible[j]:
+            continue
+        raised = False
+        m = 0
+        for k in range(start[j], start[j + 1]):
+            work_coef[m, 0], work_coef[m, 1] = coef[k, 0], coef[k, 1]
+            work_rhs[m] = rhs[k]
+            i = partner[k]
+            if i >= 0 and not feasible[i]:
+                short = rhs[k] + coef[k, 0] * u[i, 0] + coef[k, 1] * u[i, 1]
+                if short > 0.0:
+                    work_rhs[m] += short
+                    raised = True
+            m += 1
+        if not raised:
+            continue
+        ux, uy, ok = _nearest_feasible(u_law[j, 0], u_law[j, 1], work_coef, work_rhs, 0, m,
+                                       0.0, whole, limit)
+        if ok:
+            u[j, 0], u[j, 1] = ux, uy
+
+
+@njit(cache=True)
 def local_filter(u_law: np.ndarray, x: np.ndarray, v: np.ndarray, radius: np.ndarray,
                  first: np.ndarray, second: np.ndarray, agent: np.ndarray,
                  capsule: np.ndarray, starts: np.ndarray, ends: np.ndarray,
@@ -968,7 +1005,8 @@ def local_filter(u_law: np.ndarray, x: np.ndarray, v: np.ndarray, radius: np.nda
                               ends[capsule], velocities[capsule], radii[capsule], k0, k1,
                               margin)
     owner = np.concatenate((first, agent, second))
-    start, coef, rhs, half = agent_rows(n, owner, first.shape[0], grad, b, limit)
+    start, coef, rhs, partner = agent_rows(n, owner, first.shape[0], grad, b, limit)
+    half = partner >= 0
     u, feasible = planar_qp(u_law, start, coef, rhs, limit)
     for i in range(n):
         if feasible[i]:
@@ -996,6 +1034,7 @@ def local_filter(u_law: np.ndarray, x: np.ndarray, v: np.ndarray, radius: np.nda
                 scale = min(1.0, limit / max(math.hypot(ux, uy), 1e-300))
                 ux, uy = ux * scale, uy * scale
         u[i, 0], u[i, 1] = ux, uy
+    _take_up_shortfalls(u, u_law, feasible, start, coef, rhs, partner, limit)
     smallest = np.inf
     for k in range(h.shape[0]):
         smallest = min(smallest, h[k])

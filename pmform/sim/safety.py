@@ -620,7 +620,9 @@ def local_inputs(u_nom: np.ndarray, x: np.ndarray, v: np.ndarray, radius: np.nda
     ``u_nom`` that meets its obstacle and wall rows whole and its halves each shifted toward
     it by the smallest common ``t`` (m/s², the rows taken per unit normal) that leaves one,
     found by bisection; only when its obstacle and wall rows alone leave none does it brake
-    (:func:`braking_inputs`). The others keep their optimum. All of it is one
+    (:func:`braking_inputs`). Each partner of such an agent then takes up what it misses of
+    their pair's condition (its half raised by the shortfall) where its own problem still
+    has a solution. The others keep their optimum. All of it is one
     compiled call (:func:`pmform.sim.kernels.local_filter`, whose rows and split compute
     what :func:`barrier_rows` and :func:`local_rows` state): O(N + pairs) work, no solver
     library.
