@@ -866,7 +866,9 @@ def _nearest_feasible(px: float, py: float, coef: np.ndarray, rhs: np.ndarray, l
     for k in range(lo_row, hi_row):
         gx, gy = coef[k, 0], coef[k, 1]
         g2 = gx * gx + gy * gy
-        rk = rhs[k] - shift * (math.sqrt(g2) if g2 > 0.0 else 1.0) if soft[k] else rhs[k]
+        rk = rhs[k]
+        if shift != 0.0 and soft[k]:
+            rk -= shift * (math.sqrt(g2) if g2 > 0.0 else 1.0)
         slack = gx * ux + gy * uy - rk
         if slack >= -1e-12 * (abs(rk) + abs(gx * ux) + abs(gy * uy) + 1e-12):
             continue                                     # met: still the optimum
@@ -889,8 +891,10 @@ def _nearest_feasible(px: float, py: float, coef: np.ndarray, rhs: np.ndarray, l
             lo, hi = -along - w, -along + w
         for j in range(lo_row, k):                       # the rows before: a t >= c
             hx, hy = coef[j, 0], coef[j, 1]
-            h2 = hx * hx + hy * hy
-            rj = rhs[j] - shift * (math.sqrt(h2) if h2 > 0.0 else 1.0) if soft[j] else rhs[j]
+            rj = rhs[j]
+            if shift != 0.0 and soft[j]:
+                h2 = hx * hx + hy * hy
+                rj -= shift * (math.sqrt(h2) if h2 > 0.0 else 1.0)
             a = hx * dx + hy * dy
             c = rj - (hx * qx + hy * qy)
             scale = 1e-12 * (abs(rj) + abs(hx * qx) + abs(hy * qy) + 1e-12)
