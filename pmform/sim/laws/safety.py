@@ -114,10 +114,13 @@ def filter_reach(controller: FormationController, v: np.ndarray) -> tuple[float,
     (twice the fastest agent's speed for two agents; the fastest agent's plus the fastest
     obstacle's for an obstacle) would already be past :func:`pmform.core.barriers.entry_gap`
     at that range, so that every pair is first constrained from a state the barrier
-    condition keeps (up to the sampling)."""
+    condition keeps (up to the sampling). The range grows with the speeds without bound, and
+    with it the pairs the filter constrains."""
     c = controller
     p, obs = c.params, c.obstacles
     speed = float(np.sqrt(np.max(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1], initial=0.0)))
+    if not math.isfinite(speed):        # a state gone wrong: the run's checks stop it
+        return p.cbf_range, p.cbf_range
     smallest = float(c.radius.min(initial=math.inf))
     team = entry_gap(2.0 * speed, 2.0 * smallest + p.cbf_margin, p.cbf_k0, p.cbf_k1)
     moving = obs.capsule_velocities
