@@ -308,6 +308,7 @@ class AgentPairs:
                  skin: float = 2.0) -> None:
         self.agent_radius = np.ascontiguousarray(agent_radius, dtype=float)
         self.reach, self.skin = float(reach), float(skin)
+        self._least = self.reach
         self._limits = limits
         self._built_at: np.ndarray | None = None
 
@@ -332,16 +333,21 @@ class AgentPairs:
         below its limit and below ``reach`` (default: the list's), ordered by ``first`` then
         ``second`` (however the list was found), with those gaps; all empty and ``finite``
         False when a position is not finite. A ``reach`` beyond the list's lists the pairs
-        again, to ``GROWTH`` times it."""
+        again, to ``GROWTH`` times it; when the list is made again anyway (the agents moved),
+        it is made to ``GROWTH`` times the ``reach`` asked now (never below the reach it was
+        made with), so a list widened for fast agents narrows again once they slow down."""
         cap = self.reach if reach is None else float(reach)
         if cap > self.reach:
-            self.reach, self._built_at = GROWTH * cap, None
+            self._built_at = None
         moved = np.nan
         if self._built_at is not None and len(x) == len(self._built_at):
             moved = kernels.relative_motion(x, self._built_at)
-        if not 2.0 * moved <= self.skin and not self._rebuild(x):     # nan: rebuild
-            empty = np.zeros(0, dtype=np.int64)
-            return empty, empty, np.zeros(0), False
+        if not 2.0 * moved <= self.skin:                                # nan: rebuild
+            if reach is not None:
+                self.reach = max(self._least, GROWTH * cap)
+            if not self._rebuild(x):
+                empty = np.zeros(0, dtype=np.int64)
+                return empty, empty, np.zeros(0), False
         keep, gap = kernels.listed_pairs_within(x, self._first, self._second,
                                                 self._radius_sum, self._limit, cap)
         return self._first[keep], self._second[keep], gap, True
