@@ -186,3 +186,27 @@ def test_sorted_pairs_and_relative_motion_by_hand():
     x = np.array([[1.0, 0.0], [1.0, 0.0], [4.0, 0.0]])          # mean (2, 0): worst is 2
     assert kernels.relative_motion(x, x0) == pytest.approx(2.0)
     assert kernels.relative_motion(x0 + [5.0, 5.0], x0) == 0.0  # a team moving together
+
+
+def test_agent_pairs_at_a_reach_that_grows_and_shrinks_match_brute_force():
+    """The safety filter asks for a reach that follows the agents' speeds: every answer is
+    the brute-force set at the reach asked, the list widens when asked beyond it and, once
+    the agents have moved enough to need a new list, narrows to the reach asked then."""
+    from pmform.sim.proximity import GROWTH, AgentPairs
+
+    rng = np.random.default_rng(5)
+    n = 150
+    radius = rng.uniform(0.2, 0.6, n)
+    x = rng.uniform(0, 60, (n, 2))
+    pairs = AgentPairs(radius, 3.0)
+    for step, reach in enumerate([3.0, 9.0, 14.0, 14.0, 4.0, 4.0, 3.0]):
+        if step >= 4:
+            x = x + rng.normal(0, 1.5, x.shape)          # enough to make the list again
+        first, second, gap, finite = pairs.within(x, reach)
+        want = brute_pairs(x, radius, lambda i, j, r=reach: np.full(len(i), r))
+        assert finite
+        np.testing.assert_array_equal(first, want[0])
+        np.testing.assert_array_equal(second, want[1])
+        np.testing.assert_allclose(gap, want[2], rtol=1e-12, atol=1e-12)
+        assert pairs.reach >= reach
+    assert pairs.reach == pytest.approx(GROWTH * 3.0)    # narrowed at the last rebuild
