@@ -956,6 +956,8 @@ def _take_up_shortfalls(u: np.ndarray, u_law: np.ndarray, feasible: np.ndarray,
     half ``-g·u_j >= b/2`` becomes ``-g·u_j >= b - g·u_i`` (raised by the shortfall
     ``b/2 - g·u_i``, never lowered), and ``j`` solves its problem again with those rows; if
     that has no solution it keeps its first input. In place on ``u``."""
+    if feasible.all():
+        return
     work_coef = np.empty((coef.shape[0], 2))
     work_rhs = np.empty(coef.shape[0])
     whole = np.zeros(coef.shape[0], np.bool_)
@@ -993,9 +995,12 @@ def local_filter(u_law: np.ndarray, x: np.ndarray, v: np.ndarray, radius: np.nda
     """The decentralised filter of :func:`pmform.sim.safety.filter_inputs`
     (``solver = "local"``) in one call: the rows (:func:`barrier_rows`, the capsule pairs
     ``(agent[q], capsule[q])`` indexing the capsule arrays), each agent's share of them
-    (:func:`agent_rows`), its 2-D QP (:func:`planar_qp`), and for an agent with no solution
-    the braking law ``-brake_gain v`` scaled down to ``limit``
-    (:func:`pmform.sim.safety.braking_inputs`).
+    (:func:`agent_rows`), its 2-D QP (:func:`planar_qp`). An agent with no solution takes
+    the point nearest ``u_law`` with its pair halves shifted by the smallest common amount
+    that leaves one (bisection, :data:`RELAX_STEPS`), or, when its obstacle and wall rows
+    alone leave none, the braking law ``-brake_gain v`` scaled down to ``limit``
+    (:func:`pmform.sim.safety.braking_inputs`); its partners then take up what it misses
+    (:func:`_take_up_shortfalls`).
 
     Returns
     -------
@@ -1050,8 +1055,7 @@ def escape_watch(x: np.ndarray, offsets: np.ndarray, goal: np.ndarray, leader: i
                  anchor: np.ndarray, target_anchor: np.ndarray, since: np.ndarray,
                  following: np.ndarray, hit: np.ndarray, hit_target: np.ndarray,
                  started: np.ndarray, gave_up: np.ndarray, near: np.ndarray, t: float,
-                 progress: float,
-                 wait: float, limit: float,
+                 progress: float, wait: float, limit: float,
                  slow_radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                               bool]:
     """The bookkeeping of :class:`pmform.sim.escape.BoundaryEscape` for one control period,
