@@ -648,3 +648,21 @@ def test_relaxed_halves_are_the_optimum_an_independent_solver_finds(seed):
         assert shift == pytest.approx(least.x[2], rel=1e-5, abs=1e-6)
         checked += 1
     assert checked > 0
+
+
+def test_the_local_filter_brakes_when_an_obstacle_alone_leaves_no_input():
+    """An agent 1 m from the centre of a 0.5 m disc (discs touch at 1.1 m with the margin),
+    closing at 2 m/s with |u| <= 0.1: its obstacle row ``-2 u_x >= -(8 - 4·4 - 4·0.21) =
+    8.84`` asks ``u_x <= -4.42``, which no input within the limit meets, and no shift of
+    halves helps (it has none): it brakes, ``-10 v`` scaled to 0.1 (braking_inputs), while
+    an agent far away keeps its input."""
+    params = BarrierParams(k0=4.0, k1=4.0, margin=0.1, accel_limit=0.1, solver="local")
+    x = np.array([[0.0, 0.0], [30.0, 0.0]])
+    v = np.array([[2.0, 0.0], [0.0, 0.5]])
+    u_nom = np.array([[0.05, 0.0], [0.0, 0.05]])
+    disc = CapsulePairs.discs([0], [[1.0, 0.0]], [[0.0, 0.0]], [0.5])
+    out = filter_inputs(u_nom, x, v, 0.5, None, disc, params)
+    assert out.infeasible and out.status == "infeasible"
+    np.testing.assert_array_equal(out.u[0], braking_inputs(v[:1], params)[0])
+    np.testing.assert_allclose(out.u[0], [-0.1, 0.0])
+    np.testing.assert_array_equal(out.u[1], u_nom[1])
