@@ -257,6 +257,7 @@ class FormationController:
                                                          horizon=p.cbf_range)
             else:
                 self._barrier_lists = self._detected
+            self._wide_barrier_lists = self._barrier_lists
             self._barrier_pairs = AgentPairs(self.radius, p.cbf_range)
 
     def __call__(self, x: np.ndarray, v: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -323,12 +324,16 @@ class FormationController:
     def obstacle_pairs(self, x: np.ndarray, distance: float) -> tuple[np.ndarray, np.ndarray]:
         """``(agent, capsule)``: the agent–obstacle and agent–wall pairs closer than
         ``distance``, from the neighbour lists (capsule rows of
-        :class:`pmform.sim.proximity.Obstacles`); a distance beyond the list's horizon gets
-        a list of its own, ``GROWTH`` times wider."""
-        if distance > self._barrier_lists.horizon:
-            self._barrier_lists = ObstacleNeighbours(self.obstacles, self.radius,
-                                                     horizon=GROWTH * distance)
-        return self._barrier_lists.pairs_within(x, distance)
+        :class:`pmform.sim.proximity.Obstacles`): the list for ``control.cbf_range`` (shared
+        with detection where it reaches as far) while the distance is within it, else a wider
+        one, made again ``GROWTH`` times wider than asked when a distance reaches beyond it."""
+        lists = self._barrier_lists
+        if distance > lists.horizon:
+            lists = self._wide_barrier_lists
+            if distance > lists.horizon:
+                lists = self._wide_barrier_lists = ObstacleNeighbours(
+                    self.obstacles, self.radius, horizon=GROWTH * distance)
+        return lists.pairs_within(x, distance)
 
     def consensus(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         """eq. 6 and 14 with the scenario's formation and gains (:func:`consensus`)."""

@@ -129,7 +129,7 @@ class BoundaryEscape:
             if (target[i] - x[i]) @ g <= 0.0:  # the way to the target is free
                 self.following[i] = False
                 self.anchor[i], self.target_anchor[i], self.since[i] = x[i], target[i], t
-        if not (busy or len(trap)) or not self.following.any():
+        if not ((busy or len(trap)) and self.following.any()):   # nobody follows now
             return u
         u = u.copy()
         team = c.team_force(x) if len(c.teammates(x)[2]) else np.zeros_like(x)
