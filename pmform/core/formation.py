@@ -281,3 +281,55 @@ def slots(positions: ArrayLike, h: ArrayLike, leader: int | None = None) -> np.n
     """
     _, c = _reference(positions, h, leader)
     return c + np.asarray(h, dtype=float)
+
+
+def assign(positions: ArrayLike, h: ArrayLike, fixed: int | None = None) -> np.ndarray:
+    """The slot of each agent that makes forming up cross no paths: the assignment of the
+    offsets to the agents that minimises the sum of squared distances from each agent's
+    start to its slot (Turpin, Michael & Kumar, "CAPT: Concurrent assignment and planning
+    of trajectories for multiple robots", IJRR 33(1), 2014).
+
+    For any placement ``c`` of the formation, ``sum_i |x_i - c - h_s(i)|^2`` differs from
+    ``-2 sum_i x_i . h_s(i)`` by a constant, so the assignment is the same wherever the
+    formation stands (and however it is scaled). Moving every agent in a straight line to
+    its slot in the same time, as the consensus law does on a complete graph (each
+    ``x_i - h_i - c`` decays by the same scalar law), agents of radius ``R`` so assigned
+    never touch when every two starts and every two slots are at least ``2 sqrt(2) R``
+    apart (Turpin et al., theorem 2). On other graphs the paths bend and the guarantee is
+    lost, but the crossings of an arbitrary assignment are still gone (``docs/avoidance.md``
+    measures it on 1000 agents forming up). The assignment is solved exactly
+    (:func:`scipy.optimize.linear_sum_assignment`), in O(N³) time and O(N²) memory.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 2)
+        Start positions.
+    h : array_like, shape (N, 2)
+        Formation offsets.
+    fixed : int, optional
+        An agent that keeps its own slot (the leader, whose slot the target places).
+
+    Returns
+    -------
+    numpy.ndarray, shape (N,)
+        ``slot[i]``: the index of agent ``i``'s offset, a permutation of ``0..N-1``; agent
+        ``i``'s new offset is ``h[slot[i]]``.
+
+    Examples
+    --------
+    >>> assign([[4.0, 0.0], [0.0, 0.0]], [[0.0, 0.0], [1.0, 0.0]]).tolist()
+    [1, 0]
+    >>> assign([[4.0, 0.0], [0.0, 0.0]], [[0.0, 0.0], [1.0, 0.0]], fixed=0).tolist()
+    [0, 1]
+    """
+    from scipy.optimize import linear_sum_assignment
+    from scipy.spatial.distance import cdist
+
+    _reference(positions, h, None)  # checks the shapes
+    x, h = np.asarray(positions, dtype=float), np.asarray(h, dtype=float)
+    n = len(h)
+    free = np.arange(n) if fixed is None else np.delete(np.arange(n), _agent(fixed, n, "fixed"))
+    slot = np.arange(n)
+    rows, columns = linear_sum_assignment(cdist(x[free], h[free], "sqeuclidean"))
+    slot[free[rows]] = free[columns]
+    return slot

@@ -38,6 +38,11 @@ MAX_DENSE_GRAPH = 10_000
 star: 800 MB at this size); larger teams use ``knn``, ``edges`` or a sparse adjacency."""
 
 
+MAX_ASSIGN = 2000
+"""Largest team whose slots are assigned (``formation.assign``): the exact assignment takes
+O(N³) time, 0.4 s for 1000 agents and 3.3 s for 2000 on the project's machine."""
+
+
 MAX_HEADINGS = 3600
 """Largest ``potential.headings``."""
 
@@ -235,6 +240,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
                         "rotation of the formation, counter-clockwise (degrees)"),
         "offsets": Key(None, "a list of N [x, y] pairs, each in [-1e6, 1e6] m", _points,
                        'explicit offsets h for shape = "offsets"'),
+
+        "assign": Key("auto", '"auto", "index" or "nearest"', _one_of("auto", "index", "nearest"),
+                      'which agent takes which slot: "index", agent i slot i (the report\'s); '
+                      '"nearest", the followers\' slots that minimise the summed squared '
+                      "distance from start to slot, so forming up crosses no paths (CAPT); "
+                      '"auto", nearest when agents start at random (agents.box) with '
+                      f"control.team_avoidance on and at most {MAX_ASSIGN} agents, else index"),
     },
     "control": {
         "mode": None,           # from the registry of control laws, below
