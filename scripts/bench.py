@@ -141,7 +141,8 @@ STEPS = 1000
 
 def grid_scenario(n: int, steps: int = STEPS) -> pmform.Scenario:
     """N agents starting in a random box, a grid formation, a k-nearest graph, N/10
-    obstacles on the way to the goal, control every physics step."""
+    obstacles on the way to the goal, control every physics step. Agent i takes slot i
+    (``formation.assign = "index"``), so agents cross one another's paths as they form up."""
     side = math.ceil(math.sqrt(n))
     spacing = 3.0
     extent = side * spacing * 1.6
@@ -153,7 +154,7 @@ def grid_scenario(n: int, steps: int = STEPS) -> pmform.Scenario:
         "simulation": {"dt": dt, "control_period": dt, "duration": steps * dt, "seed": 1},
         "agents": {"count": n, "radius": 0.5, "leader": 0, "box": [0, 0, extent, extent]},
         "graph": {"kind": "knn", "k": min(4, n - 1)},
-        "formation": {"shape": "grid", "spacing": spacing},
+        "formation": {"shape": "grid", "spacing": spacing, "assign": "index"},
         "control": {"mode": "paper", "detection_radius": 5.0},
         "obstacles": [{"x": float(x), "y": float(y), "radius": 2.0} for x, y in centers],
         "goal": {"x": 4 * extent + 20, "y": extent / 2},
@@ -318,13 +319,14 @@ def space_settings(scenario: pmform.Scenario) -> dict:
 def form_up_raw(n: int, duration: float) -> dict:
     """N agents forming a grid (3 m apart) from random starts in a 150 m box, with 20
     obstacles of radius 3 m standing inside the box, blended mode: agents cross one another
-    and the obstacles on the way to their slots (contact-heavy)."""
+    and the obstacles on the way to their slots (contact-heavy): agent i takes slot i
+    (``formation.assign = "index"``; the slots assigned by distance would cross no paths)."""
     centers = np.random.default_rng(5).uniform(10.0, 140.0, (20, 2))
     return {
         "simulation": {"duration": duration},
         "agents": {"count": n, "radius": 0.5, "leader": 0, "box": [0.0, 0.0, 150.0, 150.0]},
         "graph": {"kind": "knn", "k": 4},
-        "formation": {"shape": "grid", "spacing": 3.0},
+        "formation": {"shape": "grid", "spacing": 3.0, "assign": "index"},
         "control": {"mode": "blended"},
         "obstacles": [{"x": float(x), "y": float(y), "radius": 3.0} for x, y in centers],
         "goal": {"x": 300.0, "y": 75.0},

@@ -2,8 +2,10 @@
 
 The scenario: 1000 agents of radius 0.5 m start at random in a 150 m box with 20 obstacles
 of radius 2 m inside it and form a grid 3 m apart (a k-nearest graph, k = 4; blended mode;
-the target 150 m beyond the box), for 8 s: the formation is far from formed, and agents
-cross one another's paths at up to 20 m/s. Each method runs once; the table gives pymunk's
+the target 150 m beyond the box), for 8 s: the formation is far from formed. With the
+slots taken by index (agent i slot i), agents cross one another's paths at up to 20 m/s;
+with them assigned by distance (``formation.assign``, the default here) they do not cross.
+Each method runs once; the table gives pymunk's
 contact episodes by kind, the smallest agent–agent gap, the safety filter's infeasible
 control periods and the wall time.
 
@@ -38,22 +40,31 @@ def formup(overrides: dict) -> pmform.Scenario:
     }).with_overrides(overrides)
 
 
+INDEX = {"formation.assign": "index"}
+"""Agent i takes slot i, the report's; the default assigns the slots by distance."""
+
 METHODS = {
-    "team avoidance off": {"control.team_avoidance": False},
+    "team avoidance off (the report's law)": {"control.team_avoidance": False},
+    "slots assigned, no repulsion": {"control.team_avoidance": False,
+                                     "formation.assign": "nearest"},
+    "team avoidance, slots by index": INDEX,
     "team avoidance (default)": {},
     "+cbf, local, range 6 m (default)": {"control.safety": "cbf"},
-    "+cbf, local, range 20 m": {"control.safety": "cbf", "control.cbf_range": 20.0},
-    "+cbf, local, range 20 m, a_max 20": {"control.safety": "cbf", "control.cbf_range": 20.0,
-                                          "control.accel_limit": 20.0},
+    "+cbf, local, slots by index": {**INDEX, "control.safety": "cbf"},
+    "+cbf, local, slots by index, range 20 m": {**INDEX, "control.safety": "cbf",
+                                                "control.cbf_range": 20.0},
+    "+cbf, local, slots by index, 20 m, a_max 20": {**INDEX, "control.safety": "cbf",
+                                                    "control.cbf_range": 20.0,
+                                                    "control.accel_limit": 20.0},
 }
 TEAM_QP = {
-    "+cbf, team QP, range 6 m, a_max 20": {"control.safety": "cbf",
-                                           "control.cbf_solver": "clarabel",
-                                           "control.accel_limit": 20.0},
-    "+cbf, team QP, range 20 m, a_max 20": {"control.safety": "cbf",
-                                            "control.cbf_solver": "clarabel",
-                                            "control.cbf_range": 20.0,
-                                            "control.accel_limit": 20.0},
+    "+cbf, team QP, slots by index, 6 m, a_max 20": {**INDEX, "control.safety": "cbf",
+                                                     "control.cbf_solver": "clarabel",
+                                                     "control.accel_limit": 20.0},
+    "+cbf, team QP, slots by index, 20 m, a_max 20": {**INDEX, "control.safety": "cbf",
+                                                      "control.cbf_solver": "clarabel",
+                                                      "control.cbf_range": 20.0,
+                                                      "control.accel_limit": 20.0},
 }
 
 
@@ -63,13 +74,13 @@ def main() -> None:
                         help="also the team QP (Clarabel), slow at this size")
     args = parser.parse_args()
     methods = {**METHODS, **(TEAM_QP if args.team_qp else {})}
-    print(f"{'method':38} {'agent-agent':>11} {'obstacle':>8} {'min agent gap':>13} "
+    print(f"{'method':46} {'agent-agent':>11} {'obstacle':>8} {'min agent gap':>13} "
           f"{'infeasible':>10} {'wall':>8}")
     for name, overrides in methods.items():
         started = time.perf_counter()
         metrics = pmform.simulate(formup(overrides)).metrics
         infeasible = metrics.get("safety_infeasible_periods")
-        print(f"{name:38} {metrics['contacts_agent_agent']:>11} "
+        print(f"{name:46} {metrics['contacts_agent_agent']:>11} "
               f"{metrics['contacts_agent_obstacle']:>8} "
               f"{metrics['min_clearance_agents']:>12.3f}m "
               f"{'' if infeasible is None else infeasible:>10} "

@@ -228,3 +228,41 @@ def test_error_and_slots_reject_bad_arguments():
         slots(np.zeros((3, 2)), np.zeros(3))
     with pytest.raises(ValueError, match=r"leader 3 is not an agent of the 3-agent formation"):
         formation_error(np.zeros((3, 2)), h, leader=3)
+
+
+def brute_assignment_cost(x, h, fixed):
+    """The least summed squared start-to-slot distance over every permutation of the free
+    agents' slots (the fixed agent on its own)."""
+    import itertools
+
+    free = [i for i in range(len(x)) if i != fixed]
+    best = np.inf
+    for perm in itertools.permutations(free):
+        slot = np.arange(len(x))
+        slot[free] = perm
+        best = min(best, float(((x - h[slot]) ** 2).sum()))
+    return best
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_assign_finds_the_least_summed_squared_distance_of_all_permutations(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 8))
+    x, h = rng.uniform(-10, 10, (n, 2)), offsets("polygon", n, spacing=4.0)
+    fixed = None if seed % 2 else int(rng.integers(0, n))
+    slot = formation.assign(x, h, fixed=fixed)
+    assert sorted(slot.tolist()) == list(range(n))
+    if fixed is not None:
+        assert slot[fixed] == fixed
+    cost = float(((x - h[slot]) ** 2).sum())
+    assert cost == pytest.approx(brute_assignment_cost(x, h, fixed), rel=1e-12)
+    # where the formation stands, and its scale, do not change the assignment
+    np.testing.assert_array_equal(formation.assign(x, 3.0 * h + [50.0, -7.0], fixed), slot)
+
+
+def test_assign_by_hand_two_agents_started_on_each_others_slots():
+    """Each keeps still on the slot it starts on, unless it is the fixed leader."""
+    x = np.array([[10.0, 0.0], [0.0, 0.0]])
+    h = np.array([[0.0, 0.0], [10.0, 0.0]])
+    np.testing.assert_array_equal(formation.assign(x, h), [1, 0])  # each goes nowhere
+    np.testing.assert_array_equal(formation.assign(x, h, fixed=0), [0, 1])

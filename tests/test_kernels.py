@@ -334,3 +334,29 @@ def test_potential_gradient_over_lists_matches_the_numpy_gradient(kind):
             + potentials.wall_gradient(x, starts, ends, thickness, radius, p))
     assert np.abs(want).max() > 1e-3                   # the case exercises the potential
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+
+
+@pytest.mark.parametrize("kind", ["gaussian", "classical"])
+def test_field_at_one_point_matches_the_numpy_potential_and_gradient(kind):
+    """The escape's compiled field at a point against the NumPy statement (eq. 21, 9):
+    circles and walls, value and gradient."""
+    rng = np.random.default_rng(12)
+    m, w = 9, 3
+    centers, radii = rng.uniform(-10, 10, (m, 2)), rng.uniform(0.5, 2.0, m)
+    starts, ends = rng.uniform(-10, 10, (w, 2)), rng.uniform(-10, 10, (w, 2))
+    thickness = rng.uniform(0.1, 0.5, w)
+    p = potentials.PotentialParams(kind=kind, w2=100.0, sigma=4.0, eta=50.0, rho0=8.0)
+    term, slope = kernels.kind_callbacks(kind)
+    for point in rng.uniform(-12, 12, (20, 2)):
+        value, gx, gy = kernels.field_at(point[0], point[1], 0.6,
+                                         np.concatenate([centers, starts]),
+                                         np.concatenate([centers, ends]),
+                                         np.concatenate([radii, thickness]), term, slope,
+                                         np.array(p.arguments()))
+        want_value = (potentials.obstacle_potential(point, centers, radii, 0.6, p)
+                      + potentials.wall_potential(point, starts, ends, thickness, 0.6, p))
+        want_grad = (potentials.obstacle_gradient(point, centers, radii, 0.6, p)
+                     + potentials.wall_gradient(point, starts, ends, thickness, 0.6, p))
+        np.testing.assert_allclose(value, want_value, rtol=1e-12)
+        np.testing.assert_allclose([gx, gy], want_grad, rtol=1e-12,
+                                   atol=1e-12 * np.abs(want_grad).max())

@@ -247,3 +247,48 @@ def test_the_filter_widens_its_range_for_a_pair_closing_fast():
     finally:
         laws_safety.filter_reach = fixed_range
     assert held.contact_count("agent-agent") >= 1
+
+
+def test_agents_started_at_random_take_the_nearest_slots_and_placed_ones_keep_theirs():
+    raw = {"agents": {"count": 7, "leader": 2, "box": [0, 0, 30, 30]},
+           "graph": {"kind": "knn", "k": 3}, "formation": {"shape": "grid", "spacing": 3.0}}
+    index = pmform.Scenario.from_dict(raw).with_overrides({"formation.assign": "index"})
+    h = index.offsets
+    auto = pmform.Scenario.from_dict(raw)
+    slot = pmform.formation.assign(auto.positions, h, fixed=2)
+    assert not np.array_equal(slot, np.arange(7))               # the case reassigns
+    np.testing.assert_array_equal(auto.offsets, h[slot])
+    assert np.array_equal(auto.offsets[2], [0.0, 0.0])          # the leader keeps its slot
+    keep = [{"control.team_avoidance": False},                  # the report's law
+            {"agents.positions": auto.positions.tolist()},      # placed by the user
+            {"agents.start": "formation"}]                      # started on the slots
+    for overrides in keep:
+        np.testing.assert_array_equal(auto.with_overrides(overrides).offsets, h)
+    placed = auto.with_overrides({"agents.positions": auto.positions.tolist(),
+                                  "formation.assign": "nearest"})
+    np.testing.assert_array_equal(placed.offsets, h[slot])
+
+
+def test_assigning_more_than_max_assign_agents_is_refused_and_auto_keeps_the_index():
+    from pmform.scenario.schema import MAX_ASSIGN
+
+    raw = {"agents": {"count": MAX_ASSIGN + 1, "radius": 0.1, "leader": 0,
+                      "box": [0, 0, 300, 300]},
+           "graph": {"kind": "knn", "k": 3}, "formation": {"shape": "grid", "spacing": 1.0}}
+    auto = pmform.Scenario.from_dict(raw)
+    index = auto.with_overrides({"formation.assign": "index"})
+    np.testing.assert_array_equal(auto.offsets, index.offsets)
+    with pytest.raises(pmform.ScenarioError, match=r"formation\.assign.*index.*auto"):
+        auto.with_overrides({"formation.assign": "nearest"})
+
+
+@pytest.mark.parametrize("seed", [4, 8, 9])
+def test_the_wedge_forms_up_without_contact_from_seeds_where_slots_by_index_collide(wedge,
+                                                                                  seed):
+    """wedge8 with other seeds: slots by index leave agent-agent contacts while forming up
+    (seeds 4, 8 and 9: 3, 5 and 8 episodes), the assigned slots none."""
+    sc = wedge.with_overrides({"simulation.seed": seed})
+    assigned = pmform.simulate(sc)
+    assert assigned.metrics["status"] == "goal_reached" and assigned.contact_count() == 0
+    by_index = pmform.simulate(sc.with_overrides({"formation.assign": "index"}))
+    assert by_index.contact_count("agent-agent") > 0

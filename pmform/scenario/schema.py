@@ -243,10 +243,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
 
         "assign": Key("auto", '"auto", "index" or "nearest"', _one_of("auto", "index", "nearest"),
                       'which agent takes which slot: "index", agent i slot i (the report\'s); '
-                      '"nearest", the followers\' slots that minimise the summed squared '
-                      "distance from start to slot, so forming up crosses no paths (CAPT); "
-                      '"auto", nearest when agents start at random (agents.box) with '
-                      f"control.team_avoidance on and at most {MAX_ASSIGN} agents, else index"),
+                      '"nearest", the followers\' slots of least summed squared distance from '
+                      'their starts (CAPT: forming up crosses no paths); "auto", nearest for '
+                      "random starts (agents.box) with control.team_avoidance on, up to "
+                      f"{MAX_ASSIGN} agents"),
     },
     "control": {
         "mode": None,           # from the registry of control laws, below

@@ -45,7 +45,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..core import potentials
 from ..core.switching import velocity_tracking
 from . import kernels
 
@@ -88,15 +87,14 @@ class BoundaryEscape:
     @staticmethod
     def _obstacle_field(controller: FormationController, p: np.ndarray,
                         radius: float) -> tuple[float, np.ndarray]:
-        """The obstacle potential (circles and walls) at the point ``p`` and its gradient."""
+        """The obstacle potential (circles and walls) at the point ``p`` and its gradient
+        (:func:`pmform.sim.kernels.field_at`)."""
         c = controller
-        obs, pot = c.obstacles, c.potential
-        value = potentials.obstacle_potential(p, obs.centers, obs.radii, radius, pot)
-        grad = potentials.obstacle_gradient(p, obs.centers, obs.radii, radius, pot)
-        if obs.walls is not None:
-            value = value + potentials.wall_potential(p, *obs.walls, radius, pot)
-            grad = grad + potentials.wall_gradient(p, *obs.walls, radius, pot)
-        return float(value), np.asarray(grad, dtype=float)
+        obs = c.obstacles
+        value, gx, gy = kernels.field_at(float(p[0]), float(p[1]), float(radius), obs.starts,
+                                         obs.ends, obs.capsule_radii, c.term, c.slope,
+                                         np.array(c.potential.arguments()))
+        return value, np.array([gx, gy])
 
     def adjust(self, controller: FormationController, x: np.ndarray, v: np.ndarray, t: float,
                u: np.ndarray, near: np.ndarray) -> np.ndarray:

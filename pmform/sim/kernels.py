@@ -664,6 +664,37 @@ def potential_gradient(x: np.ndarray, first: np.ndarray, capsule: np.ndarray,
 
 
 @njit(cache=True)
+def field_at(px: float, py: float, agent_radius: float, starts: np.ndarray, ends: np.ndarray,
+             radii: np.ndarray, term: Any, slope: Any,
+             arguments: np.ndarray) -> tuple[float, float, float]:
+    """The obstacle potential at one point and its gradient, over every capsule.
+
+    ``obstacle_potential + wall_potential`` and ``obstacle_gradient + wall_gradient`` of
+    :mod:`pmform.core.potentials` at ``(px, py)`` for an agent of radius ``agent_radius``,
+    with the terms of :func:`potential_gradient`. The compiled kind calls the C library's
+    ``exp``, as every other kernel does; NumPy's vectorised ``exp`` rounds differently on
+    processors with AVX-512, which would make a run depend on the machine.
+
+    Returns
+    -------
+    value, gx, gy : float
+    """
+    pa, pb, pc = arguments[0], arguments[1], arguments[2]
+    value = 0.0
+    gx = 0.0
+    gy = 0.0
+    for c in range(starts.shape[0]):
+        dx, dy = _segment_offset(px - starts[c, 0], py - starts[c, 1],
+                                 ends[c, 0] - starts[c, 0], ends[c, 1] - starts[c, 1])
+        d2 = dx * dx + dy * dy
+        value += term(d2, agent_radius, radii[c], pa, pb, pc)
+        twice = 2.0 * slope(d2, agent_radius, radii[c], pa, pb, pc)
+        gx += twice * dx
+        gy += twice * dy
+    return value, gx, gy
+
+
+@njit(cache=True)
 def pairs_by_agent(n: int, first: np.ndarray,
                    second: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The pairs ``(first[k], second[k])`` listed by agent, both ways: agent i's partners
