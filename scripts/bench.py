@@ -51,7 +51,8 @@ of ``/proc/self/status``: ``getrusage``'s ``ru_maxrss`` in a child reports the p
 peak when that was larger, on Linux), for the case's ``record_every`` and for 1.
 
 Safety filter, for the same sizes (the loop's scenario with ``control.safety = "cbf"`` and
-an acceleration limit of 20 m/s², 40 recorded control periods): median milliseconds per
+an acceleration limit of 20 m/s², 40 recorded control periods of forming up, with the slots
+taken by index, so that agents cross, and by distance, the default here): median milliseconds per
 control period of the controller without the filter (the law) and the filter's own cost
 with each solver (``cbf_solver = "local"``, the decentralised exact 2-D QPs, and
 ``"clarabel"``, one QP for the team), and their ratios to the law.
@@ -103,6 +104,7 @@ import argparse
 import contextlib
 import functools
 import gc
+import itertools
 import json
 import math
 import os
@@ -707,10 +709,14 @@ def bench_stages(cases, quick: bool) -> list[dict]:
 SAFETY_PERIODS = 40
 
 
-def safety_states(n: int) -> tuple[pmform.Scenario, list[tuple[np.ndarray, np.ndarray]]]:
-    """A team of ``n`` moving in a grid formation through obstacles with the barrier filter
-    on, and the states of its first control periods (recorded once, untimed)."""
-    sc = grid_scenario(n).with_overrides({"control.safety": "cbf", "control.accel_limit": 20.0})
+def safety_states(n: int, slots: str) -> tuple[pmform.Scenario,
+                                              list[tuple[np.ndarray, np.ndarray]]]:
+    """A team of ``n`` forming a grid from random starts with the barrier filter on, its
+    slots taken by ``slots`` (``formation.assign``: by ``"index"``, so that agents cross,
+    or ``"nearest"``, the default's choice here), and the states of its first control
+    periods (recorded once, untimed)."""
+    sc = grid_scenario(n).with_overrides({"control.safety": "cbf", "control.accel_limit": 20.0,
+                                          "formation.assign": slots})
     world, controller = build_world(sc), FormationController.from_scenario(sc)
     dt, states = sc.data["simulation"]["dt"], []
     for step in range(SAFETY_PERIODS):
@@ -728,11 +734,11 @@ def bench_safety(sizes, repeats: int) -> list[dict]:
     solvers; the filter's cost as a multiple of the law's."""
     print(f"safety filter: median ms per control period over {SAFETY_PERIODS} states, "
           f"{repeats} passes (the same states for every column)")
-    print(f"{'N':>6} {'law':>10} {'local':>10} {'clarabel':>10} {'local/law':>10} "
+    print(f"{'N':>6} {'slots':>8} {'law':>10} {'local':>10} {'clarabel':>10} {'local/law':>10} "
           f"{'clarabel/law':>13}")
     rows = []
-    for n in sizes:
-        sc, states = safety_states(n)
+    for n, slots in itertools.product(sizes, ("index", "nearest")):
+        sc, states = safety_states(n, slots)
         controllers = {name: FormationController.from_scenario(sc.with_overrides(o))
                        for name, o in (("law", {"control.safety": "none"}),
                                        ("local", {"control.cbf_solver": "local"}),
@@ -746,11 +752,12 @@ def bench_safety(sizes, repeats: int) -> list[dict]:
                     controller(xs, v, 0.0)
                     times[name].append(time.perf_counter() - started)
         law, local, qp = (statistics.median(times[k]) for k in ("law", "local", "clarabel"))
-        print(f"{n:>6} {law * 1e3:>8.3f}ms {(local - law) * 1e3:>8.3f}ms "
+        print(f"{n:>6} {slots:>8} {law * 1e3:>8.3f}ms {(local - law) * 1e3:>8.3f}ms "
               f"{(qp - law) * 1e3:>8.3f}ms {(local - law) / law:>10.2f} "
               f"{(qp - law) / law:>13.2f}", flush=True)
-        rows.append({"n_agents": n, "periods": SAFETY_PERIODS, "repeats": repeats,
-                     "law_ms": law * 1e3, "local_filter_ms": (local - law) * 1e3,
+        rows.append({"n_agents": n, "slots": slots, "periods": SAFETY_PERIODS,
+                     "repeats": repeats, "law_ms": law * 1e3,
+                     "local_filter_ms": (local - law) * 1e3,
                      "clarabel_filter_ms": (qp - law) * 1e3,
                      "local_over_law": (local - law) / law,
                      "clarabel_over_law": (qp - law) / law})
