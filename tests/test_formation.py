@@ -260,6 +260,20 @@ def test_assign_finds_the_least_summed_squared_distance_of_all_permutations(seed
     np.testing.assert_array_equal(formation.assign(x, 3.0 * h + [50.0, -7.0], fixed), slot)
 
 
+def test_assign_in_parts_comes_within_a_percent_of_the_exact_optimum():
+    """1000 agents from a random box to a grid, in parts of at most 128 (the default) and
+    of 1000 (one exact piece): the parts' summed squared distance within 1 % of it."""
+    rng = np.random.default_rng(5)
+    x, h = rng.uniform(0, 150, (1000, 2)), offsets("grid", 1000, spacing=3.0, leader=0)
+    exact = formation.assign(x, h, fixed=0, block=1000)
+    parts = formation.assign(x, h, fixed=0)
+    assert sorted(parts.tolist()) == list(range(1000)) and parts[0] == 0
+    optimum = float(((x - h[exact]) ** 2).sum())
+    assert optimum <= float(((x - h[parts]) ** 2).sum()) < 1.01 * optimum
+    with pytest.raises(ValueError, match="block"):
+        formation.assign(x, h, block=0)
+
+
 def test_assign_by_hand_two_agents_started_on_each_others_slots():
     """Each keeps still on the slot it starts on, unless it is the fixed leader."""
     x = np.array([[10.0, 0.0], [0.0, 0.0]])

@@ -269,17 +269,22 @@ def test_agents_started_at_random_take_the_nearest_slots_and_placed_ones_keep_th
     np.testing.assert_array_equal(placed.offsets, h[slot])
 
 
-def test_assigning_more_than_max_assign_agents_is_refused_and_auto_keeps_the_index():
-    from pmform.scenario.schema import MAX_ASSIGN
-
-    raw = {"agents": {"count": MAX_ASSIGN + 1, "radius": 0.1, "leader": 0,
-                      "box": [0, 0, 300, 300]},
+def test_a_large_team_started_at_random_is_assigned_too():
+    """3000 agents, beyond the exact assignment's block: the scenario's slots are
+    :func:`pmform.formation.assign`'s, a permutation that keeps the leader's, and they put
+    the agents far nearer their slots than index order (costs taken with both point sets
+    centred, so that only the assignment counts)."""
+    raw = {"agents": {"count": 3000, "radius": 0.1, "leader": 0, "box": [0, 0, 60, 60]},
            "graph": {"kind": "knn", "k": 3}, "formation": {"shape": "grid", "spacing": 1.0}}
     auto = pmform.Scenario.from_dict(raw)
-    index = auto.with_overrides({"formation.assign": "index"})
-    np.testing.assert_array_equal(auto.offsets, index.offsets)
-    with pytest.raises(pmform.ScenarioError, match=r"formation\.assign.*index.*auto"):
-        auto.with_overrides({"formation.assign": "nearest"})
+    x, h = auto.positions, auto.with_overrides({"formation.assign": "index"}).offsets
+    np.testing.assert_array_equal(auto.offsets, h[pmform.formation.assign(x, h, fixed=0)])
+    np.testing.assert_array_equal(auto.offsets[0], h[0])
+
+    def cost(offsets):
+        return float(((x - x.mean(axis=0) - offsets + offsets.mean(axis=0)) ** 2).sum())
+
+    assert cost(auto.offsets) < 0.1 * cost(h)
 
 
 @pytest.mark.parametrize("seed", [4, 8, 9])

@@ -18,7 +18,7 @@ from ..core.potentials import PotentialParams, wall_distance
 from ..core.unicycle import UnicycleParams
 from ..errors import ScenarioError
 from . import shapes
-from .schema import MAX_ASSIGN, MAX_DENSE_GRAPH, MAX_ITEMS, MAX_RECORDING_BYTES, MAX_STEPS
+from .schema import MAX_DENSE_GRAPH, MAX_ITEMS, MAX_RECORDING_BYTES, MAX_STEPS
 
 
 def _per_agent(values: float | list[float], n: int) -> np.ndarray:
@@ -61,7 +61,7 @@ def derive(data: dict, source: str) -> dict:
         positions = _random_positions(n, radius, agents["box"], centers, radii, walls,
                                       sim["seed"], source)
     _check_start(positions, radius, centers, radii, walls, source)
-    offsets = offsets[_slots(data, positions, offsets, leader, source)]
+    offsets = offsets[_slots(data, positions, offsets, leader)]
     _check_goal(data, positions, radius, centers[~moving], radii[~moving], walls, source)
 
     velocities = np.zeros((n, 2))
@@ -205,21 +205,16 @@ def formation_offsets(spec: dict, n: int, leader: int | None, source: str,
         raise ScenarioError(source, f"{prefix}.shape", spec["shape"], str(exc)) from None
 
 
-def _slots(data: dict, positions: np.ndarray, offsets: np.ndarray, leader: int | None,
-           source: str) -> np.ndarray:
+def _slots(data: dict, positions: np.ndarray, offsets: np.ndarray,
+           leader: int | None) -> np.ndarray:
     """Each agent's slot index by ``formation.assign`` (see
     :func:`pmform.core.formation.assign`); the leader keeps its own."""
     n, choice = len(positions), data["formation"]["assign"]
     if choice == "auto":
         random_start = data["agents"]["positions"] is None and data["agents"]["start"] == "box"
-        choice = ("nearest" if random_start and data["control"]["team_avoidance"]
-                  and n <= MAX_ASSIGN else "index")
-    if choice == "index" or n == 1:
+        choice = "nearest" if random_start and data["control"]["team_avoidance"] else "index"
+    if choice == "index":
         return np.arange(n)
-    if n > MAX_ASSIGN:
-        raise ScenarioError(source, "formation.assign", "nearest",
-                            f'"index" or "auto" for more than {MAX_ASSIGN} agents (the exact '
-                            f"assignment takes O(N^3) time: {n} agents would take minutes)")
     return formation.assign(positions, offsets, fixed=leader)
 
 

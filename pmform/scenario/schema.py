@@ -38,11 +38,6 @@ MAX_DENSE_GRAPH = 10_000
 star: 800 MB at this size); larger teams use ``knn``, ``edges`` or a sparse adjacency."""
 
 
-MAX_ASSIGN = 2000
-"""Largest team whose slots are assigned (``formation.assign``): the exact assignment takes
-O(N³) time, 0.4 s for 1000 agents and 3.3 s for 2000 on the project's machine."""
-
-
 MAX_HEADINGS = 3600
 """Largest ``potential.headings``."""
 
@@ -244,9 +239,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "assign": Key("auto", '"auto", "index" or "nearest"', _one_of("auto", "index", "nearest"),
                       'which agent takes which slot: "index", agent i slot i (the report\'s); '
                       '"nearest", the followers\' slots of least summed squared distance from '
-                      'their starts (CAPT: forming up crosses no paths); "auto", nearest for '
-                      "random starts (agents.box) with control.team_avoidance on, up to "
-                      f"{MAX_ASSIGN} agents"),
+                      "their starts (CAPT: forming up crosses no paths; exact up to 128, in "
+                      'parts beyond); "auto", nearest for random starts (agents.box) with '
+                      "control.team_avoidance on, else index"),
     },
     "control": {
         "mode": None,           # from the registry of control laws, below
