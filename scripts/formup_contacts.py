@@ -13,11 +13,15 @@ Usage::
 
     python scripts/formup_contacts.py                  # the quick methods (about a minute)
     python scripts/formup_contacts.py --team-qp        # and the team QP (about 20 minutes)
+    python scripts/formup_contacts.py --agents 10000 --methods \
+        "team avoidance off (the report's law)" "team avoidance, slots by index" \
+        "team avoidance (default)"                   # ten times the team, same density
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import time
 
 import numpy as np
@@ -25,18 +29,21 @@ import numpy as np
 import pmform
 
 
-def formup(overrides: dict) -> pmform.Scenario:
-    """The form-up scenario with ``overrides`` (dotted paths)."""
+def formup(overrides: dict, n: int = 1000) -> pmform.Scenario:
+    """The form-up scenario with ``overrides`` (dotted paths); ``n`` agents at the density
+    of 1000 in the 150 m box (the box's side, the obstacles' region and the goal's distance
+    grow as sqrt(n / 1000), the obstacles' count as n / 50)."""
+    side = 150.0 * math.sqrt(n / 1000)
     rng = np.random.default_rng(3)
-    centers = rng.uniform([20, 20], [130, 130], (20, 2))
+    centers = rng.uniform([side * 20 / 150] * 2, [side * 130 / 150] * 2, (n // 50, 2))
     return pmform.Scenario.from_dict({
         "simulation": {"duration": 8.0, "seed": 1},
-        "agents": {"count": 1000, "radius": 0.5, "leader": 0, "box": [0, 0, 150, 150]},
+        "agents": {"count": n, "radius": 0.5, "leader": 0, "box": [0, 0, side, side]},
         "graph": {"kind": "knn", "k": 4},
         "formation": {"shape": "grid", "spacing": 3.0},
         "control": {"mode": "blended"},
         "obstacles": [{"x": float(x), "y": float(y), "radius": 2.0} for x, y in centers],
-        "goal": {"x": 300.0, "y": 75.0},
+        "goal": {"x": 2 * side, "y": side / 2},
     }).with_overrides(overrides)
 
 
@@ -72,13 +79,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--team-qp", action="store_true",
                         help="also the team QP (Clarabel), slow at this size")
+    parser.add_argument("--agents", type=int, default=1000,
+                        help="team size, at the density of 1000 in the 150 m box")
+    parser.add_argument("--methods", nargs="+", choices=list(METHODS) + list(TEAM_QP),
+                        help="only these methods (by their names in the table)")
     args = parser.parse_args()
     methods = {**METHODS, **(TEAM_QP if args.team_qp else {})}
+    if args.methods:
+        methods = {name: o for name, o in {**METHODS, **TEAM_QP}.items()
+                   if name in args.methods}
     print(f"{'method':46} {'agent-agent':>11} {'obstacle':>8} {'min agent gap':>13} "
           f"{'infeasible':>10} {'wall':>8}")
     for name, overrides in methods.items():
         started = time.perf_counter()
-        metrics = pmform.simulate(formup(overrides)).metrics
+        metrics = pmform.simulate(formup(overrides, args.agents)).metrics
         infeasible = metrics.get("safety_infeasible_periods")
         print(f"{name:46} {metrics['contacts_agent_agent']:>11} "
               f"{metrics['contacts_agent_obstacle']:>8} "
