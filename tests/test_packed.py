@@ -44,8 +44,12 @@ def assert_as_alone(packed, alone):
     for key in EXACT:
         assert packed.metrics[key] == alone.metrics[key], key
     for key, value in alone.metrics.items():
-        if key not in EXACT and key != "wall_time":
+        if key in EXACT or key == "wall_time":
+            continue
+        if isinstance(value, float):
             assert packed.metrics[key] == pytest.approx(value, rel=1e-9, abs=1e-9), key
+        else:                                     # None, a flag, a count or a text
+            assert packed.metrics[key] == value, key
     assert packed.t.shape == alone.t.shape and np.array_equal(packed.t, alone.t)
     assert np.array_equal(packed.modes, alone.modes)
     tolerance = POSITIONS if not alone.contacts else 1e-6
