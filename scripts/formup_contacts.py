@@ -16,6 +16,7 @@ Usage::
     python scripts/formup_contacts.py --agents 10000 --methods \
         "team avoidance off (the report's law)" "team avoidance, slots by index" \
         "team avoidance (default)"                   # ten times the team, same density
+    python scripts/formup_contacts.py --picture docs/img/avoidance/formup_assignment.png
 """
 
 from __future__ import annotations
@@ -23,8 +24,10 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from pathlib import Path
 
 import numpy as np
+from matplotlib.patches import Circle
 
 import pmform
 
@@ -75,6 +78,33 @@ TEAM_QP = {
 }
 
 
+def picture(path: Path, n: int) -> None:
+    """The paths of the first 8 s with the slots by index and with the default (slots
+    assigned), side by side, each contact episode's first touch marked."""
+    from matplotlib.figure import Figure
+
+    runs = {"slots by index (team avoidance on)": INDEX, "slots assigned (the default)": {}}
+    figure = Figure(figsize=(11, 5.6), layout="constrained")
+    axes = figure.subplots(1, 2, sharex=True, sharey=True)
+    for ax, (title, overrides) in zip(axes, runs.items(), strict=True):
+        sc = formup(overrides, n)
+        result = pmform.simulate(sc)
+        paths = result.positions[::5]
+        ax.plot(paths[:, :, 0], paths[:, :, 1], lw=0.3, color="tab:blue", alpha=0.6)
+        for (x, y), r in zip(sc.obstacle_centers, sc.obstacle_radii, strict=True):
+            ax.add_patch(Circle((x, y), r, color="0.5"))
+        touches = [c for c in result.contacts if c.kind == "agent-agent"]
+        ax.plot([c.x for c in touches], [c.y for c in touches], "o", ms=2.5, color="tab:red",
+                label=f"agent–agent contacts: {len(touches)}")
+        ax.set_title(title)
+        ax.set_aspect("equal")
+        ax.legend(loc="upper left", fontsize=8)
+    figure.suptitle(f"{n} agents forming a grid from a random box: paths over 8 s")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
+    print(f"wrote {path}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--team-qp", action="store_true",
@@ -83,7 +113,12 @@ def main() -> None:
                         help="team size, at the density of 1000 in the 150 m box")
     parser.add_argument("--methods", nargs="+", choices=list(METHODS) + list(TEAM_QP),
                         help="only these methods (by their names in the table)")
+    parser.add_argument("--picture", type=Path, metavar="PNG",
+                        help="draw the paths by index and assigned to PNG instead")
     args = parser.parse_args()
+    if args.picture:
+        picture(args.picture, args.agents)
+        return
     methods = {**METHODS, **(TEAM_QP if args.team_qp else {})}
     if args.methods:
         methods = {name: o for name, o in {**METHODS, **TEAM_QP}.items()
