@@ -134,6 +134,22 @@ def test_a_formation_change_event_changes_the_formation_errors_reference():
     assert res.contact_count() == 0
 
 
+def test_a_formation_change_may_assign_the_new_slots_by_where_agents_are():
+    """assign="nearest": the line's slots are :func:`pmform.formation.assign`'s at the
+    positions of the tick the event fires at (t = 10 s); by index the team would cross."""
+    line = dict(shape="line", spacing=4.0, rotation=180.0)
+    by_index = formation.offsets("line", 4, spacing=4.0, rotation=math.radians(180.0))
+    sc = free_square(30.0, events=[Event(at=10.0, do=SetFormation(**line, assign="nearest"))])
+    res = pmform.simulate(sc)
+    fired = int(np.flatnonzero(np.isclose(res.t, 10.0))[0])
+    slot = formation.assign(res.positions[fired], by_index)
+    assert not np.array_equal(slot, np.arange(4))              # the case reassigns
+    after = res.t > 10.0
+    np.testing.assert_allclose(res.formation_error[after],
+                               formation.formation_error(res.positions[after], by_index[slot]))
+    assert res.formation_error[-1] < 1e-3 and res.contact_count() == 0
+
+
 def test_a_condition_event_fires_once_when_it_first_holds_and_the_goal_moves():
     seen = []
 

@@ -216,8 +216,11 @@ class _SetKeys:
 
 class SetFormation(_SetKeys):
     """A new formation (§III.A): keys of ``[formation]`` (``shape``, ``size``, ``spacing``,
-    ``rotation``, ``offsets``); keys not given take their defaults, not their old values,
-    so ``SetFormation(shape="line")`` is a plain line whatever came before."""
+    ``rotation``, ``offsets``, ``assign``); keys not given take their defaults, not their old
+    values, so ``SetFormation(shape="line")`` is a plain line whatever came before. With
+    ``assign="nearest"`` the followers take the new slots nearest where they are when it
+    fires (:func:`pmform.core.formation.assign`); otherwise (``"auto"`` and ``"index"``,
+    ``"auto"`` assigning at the start only) agent i takes slot i."""
 
     sections = ("formation",)
     replaces = True

@@ -642,6 +642,9 @@ class _Run:
         if not events.fire(t, self.view):
             return
         plan = events.plan
+        if "formation" in plan.changed and plan.tables["formation"]["assign"] == "nearest":
+            plan.offsets = plan.offsets[formation.assign(self._formation_points(s.x),
+                                                         plan.offsets, fixed=self.leader)]
         if "obstacles" in plan.changed:
             self.scene.apply(plan, t)
         self.builtin.update(offsets=plan.offsets, goal=plan.goal, params=plan.control,
