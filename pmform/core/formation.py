@@ -6,9 +6,11 @@ Reference: *Formation Control and Obstacle Avoidance in Second-Order Multi-agent
     ``x_i - x_j = h_i - h_j``  for all agents ``i, j``,
 
 i.e. when every ``x_i - h_i`` equals one common reference point ``c``. Agent *i*'s *slot*
-is then ``c + h_i``. Offsets are ``(N, 2)`` arrays; only their differences matter, so
-:func:`offsets` fixes the free translation by centring them (centroid at the origin) or,
-with a leader, by putting the leader's offset at the origin.
+is then ``c + h_i``; which agent takes which offset is the scenario's choice
+(:func:`assign` gives the slots nearest the agents' starts). Offsets are ``(N, 2)`` arrays;
+only their differences matter, so :func:`offsets` fixes the free translation by centring
+them (centroid at the origin) or, with a leader, by putting the leader's offset at the
+origin.
 """
 
 from __future__ import annotations
@@ -301,7 +303,7 @@ def assign(positions: ArrayLike, h: ArrayLike, fixed: int | None = None,
     its slot in the same time, as the consensus law does on a complete graph (each
     ``x_i - h_i - c`` decays by the same scalar law), agents of radius ``R`` so assigned
     never touch when every two starts and every two slots are at least ``2 sqrt(2) R``
-    apart (Turpin et al., theorem 2). On other graphs the paths bend and the guarantee is
+    apart (Turpin et al.). On other graphs the paths bend and the guarantee is
     lost, but the crossings of an arbitrary assignment are still gone (``docs/avoidance.md``
     measures it on 1000 agents forming up).
 

@@ -235,7 +235,6 @@ SCHEMA: dict[str, dict[str, Key]] = {
                         "rotation of the formation, counter-clockwise (degrees)"),
         "offsets": Key(None, "a list of N [x, y] pairs, each in [-1e6, 1e6] m", _points,
                        'explicit offsets h for shape = "offsets"'),
-
         "assign": Key("auto", '"auto", "index" or "nearest"', _one_of("auto", "index", "nearest"),
                       'which agent takes which slot: "index", agent i slot i (the report\'s); '
                       '"nearest", the followers\' slots of least summed squared distance from '
