@@ -320,3 +320,24 @@ def test_a_library_scenario_with_another_team_graph_and_field_packs_as_alone():
     assert pack.passes is not None and base.n_agents == 6 and len(base.obstacle_radii) == 9
     for packed, sc in zip(pack.run(), scenarios, strict=True):
         assert_as_alone(packed, pmform.simulate(sc))
+
+
+@pytest.mark.parametrize("passes", [True, False], ids=["passes", "per-run"])
+def test_teammates_closing_fast_count_as_detected_in_a_pack_as_alone(passes):
+    """Random-start wedge field 7 under paper+team, where a follower coming out of
+    avoidance closes on a teammate fast enough to count as detected
+    (``control.team_horizon``), packed with a copy whose horizon differs: each as alone."""
+    from pmform.fields import FieldSpec, random_field
+
+    from pmform.sweeps.compare import method_overrides
+
+    base = random_field(7, FieldSpec(team="wedge", starts="random")).with_overrides(
+        method_overrides("paper+team"))
+    scenarios = [base, base.with_overrides({"control.team_horizon": 0.5})]
+    alone = [pmform.simulate(sc) for sc in scenarios]
+    off = pmform.simulate(base.with_overrides({"control.team_horizon": 0.0}))
+    assert not np.array_equal(off.modes, alone[0].modes)   # the rule changes this run
+    pack = _Pack(scenarios, passes=passes)
+    assert (pack.passes is not None) == passes
+    for packed, a in zip(pack.run(), alone, strict=True):
+        assert_as_alone(packed, a)

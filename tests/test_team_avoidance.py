@@ -288,12 +288,55 @@ def test_a_large_team_started_at_random_is_assigned_too():
 
 
 @pytest.mark.parametrize("seed", [4, 8, 9])
-def test_the_wedge_forms_up_without_contact_from_seeds_where_slots_by_index_collide(wedge,
-                                                                                  seed):
-    """wedge8 with other seeds: slots by index leave agent-agent contacts while forming up
-    (seeds 4, 8 and 9: 3, 5 and 8 episodes), the assigned slots none."""
+def test_the_wedge_forms_up_without_contact_by_assigned_slots_or_by_closing_teammates(wedge,
+                                                                                       seed):
+    """wedge8 with other seeds: with the slots by index and no teammate counted as detected
+    (``team_horizon = 0``) agents collide while forming up (seeds 4, 8 and 9: 3, 5 and 8
+    episodes); either the assigned slots or the closing teammates' detection alone, and
+    both (the defaults), leave none."""
     sc = wedge.with_overrides({"simulation.seed": seed})
-    assigned = pmform.simulate(sc)
-    assert assigned.metrics["status"] == "goal_reached" and assigned.contact_count() == 0
-    by_index = pmform.simulate(sc.with_overrides({"formation.assign": "index"}))
-    assert by_index.contact_count("agent-agent") > 0
+    neither = {"formation.assign": "index", "control.team_horizon": 0.0}
+    assert pmform.simulate(sc.with_overrides(neither)).contact_count("agent-agent") > 0
+    for overrides in ({}, {"formation.assign": "index"}, {"control.team_horizon": 0.0}):
+        run = pmform.simulate(sc.with_overrides(overrides))
+        assert run.metrics["status"] == "goal_reached" and run.contact_count() == 0, overrides
+
+
+def test_flag_closing_marks_the_pairs_that_would_touch_within_the_horizon():
+    """Against the plain statement over every pair: gap below the detection radius and
+    below horizon times the closing speed, which must be positive."""
+    rng = np.random.default_rng(4)
+    x, v = rng.uniform(0, 20, (40, 2)), rng.normal(0, 3, (40, 2))
+    radius = rng.uniform(0.3, 0.8, 40)
+    first, second = np.triu_indices(40, k=1)
+    near = np.zeros(40, dtype=bool)
+    near[:3] = True                                    # set before: kept
+    kernels.flag_closing(near, x, v, radius, first, second, 5.0, 1.2)
+    want = np.zeros(40, dtype=bool)
+    want[:3] = True
+    for i, j in zip(first, second, strict=True):
+        d = x[i] - x[j]
+        gap = np.hypot(*d) - radius[i] - radius[j]
+        closing = -d @ (v[i] - v[j]) / np.hypot(*d)
+        if gap < 5.0 and closing > 0 and gap < 1.2 * closing:
+            want[i] = want[j] = True
+    assert 3 < want.sum() < 40                          # the case has both kinds
+    np.testing.assert_array_equal(near, want)
+
+
+@pytest.mark.parametrize("field", [7, 23])
+def test_a_follower_coming_out_of_avoidance_does_not_run_into_a_teammate(field):
+    """Random-start wedge fields 7 and 23 under paper+team+escape: a follower that leaves
+    the planner far behind its slot is driven by consensus at 11-14 m/s into a teammate
+    still avoiding (one episode each with ``team_horizon = 0``); counted as detected, the
+    pair plans and does not touch."""
+    from pmform.fields import FieldSpec, random_field
+
+    from pmform.sweeps.compare import method_overrides
+
+    sc = random_field(field, FieldSpec(team="wedge", starts="random")).with_overrides(
+        method_overrides("paper+team+escape"))
+    assert pmform.simulate(sc.with_overrides({"control.team_horizon": 0.0})).contact_count(
+        "agent-agent") > 0
+    run = pmform.simulate(sc)
+    assert run.metrics["status"] == "goal_reached" and run.contact_count() == 0

@@ -265,6 +265,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "team_avoidance": Key(True, "true or false", lambda v: isinstance(v, bool),
                               "agents avoid one another (potential.team_*); false: the "
                               "report's law, which avoids obstacles only"),
+        "team_horizon": Key(1.0, "a time in [0, 1e6] s", number_in(0.0, 1.0e6),
+                            "paper mode with team avoidance: an agent also plans (eq. 19) "
+                            "while a teammate within the detection radius closes on it fast "
+                            "enough to touch within this time (s); 0: never"),
         "escape": Key("none", '"none" or "boundary"', _one_of("none", "boundary"),
                       "way out of a local minimum: boundary = the leader follows the level "
                       "set of the obstacle potential (Bug2, Lumelsky & Stepanov 1987)"),

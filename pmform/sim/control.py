@@ -123,6 +123,7 @@ class ControlParams:
     accel_limit: float
     obstacle_gain: float
     team_avoidance: bool = False
+    team_horizon: float = 0.0
     escape: str = "none"
     escape_time: float = 5.0
     escape_progress: float = 1.0
@@ -239,6 +240,7 @@ class FormationController:
         self.law = LAWS.get(p.mode).function()
         self.team_term, self.team_slope = kernels.kind_callbacks("gaussian")
         self._team_pairs = AgentPairs(self.radius, pot.team_range, self._slot_limits)
+        self._closing_pairs = AgentPairs(self.radius, p.detection_radius)
         self.team_arguments = np.array([pot.team_weight, pot.team_sigma, 0.0])
         self.safety = FILTERS.get(p.safety).function()
         if p.escape == "boundary" and self.escape is None:
@@ -300,6 +302,25 @@ class FormationController:
             start, other = kernels.pairs_by_agent(n, first, second)
             self._team = start, other, first, second
         return self._team
+
+    def with_closing_teammates(self, x: np.ndarray, v: np.ndarray,
+                               near: np.ndarray) -> np.ndarray:
+        """``near`` (the agents within the detection radius of an obstacle or a wall) with
+        the agents of every pair that closes on itself fast: closer than the detection
+        radius and touching within ``control.team_horizon`` at its closing speed
+        (:func:`pmform.sim.kernels.flag_closing`); ``near`` itself with team avoidance off
+        or a horizon of 0. A new array when it adds any."""
+        p = self.params
+        if not (p.team_avoidance and p.team_horizon > 0 and p.detection_radius > 0
+                and len(x) > 1):
+            return near
+        first, second, _, _ = self._closing_pairs.within(x)
+        if not len(first):
+            return near
+        flagged = near.copy()
+        kernels.flag_closing(flagged, x, v, self.radius, first, second, p.detection_radius,
+                             p.team_horizon)
+        return flagged
 
     def _slot_limits(self, first: np.ndarray, second: np.ndarray) -> np.ndarray:
         """:func:`slot_limits` of the formation now."""

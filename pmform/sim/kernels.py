@@ -664,6 +664,30 @@ def potential_gradient(x: np.ndarray, first: np.ndarray, capsule: np.ndarray,
 
 
 @njit(cache=True)
+def flag_closing(near: np.ndarray, x: np.ndarray, v: np.ndarray, radius: np.ndarray,
+                 first: np.ndarray, second: np.ndarray, detection: Any,
+                 horizon: Any) -> None:
+    """Set ``near`` for both agents of every pair ``(first[k], second[k])`` whose surfaces
+    are closer than ``detection`` and that close at a speed ``c > 0`` with
+    ``gap < horizon · c`` (they would touch within ``horizon``): the switching scheme's
+    detection (§IV) extended to teammates coming at an agent. ``detection`` and ``horizon``
+    are one value, or one per agent (taken at ``first[k]``). In place."""
+    for k in range(first.shape[0]):
+        i, j = first[k], second[k]
+        dx, dy = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
+        distance = math.sqrt(dx * dx + dy * dy)
+        if not distance > 0.0:
+            continue
+        gap = distance - radius[i] - radius[j]
+        if not gap < _at(detection, i):
+            continue
+        closing = -(dx * (v[i, 0] - v[j, 0]) + dy * (v[i, 1] - v[j, 1])) / distance
+        if closing > 0.0 and gap < _at(horizon, i) * closing:
+            near[i] = True
+            near[j] = True
+
+
+@njit(cache=True)
 def field_at(px: float, py: float, agent_radius: float, starts: np.ndarray, ends: np.ndarray,
              radii: np.ndarray, term: Any, slope: Any,
              arguments: np.ndarray) -> tuple[float, float, float]:

@@ -386,6 +386,10 @@ class _Passes:
         self.potential = np.array([[p.step, p.w_a, *p.arguments()] for p in pots])
         self.team = np.array([[p.team_weight, p.team_sigma, 0.0] for p in pots])
         self.team_on = np.array([c.team_avoidance and n > 1 for c in controls])
+        self.closing = np.array([  # with_closing_teammates's detection radius, or -inf
+            c.detection_radius if c.team_avoidance and c.team_horizon > 0
+            and c.detection_radius > 0 and n > 1 else -np.inf for c in controls])
+        self.team_horizon = np.array([c.team_horizon for c in controls])
         self.team_range = np.array([p.team_range for p in pots])
         self.accel_limit = np.array([c.accel_limit for c in controls])
         self.laplacians = [scipy.sparse.csr_array(graph.laplacian(sc.adjacency))
@@ -435,6 +439,7 @@ class _Passes:
         self.agent_alpha, self.agent_beta = agents(self.alpha), agents(self.beta)
         self.agent_detection, self.agent_range = agents(self.detection), agents(self.team_range)
         self.agent_team = agents(self.team_on)
+        self.agent_closing, self.agent_horizon = agents(self.closing), agents(self.team_horizon)
         self.limited = [r for r, k in enumerate(ids) if math.isfinite(self.accel_limit[k])]
         self.laplacian = scipy.sparse.block_diag([self.laplacians[k] for k in ids],
                                                  format="csr") if len(ids) else None
@@ -500,6 +505,12 @@ class _Passes:
         agent, _, gap = self.lists.gaps(x)           # obstacles and walls alike
         near = np.zeros(m, dtype=bool)
         near[agent[gap < self.agent_detection[agent]]] = True
+        reach = float(self.agent_closing.max(initial=-np.inf))
+        if reach > 0:                 # teammates closing fast count as detected, by run
+            pair_first, pair_second, _, _ = kernels.close_pairs(x, rows["radius"], reach)
+            keep = (pair_first // n == pair_second // n) & (self.agent_closing[pair_first] > 0)
+            kernels.flag_closing(near, x, v, rows["radius"], pair_first[keep],
+                                 pair_second[keep], self.agent_closing, self.agent_horizon)
         obstacles = self.obstacles
         lap = self.laplacian
         h = rows["h"]

@@ -11,7 +11,13 @@ avoiding agent's planner counts the agents within ``potential.team_range`` as ob
 their own radius where they are now (eq. 21 with ``team_weight`` and ``team_sigma``), and
 the agents that are not avoiding (forming up, holding the formation, the cruising leader) add
 the repulsion ``-∇U_team`` to their input, so that consensus does not drive two agents
-through each other while the formation forms.
+through each other while the formation forms. A pair of agents closer than the detection
+radius that would touch within ``control.team_horizon`` at its closing speed counts as
+detected too: both agents plan, with each other among the planner's obstacles and at most
+``max_speed``, instead of consensus driving one at the other (a follower that comes out of
+avoidance far behind its slot catches up at up to three times ``max_speed``, straight
+through a teammate still avoiding)
+(:meth:`pmform.sim.control.FormationController.with_closing_teammates`).
 """
 
 from __future__ import annotations
@@ -33,7 +39,8 @@ def inputs(controller: FormationController, x: np.ndarray, v: np.ndarray, near: 
     """The switching scheme's accelerations and modes (see :class:`pmform.sim.laws.LawInputs`)."""
     c = controller
     u = c.consensus(x, v)
-    first, capsule = c.influence_lists(x, anyone)
+    near = c.with_closing_teammates(x, v, near)
+    first, capsule = c.influence_lists(x, anyone or near.any())
     obs, pot = c.obstacles, c.potential
     team_start, team_other, pair_first, _ = c.teammates(x)
     u, modes = kernels.switching_inputs(
