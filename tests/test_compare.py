@@ -105,3 +105,26 @@ def test_a_bad_method_is_one_line_and_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--methods" in err[0] and "warp" in err[0]
     assert not (tmp_path / "x").exists()
+
+
+def test_a_run_that_failed_is_counted_named_and_not_summed(tmp_path, capsys):
+    """A comparison holding a run that ended in an error (its metrics.json says so, as the
+    sweep writes it): the table counts it among the runs and names it, the other columns
+    are the other run's, one line on stderr names the run, and the exit code is 1."""
+    out = tmp_path / "cmp"
+    args = ["compare", "--fields", "2", "--methods", "blended", "--duration", "20",
+            "--out", str(out), "--workers", "1", "--quiet"]
+    assert main(args) == 0
+    rows = list(csv.DictReader((out / "comparison.csv").open()))
+    failed, kept = rows
+    (out / "runs" / failed["run"] / "metrics.json").write_text(
+        json.dumps({"status": "error", "error": "RuntimeError: planted"}))
+    capsys.readouterr()
+    assert main(args) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "RuntimeError: planted" in err[0] and failed["run"] in err[0]
+    table = (out / "comparison.md").read_text()
+    assert "| `blended` (1 failed with an error) |" in table
+    assert f"| {int(kept['contacts_agent_agent'])} |" in table
+    rows = list(csv.DictReader((out / "comparison.csv").open()))
+    assert [r["status"] for r in rows] == ["error", kept["status"]]

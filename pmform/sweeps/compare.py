@@ -121,14 +121,16 @@ def summarize(rows: list[dict[str, Any]], methods: Sequence[str]) -> list[dict[s
     """Per method: ``success`` (goal reached with no contact of any kind) and ``runs``,
     contact episodes by kind (sums), and the spread over the cases of the smallest
     clearance, the time to goal, the final formation error, the safety filter's
-    interventions and infeasible periods."""
+    interventions and infeasible periods; ``errors``, the runs that ended in an error
+    (status ``"error"``), count among the runs but in nothing else."""
     out = []
     for name in methods:
-        mine = [r for r in rows if r["method"] == name]
+        ran = [r for r in rows if r["method"] == name]
+        mine = [r for r in ran if r.get("status") != "error"]
         total = [r["contacts_agent_agent"] + r["contacts_agent_obstacle"]
                  + r["contacts_agent_wall"] for r in mine]
         out.append({
-            "method": name, "runs": len(mine),
+            "method": name, "runs": len(ran), "errors": len(ran) - len(mine),
             "success": sum(1 for r, c in zip(mine, total, strict=True)
                            if r["reached_goal"] and c == 0),
             "reached": sum(1 for r in mine if r["reached_goal"]),
@@ -152,8 +154,9 @@ def markdown_table(summary: list[dict[str, Any]]) -> str:
             "filter interventions (periods)", "infeasible periods"]
     lines = ["| " + " | ".join(head) + " |", "| --- |" + " ---: |" * (len(head) - 1)]
     for s in summary:
-        n = s["runs"]
-        cells = [f"`{s['method']}`", f"{s['success']}/{n}", f"{s['reached']}/{n}",
+        n, errors = s["runs"], s.get("errors", 0)
+        cells = [f"`{s['method']}`" + (f" ({errors} failed with an error)" if errors else ""),
+                 f"{s['success']}/{n}", f"{s['reached']}/{n}",
                  str(s["agent_agent"]), str(s["agent_obstacle"]), str(s["agent_wall"]),
                  s["clearance"], s["time"], s["error"], s["interventions"],
                  "—" if s["infeasible"] is None else str(s["infeasible"])]
@@ -277,8 +280,12 @@ def main(args: argparse.Namespace) -> bool:
              f"{args.starts})" + (" and the library" if args.library else ""))
     rows, tally = compare(cases, methods, args.out, workers=args.workers, dask=args.dask,
                           progress=not args.quiet and sys.stderr.isatty(), title=title)
+    errors = [r for r in rows if r.get("status") == "error"]
     if not args.quiet:
         print(markdown_table(summarize(rows, methods)), end="")
         print(f"{tally.done} runs done, {tally.skipped} already there, {len(tally.lost)} "
               f"lost, in {tally.seconds:.1f} s: {args.out}")
-    return not tally.lost and len(rows) == len(methods) * len(cases)
+    for r in errors:
+        print(f"pmform compare: {r['method']} on {r['case']} failed: {r.get('error')} "
+              f"(its folder: {Path(args.out) / 'runs' / r['run']})", file=sys.stderr)
+    return not tally.lost and not errors and len(rows) == len(methods) * len(cases)
