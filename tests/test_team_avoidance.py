@@ -309,9 +309,13 @@ def test_flag_closing_marks_the_pairs_that_would_touch_within_the_horizon():
     x, v = rng.uniform(0, 20, (40, 2)), rng.normal(0, 3, (40, 2))
     radius = rng.uniform(0.3, 0.8, 40)
     first, second = np.triu_indices(40, k=1)
-    near = np.zeros(40, dtype=bool)
-    near[:3] = True                                    # set before: kept
-    kernels.flag_closing(near, x, v, radius, first, second, 5.0, 1.2)
+    before = np.zeros(40, dtype=bool)
+    before[:3] = True                                  # set before: kept
+    near, added = kernels.flag_closing(before, x, v, radius, first, second, 5.0, 1.2)
+    assert added and before.sum() == 3                 # a copy, the input as it was
+    every, added = kernels.flag_closing_all(before, x, v, radius, 5.0, 1.2)
+    assert added
+    np.testing.assert_array_equal(every, near)
     want = np.zeros(40, dtype=bool)
     want[:3] = True
     for i, j in zip(first, second, strict=True):

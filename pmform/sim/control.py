@@ -98,6 +98,11 @@ def consensus(laplacian: np.ndarray | scipy.sparse.sparray | scipy.sparse.spmatr
     return -(laplacian @ (alpha * (x - h) + beta * v))
 
 
+SMALL_TEAM = 64
+"""Teams up to this size find their closing pairs by trying every pair in one compiled call
+(:meth:`FormationController.with_closing_teammates`), larger ones through a neighbour list."""
+
+
 def limit_acceleration(u: np.ndarray, limit: float) -> np.ndarray:
     """Scale every row of ``u`` whose norm exceeds ``limit`` down to ``limit``."""
     if not math.isfinite(limit):
@@ -240,7 +245,7 @@ class FormationController:
         self.law = LAWS.get(p.mode).function()
         self.team_term, self.team_slope = kernels.kind_callbacks("gaussian")
         self._team_pairs = AgentPairs(self.radius, pot.team_range, self._slot_limits)
-        self._closing_pairs = AgentPairs(self.radius, p.detection_radius)
+        self._closing_pairs = AgentPairs(self.radius, 0.0)       # widened as asked
         self.team_arguments = np.array([pot.team_weight, pot.team_sigma, 0.0])
         self.safety = FILTERS.get(p.safety).function()
         if p.escape == "boundary" and self.escape is None:
@@ -304,23 +309,26 @@ class FormationController:
         return self._team
 
     def with_closing_teammates(self, x: np.ndarray, v: np.ndarray,
-                               near: np.ndarray) -> np.ndarray:
+                               near: np.ndarray) -> tuple[np.ndarray, bool]:
         """``near`` (the agents within the detection radius of an obstacle or a wall) with
         the agents of every pair that closes on itself fast: closer than the detection
         radius and touching within ``control.team_horizon`` at its closing speed
-        (:func:`pmform.sim.kernels.flag_closing`); ``near`` itself with team avoidance off
-        or a horizon of 0. A new array when it adds any."""
+        (:func:`pmform.sim.kernels.flag_closing`), and whether it added any (``near``
+        itself with team avoidance off or a horizon of 0, else a new array)."""
         p = self.params
         if not (p.team_avoidance and p.team_horizon > 0 and p.detection_radius > 0
                 and len(x) > 1):
-            return near
-        first, second, _, _ = self._closing_pairs.within(x)
-        if not len(first):
-            return near
-        flagged = near.copy()
-        kernels.flag_closing(flagged, x, v, self.radius, first, second, p.detection_radius,
-                             p.team_horizon)
-        return flagged
+            return near, False
+        if len(x) <= SMALL_TEAM:
+            return kernels.flag_closing_all(near, x, v, self.radius, p.detection_radius,
+                                            p.team_horizon)
+        # a flagged pair's gap is below horizon · closing speed, which the speeds bound
+        reach = min(p.detection_radius, p.team_horizon * kernels.relative_speed_bound(v))
+        if not reach > 0:
+            return near, False
+        first, second, _, _ = self._closing_pairs.within(x, reach)
+        return kernels.flag_closing(near, x, v, self.radius, first, second,
+                                    p.detection_radius, p.team_horizon)
 
     def _slot_limits(self, first: np.ndarray, second: np.ndarray) -> np.ndarray:
         """:func:`slot_limits` of the formation now."""

@@ -663,28 +663,69 @@ def potential_gradient(x: np.ndarray, first: np.ndarray, capsule: np.ndarray,
     return grad
 
 
+@njit(cache=True, inline="always")
+def _closing(x: np.ndarray, v: np.ndarray, radius: np.ndarray, i: int, j: int,
+             detection: Any, horizon: Any) -> bool:
+    """Whether the surfaces of agents i and j are closer than ``detection`` and the pair
+    closes at a speed ``c > 0`` with ``gap < horizon · c`` (it would touch within
+    ``horizon``); ``detection`` and ``horizon`` one value or one per agent, taken at i."""
+    dx, dy = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
+    distance = math.sqrt(dx * dx + dy * dy)
+    gap = distance - radius[i] - radius[j]
+    if gap < _at(detection, i) and distance > 0.0:
+        closing = -(dx * (v[i, 0] - v[j, 0]) + dy * (v[i, 1] - v[j, 1])) / distance
+        return closing > 0.0 and gap < _at(horizon, i) * closing
+    return False
+
+
 @njit(cache=True)
 def flag_closing(near: np.ndarray, x: np.ndarray, v: np.ndarray, radius: np.ndarray,
                  first: np.ndarray, second: np.ndarray, detection: Any,
-                 horizon: Any) -> None:
-    """Set ``near`` for both agents of every pair ``(first[k], second[k])`` whose surfaces
-    are closer than ``detection`` and that close at a speed ``c > 0`` with
-    ``gap < horizon · c`` (they would touch within ``horizon``): the switching scheme's
-    detection (§IV) extended to teammates coming at an agent. ``detection`` and ``horizon``
-    are one value, or one per agent (taken at ``first[k]``). In place."""
+                 horizon: Any) -> tuple[np.ndarray, bool]:
+    """The switching scheme's detection (§IV) extended to teammates coming at an agent: a
+    copy of ``near`` with both agents of every closing pair ``(first[k], second[k])``
+    (:func:`_closing`) set, and whether there was any."""
+    out = near.copy()
+    added = False
     for k in range(first.shape[0]):
         i, j = first[k], second[k]
-        dx, dy = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
-        distance = math.sqrt(dx * dx + dy * dy)
-        if not distance > 0.0:
-            continue
-        gap = distance - radius[i] - radius[j]
-        if not gap < _at(detection, i):
-            continue
-        closing = -(dx * (v[i, 0] - v[j, 0]) + dy * (v[i, 1] - v[j, 1])) / distance
-        if closing > 0.0 and gap < _at(horizon, i) * closing:
-            near[i] = True
-            near[j] = True
+        if _closing(x, v, radius, i, j, detection, horizon):
+            out[i] = True
+            out[j] = True
+            added = True
+    return out, added
+
+
+@njit(cache=True)
+def flag_closing_all(near: np.ndarray, x: np.ndarray, v: np.ndarray, radius: np.ndarray,
+                     detection: float, horizon: float) -> tuple[np.ndarray, bool]:
+    """:func:`flag_closing` over every pair ``i < j`` (a small team)."""
+    out = near.copy()
+    added = False
+    n = x.shape[0]
+    for i in range(n):
+        for j in range(i + 1, n):
+            if _closing(x, v, radius, i, j, detection, horizon):
+                out[i] = True
+                out[j] = True
+                added = True
+    return out, added
+
+
+@njit(cache=True)
+def relative_speed_bound(v: np.ndarray) -> float:
+    """``2 max_i |v_i - v_mean|``: no two agents close faster (``|v_i - v_j|`` is at most
+    ``|v_i - v_mean| + |v_j - v_mean|``)."""
+    n = v.shape[0]
+    mx, my = 0.0, 0.0
+    for i in range(n):
+        mx += v[i, 0]
+        my += v[i, 1]
+    mx, my = mx / max(n, 1), my / max(n, 1)
+    largest = 0.0
+    for i in range(n):
+        largest = max(largest, (v[i, 0] - mx) ** 2 + (v[i, 1] - my) ** 2)
+    return 2.0 * math.sqrt(largest)
 
 
 @njit(cache=True)

@@ -509,8 +509,9 @@ class _Passes:
         if reach > 0:                 # teammates closing fast count as detected, by run
             pair_first, pair_second, _, _ = kernels.close_pairs(x, rows["radius"], reach)
             keep = (pair_first // n == pair_second // n) & (self.agent_closing[pair_first] > 0)
-            kernels.flag_closing(near, x, v, rows["radius"], pair_first[keep],
-                                 pair_second[keep], self.agent_closing, self.agent_horizon)
+            near, _ = kernels.flag_closing(near, x, v, rows["radius"], pair_first[keep],
+                                           pair_second[keep], self.agent_closing,
+                                           self.agent_horizon)
         obstacles = self.obstacles
         lap = self.laplacian
         h = rows["h"]

@@ -39,8 +39,8 @@ def inputs(controller: FormationController, x: np.ndarray, v: np.ndarray, near: 
     """The switching scheme's accelerations and modes (see :class:`pmform.sim.laws.LawInputs`)."""
     c = controller
     u = c.consensus(x, v)
-    near = c.with_closing_teammates(x, v, near)
-    first, capsule = c.influence_lists(x, anyone or near.any())
+    near, closing = c.with_closing_teammates(x, v, near)
+    first, capsule = c.influence_lists(x, anyone or closing)
     obs, pot = c.obstacles, c.potential
     team_start, team_other, pair_first, _ = c.teammates(x)
     u, modes = kernels.switching_inputs(
