@@ -700,16 +700,15 @@ def flag_closing(near: np.ndarray, x: np.ndarray, v: np.ndarray, radius: np.ndar
 def flag_closing_all(near: np.ndarray, x: np.ndarray, v: np.ndarray, radius: np.ndarray,
                      detection: float, horizon: float) -> tuple[np.ndarray, bool]:
     """:func:`flag_closing` over every pair ``i < j`` (a small team)."""
-    out = near.copy()
-    added = False
     n = x.shape[0]
+    first = np.empty(n * (n - 1) // 2, np.int64)
+    second = np.empty(n * (n - 1) // 2, np.int64)
+    k = 0
     for i in range(n):
         for j in range(i + 1, n):
-            if _closing(x, v, radius, i, j, detection, horizon):
-                out[i] = True
-                out[j] = True
-                added = True
-    return out, added
+            first[k], second[k] = i, j
+            k += 1
+    return flag_closing(near, x, v, radius, first, second, detection, horizon)
 
 
 @njit(cache=True)
