@@ -408,15 +408,17 @@ def slot_limits(offsets: np.ndarray, radius: np.ndarray, first: np.ndarray,
                   - radius[second])
 
 
-def close_teammates(x: np.ndarray, radius: np.ndarray, offsets: np.ndarray,
+def close_teammates(found: tuple[np.ndarray, np.ndarray, np.ndarray], radius: np.ndarray,
+                    offsets: np.ndarray,
                     team_range: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(first, second, gap)``: the pairs of agents ``first[k] < second[k]`` whose surfaces
-    are closer than ``team_range`` (:func:`pmform.sim.kernels.close_pairs`, O(N) on a grid)
-    and than their :func:`slot_limits`, with their gaps, ordered by ``first`` then
-    ``second`` as :meth:`FormationController.teammates` lists them (its Verlet list finds
-    the same pairs); for a pack of runs, which finds them afresh each tick."""
-    first, second, gap, _ = kernels.close_pairs(x, radius, team_range)
-    keep = gap < slot_limits(offsets, radius, first, second)
+    """``(first, second, gap)``: of the pairs ``found`` (``first``, ``second``, ``gap``, as
+    :func:`pmform.sim.kernels.close_pairs` lists them at a limit of ``team_range`` or more,
+    O(N) on a grid), those whose surfaces are closer than ``team_range`` and than their
+    :func:`slot_limits`, ordered by ``first`` then ``second`` as
+    :meth:`FormationController.teammates` lists them (its Verlet list finds the same
+    pairs); for a pack of runs, which finds them afresh each tick."""
+    first, second, gap = found
+    keep = (gap < team_range) & (gap < slot_limits(offsets, radius, first, second))
     first, second, gap = first[keep], second[keep], gap[keep]
     order = np.lexsort((second, first))
     return first[order], second[order], gap[order]

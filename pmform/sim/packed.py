@@ -505,9 +505,17 @@ class _Passes:
         agent, _, gap = self.lists.gaps(x)           # obstacles and walls alike
         near = np.zeros(m, dtype=bool)
         near[agent[gap < self.agent_detection[agent]]] = True
-        reach = float(self.agent_closing.max(initial=-np.inf))
-        if reach > 0:                 # teammates closing fast count as detected, by run
-            pair_first, pair_second, _, _ = kernels.close_pairs(x, rows["radius"], reach)
+        # one search of close pairs serves both the closing teammates and the repulsion:
+        # a flagged pair's gap is below horizon · closing speed, which the speeds bound
+        closing = min(float(self.agent_closing.max(initial=-np.inf)),
+                      float(self.agent_horizon.max(initial=0.0))
+                      * kernels.relative_speed_bound(v))
+        repelling = (float(self.agent_range[self.agent_team].max())
+                     if self.agent_team.any() else -np.inf)
+        limit = max(closing, repelling)
+        found = kernels.close_pairs(x, rows["radius"], limit)[:3] if limit > 0 else None
+        if closing > 0:               # teammates closing fast count as detected, by run
+            pair_first, pair_second, _ = found
             keep = (pair_first // n == pair_second // n) & (self.agent_closing[pair_first] > 0)
             near, _ = kernels.flag_closing(near, x, v, rows["radius"], pair_first[keep],
                                            pair_second[keep], self.agent_closing,
@@ -519,9 +527,9 @@ class _Passes:
                                        self.agent_alpha, self.agent_beta)
         first, capsule = self.lists.by_agent(x)
         pair_first = pair_second = np.zeros(0, dtype=np.int64)
-        if self.agent_team.any():
-            pair_first, pair_second, pair_gap = close_teammates(
-                x, rows["radius"], h, float(self.agent_range[self.agent_team].max()))
+        if repelling > 0:
+            pair_first, pair_second, pair_gap = close_teammates(found, rows["radius"], h,
+                                                                repelling)
             keep = self.agent_team[pair_first] & (pair_gap < self.agent_range[pair_first])
             pair_first, pair_second = pair_first[keep], pair_second[keep]
         team_start, team_other = kernels.pairs_by_agent(m, pair_first, pair_second)
