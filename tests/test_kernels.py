@@ -360,3 +360,37 @@ def test_field_at_one_point_matches_the_numpy_potential_and_gradient(kind):
         np.testing.assert_allclose(value, want_value, rtol=1e-12)
         np.testing.assert_allclose([gx, gy], want_grad, rtol=1e-12,
                                    atol=1e-12 * np.abs(want_grad).max())
+
+
+def _numpy_limit(u, limit):
+    """The acceleration limit as NumPy states it: every row scaled by min(1, limit/|u|)."""
+    norms = np.sqrt(u[:, 0] * u[:, 0] + u[:, 1] * u[:, 1])
+    return u * np.minimum(1.0, limit / np.maximum(norms, 1e-300))[:, None]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_limited_rows_fastest_speed_and_input_changes_match_numpy(seed):
+    rng = np.random.default_rng(seed)
+    u = rng.normal(0.0, 10.0, (50, 2))
+    u[3] = 0.0                                          # a zero row stays zero
+    u[7] = [3.0, 4.0]                                   # norm 5, at the limit below: kept
+    limited = kernels.limited_rows(u, 5.0)
+    np.testing.assert_array_equal(limited, _numpy_limit(u, 5.0))
+    assert np.all(np.hypot(*limited.T) <= 5.0 * (1 + 1e-15))
+    np.testing.assert_array_equal(limited[7], [3.0, 4.0])
+    assert kernels.fastest_speed(u) == float(np.sqrt(np.max(u[:, 0] ** 2 + u[:, 1] ** 2)))
+    assert kernels.fastest_speed(np.zeros((0, 2))) == 0.0
+    changed_by_hand = u.copy()
+    changed_by_hand[[2, 9]] += [[0.0, 0.5], [-2.0, 0.0]]
+    changed_by_hand[11, 0] += 1e-12                     # below the tolerance
+    changed, largest = kernels.input_changes(changed_by_hand, u, 1e-9)
+    assert changed == 2 and largest == pytest.approx(2.0, abs=1e-13)
+    assert largest == np.abs(changed_by_hand - u).max()     # the NumPy statement, exactly
+
+
+def test_fastest_speed_and_input_changes_report_a_state_gone_wrong():
+    v = np.array([[1.0, 0.0], [np.nan, 0.0], [5.0, 0.0]])
+    assert np.isnan(kernels.fastest_speed(v))           # as NumPy's max gives
+    assert kernels.fastest_speed(np.array([[np.inf, 0.0], [1.0, 0.0]])) == np.inf
+    changed, largest = kernels.input_changes(v, np.zeros((3, 2)), 1e-9)
+    assert changed == 2 and np.isnan(largest)

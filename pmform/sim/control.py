@@ -56,7 +56,6 @@ from numpy.typing import ArrayLike
 from ..core import graph, potentials
 from ..core.laws import FILTERS, LAWS
 from ..core.modes import AVOIDING, FORMATION, LEADER
-from ..core.planar import norm
 from ..core.switching import cruise_speed
 from . import kernels
 from .escape import BoundaryEscape, EscapeParams
@@ -107,8 +106,7 @@ def limit_acceleration(u: np.ndarray, limit: float) -> np.ndarray:
     """Scale every row of ``u`` whose norm exceeds ``limit`` down to ``limit``."""
     if not math.isfinite(limit):
         return u
-    scale = np.minimum(1.0, limit / np.maximum(norm(u), 1e-300))
-    return u * scale[:, None]
+    return kernels.limited_rows(u, limit)
 
 
 @dataclass(frozen=True)

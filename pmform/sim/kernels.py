@@ -728,6 +728,46 @@ def relative_speed_bound(v: np.ndarray) -> float:
 
 
 @njit(cache=True)
+def limited_rows(u: np.ndarray, limit: float) -> np.ndarray:
+    """A copy of ``u`` with every row whose norm exceeds ``limit`` scaled down to it."""
+    out = np.empty_like(u)
+    for i in range(u.shape[0]):
+        norm = math.sqrt(u[i, 0] * u[i, 0] + u[i, 1] * u[i, 1])
+        scale = min(1.0, limit / max(norm, 1e-300))
+        out[i, 0] = u[i, 0] * scale
+        out[i, 1] = u[i, 1] * scale
+    return out
+
+
+@njit(cache=True)
+def fastest_speed(v: np.ndarray) -> float:
+    """``max_i |v_i|`` over the rows of ``v`` (0 with none; nan or inf when a row is not
+    finite, as NumPy's ``max`` gives)."""
+    largest = 0.0
+    for i in range(v.shape[0]):
+        s2 = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1]
+        if not s2 <= largest:
+            largest = s2 if s2 > largest else np.nan
+    return math.sqrt(largest)
+
+
+@njit(cache=True)
+def input_changes(u: np.ndarray, u_before: np.ndarray, tolerance: float) -> tuple[int, float]:
+    """How a filter changed the inputs: the rows whose largest component changed by more than
+    ``tolerance``, and the largest change of a component (nan when one is not finite)."""
+    changed = 0
+    largest = 0.0
+    for i in range(u.shape[0]):
+        d = max(abs(u[i, 0] - u_before[i, 0]), abs(u[i, 1] - u_before[i, 1]))
+        if d != d:
+            d = np.nan
+        changed += d > tolerance
+        if not d <= largest:
+            largest = d if d > largest else np.nan
+    return changed, largest
+
+
+@njit(cache=True)
 def field_at(px: float, py: float, agent_radius: float, starts: np.ndarray, ends: np.ndarray,
              radii: np.ndarray, term: Any, slope: Any,
              arguments: np.ndarray) -> tuple[float, float, float]:

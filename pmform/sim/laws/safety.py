@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ...core.barriers import entry_gap
+from .. import kernels
 from ..control import limit_acceleration
 from ..safety import BarrierParams, CapsulePairs, filter_inputs, local_inputs
 
@@ -43,7 +44,8 @@ class SafetyRecord:
     agent_interventions : int
         Agent-periods whose input was changed.
     largest_change : float
-        Largest ``|u - u_law|`` of any agent (m/s²).
+        Largest change of a component of any agent's input (m/s²), the acceleration
+        limit's own scaling aside.
     infeasible : int
         Periods in which the barrier problem had no solution and the agents braked.
     smallest_barrier : float
@@ -98,11 +100,10 @@ def barrier_filter(controller: FormationController, x: np.ndarray, v: np.ndarray
         safe, infeasible, smallest = outcome.u, outcome.infeasible, outcome.smallest_barrier
     record = c.safety_record
     record.periods += 1
-    change = np.abs(safe - limited).max(axis=1, initial=0.0)
-    changed = int(np.count_nonzero(change > 1e-9))
+    changed, largest = kernels.input_changes(safe, limited, 1e-9)
     record.interventions += changed > 0
     record.agent_interventions += changed
-    record.largest_change = max(record.largest_change, float(change.max(initial=0.0)))
+    record.largest_change = max(record.largest_change, largest)
     record.infeasible += bool(infeasible)
     record.smallest_barrier = min(record.smallest_barrier, float(smallest))
     return safe
@@ -118,14 +119,12 @@ def filter_reach(controller: FormationController, v: np.ndarray) -> tuple[float,
     with it the pairs the filter constrains."""
     c = controller
     p, obs = c.params, c.obstacles
-    speed = float(np.sqrt(np.max(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1], initial=0.0)))
+    speed = kernels.fastest_speed(v)
     if not math.isfinite(speed):        # a state gone wrong: the run's checks stop it
         return p.cbf_range, p.cbf_range
     smallest = float(c.radius.min(initial=math.inf))
     team = entry_gap(2.0 * speed, 2.0 * smallest + p.cbf_margin, p.cbf_k0, p.cbf_k1)
-    moving = obs.capsule_velocities
-    obstacle_speed = float(np.sqrt(np.max(moving[:, 0] * moving[:, 0]
-                                          + moving[:, 1] * moving[:, 1], initial=0.0)))
+    obstacle_speed = kernels.fastest_speed(obs.capsule_velocities)
     contact = smallest + float(obs.capsule_radii.min(initial=0.0)) + p.cbf_margin
     obstacle = entry_gap(speed + obstacle_speed, contact, p.cbf_k0, p.cbf_k1)
     return max(p.cbf_range, team), max(p.cbf_range, obstacle)
