@@ -555,8 +555,7 @@ def test_compiled_rows_and_split_are_the_numpy_statements(seed):
     assert len(pairs) and len(cp.agent)
     for limit in (3.0, math.inf):
         want = safety.local_rows(len(x), first, second, grad, b, limit)
-        owner = np.concatenate([pairs[:, 0], cp.agent, pairs[:, 1]])
-        split = kernels.agent_rows(len(x), owner, len(pairs), grad, b, limit)
+        split = kernels.agent_rows(len(x), pairs[:, 0], cp.agent, pairs[:, 1], grad, b, limit)
         np.testing.assert_array_equal(split[0], want[0])
         np.testing.assert_array_equal(split[1], want[1])
         np.testing.assert_array_equal(split[2], want[2])
@@ -621,8 +620,8 @@ def test_relaxed_halves_are_the_optimum_an_independent_solver_finds(seed):
     r = np.full(len(x), radius)
     grad, b, _ = kernels.barrier_rows(x, v, r, pairs[:, 0], pairs[:, 1], cp.agent, cp.starts,
                                       cp.ends, cp.velocities, cp.radii, 1.3, 2.7, 0.05)
-    owner = np.concatenate([pairs[:, 0], cp.agent, pairs[:, 1]])
-    start, coef, rhs, partner = kernels.agent_rows(len(x), owner, len(pairs), grad, b, 3.0)
+    start, coef, rhs, partner = kernels.agent_rows(len(x), pairs[:, 0], cp.agent, pairs[:, 1],
+                                                   grad, b, 3.0)
     half = partner >= 0
     out = filter_inputs(u_nom, x, v, radius, pairs, capsules, params)
     _, feasible = kernels.planar_qp(u_nom, start, coef, rhs, 3.0)

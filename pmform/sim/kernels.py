@@ -486,23 +486,26 @@ def listed_pair_gaps(x: np.ndarray, x0: np.ndarray, first: np.ndarray, second: n
 @njit(cache=True)
 def listed_pairs_within(x: np.ndarray, first: np.ndarray, second: np.ndarray,
                         radius_sum: np.ndarray, limit: np.ndarray,
-                        cap: float) -> tuple[np.ndarray, np.ndarray]:
-    """The pairs of a list closer than their own limits and than ``cap``: the indices ``k``
-    with ``|x[first[k]] - x[second[k]]| - radius_sum[k] < min(limit[k], cap)``, in list
-    order, and those gaps."""
+                        cap: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pairs of a list closer than their own limits and than ``cap``: those
+    ``(first[k], second[k])`` with ``|x[first[k]] - x[second[k]]| - radius_sum[k] <
+    min(limit[k], cap)``, in list order, and their gaps."""
     m = first.shape[0]
-    keep = np.empty(m, np.int64)
+    kept_first = np.empty(m, np.int64)
+    kept_second = np.empty(m, np.int64)
     gaps = np.empty(m)
     found = 0
     for k in range(m):
-        dx = x[first[k], 0] - x[second[k], 0]
-        dy = x[first[k], 1] - x[second[k], 1]
+        i, j = first[k], second[k]
+        dx = x[i, 0] - x[j, 0]
+        dy = x[i, 1] - x[j, 1]
         g = math.sqrt(dx * dx + dy * dy) - radius_sum[k]
         if g < limit[k] and g < cap:
-            keep[found] = k
+            kept_first[found] = i
+            kept_second[found] = j
             gaps[found] = g
             found += 1
-    return keep[:found], gaps[:found]
+    return kept_first[:found], kept_second[:found], gaps[:found]
 
 
 @njit(cache=True)
@@ -926,18 +929,20 @@ def barrier_rows(x: np.ndarray, v: np.ndarray, radius: np.ndarray, first: np.nda
 
 
 @njit(cache=True)
-def agent_rows(n: int, owner: np.ndarray, pairs: int, grad: np.ndarray, b: np.ndarray,
+def agent_rows(n: int, first: np.ndarray, agent: np.ndarray, second: np.ndarray,
+               grad: np.ndarray, b: np.ndarray,
                limit: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Each agent's own rows of the decentralised filter, grouped by agent for
     :func:`planar_qp`.
 
-    Row ``k`` of ``grad · (u_i - u_j) >= b`` belongs to agent ``owner[k]``; the first
-    ``pairs`` rows are agent pairs, whose second agents are ``owner[len(b) + k]``. Of a
+    The rows ``grad · (u_i - u_j) >= b`` are the agent pairs ``(first[k], second[k])``, then
+    the capsule pairs of agents ``agent[q]`` (a capsule's row is ``grad · u_i >= b``). Of a
     pair's row each agent takes half, ``grad · u_i >= b/2`` and ``-grad · u_j >= b/2``; an
     obstacle or wall row is its agent's whole. A row that holds for every ``|u| <= limit``
     (``rhs <= -|coef| limit``) cannot be active and is left out. As the NumPy statement in
     :func:`pmform.sim.safety.local_rows` orders them: by agent, each agent's own rows in row
-    order, then its mirrored halves.
+    order, then its mirrored halves. A counting sort: one pass counts each agent's live
+    rows, one places the own rows, one the mirrored halves.
 
     Returns
     -------
@@ -949,34 +954,43 @@ def agent_rows(n: int, owner: np.ndarray, pairs: int, grad: np.ndarray, b: np.nd
         For a row that is an agent pair's half, the pair's other agent; -1 for an
         obstacle's or a wall's row.
     """
-    rows = b.shape[0]
-    total = rows + pairs
-    keep = np.empty(total, np.bool_)
-    start = np.zeros(n + 1, np.int64)
+    pairs, rows = first.shape[0], b.shape[0]
     finite = math.isfinite(limit)
-    for s in range(total):
-        k = s if s < rows else s - rows
-        half = 0.5 * b[k] if (s >= rows or k < pairs) else b[k]
+    live = np.empty(rows, np.bool_)     # a pair's halves share their rhs, so live together
+    count = np.zeros(n + 1, np.int64)
+    for k in range(rows):
+        rhs_k = 0.5 * b[k] if k < pairs else b[k]
         norm = math.sqrt(grad[k, 0] * grad[k, 0] + grad[k, 1] * grad[k, 1])
-        keep[s] = not finite or half > -norm * limit
-        if keep[s]:
-            start[owner[s] + 1] += 1
+        live[k] = not finite or rhs_k > -norm * limit
+        if live[k]:
+            if k < pairs:
+                count[first[k] + 1] += 1
+                count[second[k] + 1] += 1
+            else:
+                count[agent[k - pairs] + 1] += 1
     for i in range(n):
-        start[i + 1] += start[i]
+        count[i + 1] += count[i]
+    start = count
     fill = start[:-1].copy()
     coef = np.empty((start[n], 2))
     rhs = np.empty(start[n])
     partner = np.empty(start[n], np.int64)
-    for s in range(total):
-        if not keep[s]:
-            continue
-        k = s if s < rows else s - rows
-        sign = -1.0 if s >= rows else 1.0
-        slot = fill[owner[s]]
-        fill[owner[s]] += 1
-        coef[slot, 0], coef[slot, 1] = sign * grad[k, 0], sign * grad[k, 1]
-        partner[slot] = owner[k] if s >= rows else (owner[rows + k] if k < pairs else -1)
-        rhs[slot] = 0.5 * b[k] if partner[slot] >= 0 else b[k]
+    for k in range(rows):                                # the own rows, in row order
+        if live[k]:
+            i = first[k] if k < pairs else agent[k - pairs]
+            slot = fill[i]
+            fill[i] += 1
+            coef[slot, 0], coef[slot, 1] = grad[k, 0], grad[k, 1]
+            rhs[slot] = 0.5 * b[k] if k < pairs else b[k]
+            partner[slot] = second[k] if k < pairs else -1
+    for k in range(pairs):                               # then the mirrored halves
+        if live[k]:
+            j = second[k]
+            slot = fill[j]
+            fill[j] += 1
+            coef[slot, 0], coef[slot, 1] = -grad[k, 0], -grad[k, 1]
+            rhs[slot] = 0.5 * b[k]
+            partner[slot] = first[k]
     return start, coef, rhs, partner
 
 
@@ -1148,8 +1162,7 @@ def local_filter(u_law: np.ndarray, x: np.ndarray, v: np.ndarray, radius: np.nda
     grad, b, h = barrier_rows(x, v, radius, first, second, agent, starts[capsule],
                               ends[capsule], velocities[capsule], radii[capsule], k0, k1,
                               margin)
-    owner = np.concatenate((first, agent, second))
-    start, coef, rhs, partner = agent_rows(n, owner, first.shape[0], grad, b, limit)
+    start, coef, rhs, partner = agent_rows(n, first, agent, second, grad, b, limit)
     half = partner >= 0
     u, feasible = planar_qp(u_law, start, coef, rhs, limit)
     for i in range(n):

@@ -348,6 +348,6 @@ class AgentPairs:
             if not self._rebuild(x):
                 empty = np.zeros(0, dtype=np.int64)
                 return empty, empty, np.zeros(0), False
-        keep, gap = kernels.listed_pairs_within(x, self._first, self._second,
-                                                self._radius_sum, self._limit, cap)
-        return self._first[keep], self._second[keep], gap, True
+        first, second, gap = kernels.listed_pairs_within(x, self._first, self._second,
+                                                         self._radius_sum, self._limit, cap)
+        return first, second, gap, True
