@@ -12,11 +12,12 @@ A sweep of the paper scenario over ``control.beta`` (``--sweep-pack`` runs, one 
 process), with ``--pack`` equal to the number of runs and without: runs per second and
 their ratio, and whether the tables agree (every column but ``wall_time``, floats to 1e-9).
 
-Single run and sweep, this tree against a reference tree (``--reference``, e.g. a ``git
-archive`` of the commit before packing), each measured in a fresh process, alternating:
-the paper run's loop (``metrics["wall_time"]``, median of repeats), and the sweep's time
-per run beyond the runs' own loops (a sweep of the paper scenario over ``control.beta``
-with one local worker process).
+Single run, sweep and pack, this tree against a reference tree (``--reference``, e.g. a
+``git archive`` of the commit before packing), each measured in a fresh process,
+alternating: the paper run's loop (``metrics["wall_time"]``, median of repeats), the
+sweep's time per run beyond the runs' own loops (a sweep of the paper scenario over
+``control.beta`` with one local worker process), and the agent-steps per second of one
+``simulate_many`` call on the K runs.
 
 Usage::
 
@@ -124,33 +125,49 @@ def measure_sweep(runs: int) -> dict[str, float]:
     return {"overhead": (total - sum(r["wall_time"] for r in rows)) / len(rows)}
 
 
-def child(what: str, repeats: int, runs: int) -> None:
-    value = measure_single(repeats) if what == "single" else measure_sweep(runs)
+def measure_pack(k: int) -> dict[str, float]:
+    """Agent-steps per second of one ``simulate_many`` call on K paper runs (after a call on
+    two of them, which compiles and loads what it needs)."""
+    scenarios = paper_runs(k)
+    pmform.simulate_many(scenarios[:2])
+    started = time.perf_counter()
+    steps = sum(r.metrics["steps"] for r in pmform.simulate_many(scenarios))
+    return {"rate": 4 * steps / (time.perf_counter() - started)}
+
+
+def child(what: str, repeats: int, runs: int, k: int) -> None:
+    value = {"single": lambda: measure_single(repeats), "sweep": lambda: measure_sweep(runs),
+             "pack": lambda: measure_pack(k)}[what]()
     print(json.dumps(value))
 
 
-def in_process(tree: Path, what: str, repeats: int, runs: int) -> dict[str, float]:
+def in_process(tree: Path, what: str, repeats: int, runs: int, k: int) -> dict[str, float]:
     env = {**os.environ, "PYTHONPATH": str(tree)}
     out = subprocess.run([sys.executable, __file__, "--child", what, "--repeats",
-                          str(repeats), "--sweep-runs", str(runs)], env=env, check=True,
-                         capture_output=True, text=True, cwd=tree).stdout
+                          str(repeats), "--sweep-runs", str(runs), "--runs", str(k)], env=env,
+                         check=True, capture_output=True, text=True, cwd=tree).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 
-def bench_against(reference: Path, rounds: int, repeats: int, runs: int) -> None:
+def bench_against(reference: Path, rounds: int, repeats: int, runs: int, k: int) -> None:
+    """The paper run, the sweep's overhead and K packed paper runs, in fresh processes of
+    this tree and the reference, alternating; medians and their ratio (this / reference)."""
     here = Path(pmform.__file__).resolve().parents[1]
-    units = {"loop": "ms per paper run's loop", "cpu": "ms processor time per simulate",
-             "overhead": "ms per sweep run beyond its loop"}
-    for what in ("single", "sweep"):
+    units = {"loop": ("ms per paper run's loop", 1e3),
+             "cpu": ("ms processor time per simulate", 1e3),
+             "overhead": ("ms per sweep run beyond its loop", 1e3),
+             "rate": (f"agent-steps/s of {k} packed paper runs", 1.0)}
+    for what in ("single", "sweep", "pack"):
         ours, theirs = [], []
         for _ in range(rounds):
-            theirs.append(in_process(reference, what, repeats, runs))
-            ours.append(in_process(here, what, repeats, runs))
+            theirs.append(in_process(reference, what, repeats, runs, k))
+            ours.append(in_process(here, what, repeats, runs, k))
         for key in ours[0]:
             a = statistics.median(o[key] for o in ours)
             b = statistics.median(o[key] for o in theirs)
-            print(f"{what}: this tree {a * 1e3:.1f}, reference {b * 1e3:.1f} {units[key]} "
-                  f"(medians of {rounds} processes); ratio {a / b:.3f}")
+            unit, scale = units[key]
+            print(f"{what}: this tree {a * scale:,.1f}, reference {b * scale:,.1f} {unit} "
+                  f"(medians of {rounds} processes); ratio {a / b:.3f}", flush=True)
 
 
 def main() -> None:
@@ -165,10 +182,10 @@ def main() -> None:
     parser.add_argument("--sweep-runs", type=int, default=24)
     parser.add_argument("--sweep-pack", type=int, default=200,
                         help="runs of the packed and unpacked sweep (0: skip)")
-    parser.add_argument("--child", choices=["single", "sweep"], help=argparse.SUPPRESS)
+    parser.add_argument("--child", choices=["single", "sweep", "pack"], help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
-        child(args.child, args.repeats, args.sweep_runs)
+        child(args.child, args.repeats, args.sweep_runs, args.runs)
         return
     print(f"load average {os.getloadavg()[0]:.2f}, pmform from "
           f"{Path(pmform.__file__).resolve().parent}")
@@ -176,7 +193,7 @@ def main() -> None:
     if args.sweep_pack:
         bench_sweep_pack(args.sweep_pack)
     if args.reference is not None:
-        bench_against(args.reference, args.rounds, args.repeats, args.sweep_runs)
+        bench_against(args.reference, args.rounds, args.repeats, args.sweep_runs, args.runs)
 
 
 if __name__ == "__main__":
