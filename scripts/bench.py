@@ -30,9 +30,13 @@ repeats of
             step's precomputed rows (no copy), one ``pymunk.batch.set_space_bodies`` of
             the velocities (``cpBodySetVelocity`` for every body, in C) and
             ``Space.step(dt)``; no Python per body, building the space not timed;
+    build:  building that plain space (bodies, circles, start state, static bodies), per
+            step of the run;
 
-the ratios whole/pymunk and loop/pymunk, agent-steps per second, pmform's contact
-episodes, and how far the replay ends from pmform's final positions ("replay dx").
+the ratios whole/pymunk and loop/pymunk (the targets' ratios), whole/(pymunk + build)
+(the whole call against what a user of pymunk alone pays for the same run, its space's
+building included), agent-steps per second, pmform's contact episodes, and how far the
+replay ends from pmform's final positions ("replay dx").
 
 Why the denominator is fair: Chipmunk moves a body by its velocity plus the solver's
 penetration correction, which depends on the geometry, the masses and the space's settings
@@ -563,21 +567,24 @@ def load_and_peak_memory(scenario: pmform.Scenario) -> dict:
 def bench_pymunk(cases, repeats: int, big_repeats: int, quick: bool) -> list[dict]:
     """Per case, medians over the repeats (pmform's run and the replay alternating): pmform's
     whole call and its loop per step, pymunk alone per step (:meth:`PlainSpace.replay` of
-    the velocities of pmform's run), the two ratios, agent-steps per second, the contact
+    the velocities of pmform's run), the two ratios, pymunk's own cost of building that space
+    (:class:`PlainSpace`, per step of the run) and the whole call over pymunk's build and
+    steps together (what a user of pymunk alone pays for the same run), agent-steps per
+    second, the contact
     episodes of pmform's run and how far the replay ends from pmform's final positions (0:
     the same motion); for the big case, load time and peak memory in fresh processes."""
     print(f"against pymunk alone: median ms per physics step over {repeats} repeats "
           f"({big_repeats} for the big case), {os.cpu_count()} cores")
     print(f"{'case':<15} {'steps':>6} {'whole':>10} {'loop':>10} {'pymunk':>10} "
-          f"{'whole/pm':>9} {'loop/pm':>8} {'agent-steps/s':>14} {'contacts':>9} "
-          f"{'replay dx':>10}")
+          f"{'whole/pm':>9} {'loop/pm':>8} {'build':>9} {'whole/(pm+build)':>17} "
+          f"{'agent-steps/s':>14} {'contacts':>9} {'replay dx':>10}")
     rows = []
     for case in cases:
         scenario = case.scenario(quick)
         settings = space_settings(scenario)
         track, final = velocity_track(scenario, PlainSpace(scenario, settings))
         dt, steps, n = scenario.data["simulation"]["dt"], len(track), scenario.n_agents
-        whole, loop, alone, deviation = [], [], [], 0.0
+        whole, loop, alone, built, deviation = [], [], [], [], 0.0
         for _ in range(big_repeats if case.big else repeats):
             gc.collect()            # pymunk objects are freed by the collector: not in a timing
             seconds, result = time_pmform_call(scenario)
@@ -588,7 +595,10 @@ def bench_pymunk(cases, repeats: int, big_repeats: int, quick: bool) -> list[dic
             loop.append(result.metrics["wall_time"] / steps)
             contacts = len(result.contacts)
             del result                             # the next run's memory, not this one's
+            gc.collect()
+            started = time.perf_counter()
             plain = PlainSpace(scenario, settings)
+            built.append((time.perf_counter() - started) / steps)
             gc.collect()
             alone.append(plain.replay(track, dt))
             deviation = max(deviation, float(np.abs(plain.positions() - final).max()))
@@ -597,15 +607,19 @@ def bench_pymunk(cases, repeats: int, big_repeats: int, quick: bool) -> list[dic
         row = {"case": case.name, "label": case.label, "n_agents": n, "steps": steps,
                "dt": dt, "repeats": len(whole), "whole_ms": 1e3 * statistics.median(whole),
                "loop_ms": 1e3 * statistics.median(loop),
-               "pymunk_ms": 1e3 * statistics.median(alone), "contact_episodes": contacts,
+               "pymunk_ms": 1e3 * statistics.median(alone),
+               "pymunk_build_ms": 1e3 * statistics.median(built), "contact_episodes": contacts,
                "replay_max_deviation_m": deviation}
         row["whole_over_pymunk"] = row["whole_ms"] / row["pymunk_ms"]
+        row["whole_over_pymunk_built"] = row["whole_ms"] / (row["pymunk_ms"]
+                                                            + row["pymunk_build_ms"])
         row["loop_over_pymunk"] = row["loop_ms"] / row["pymunk_ms"]
         row["agent_steps_per_s_whole"] = n * 1e3 / row["whole_ms"]
         row["agent_steps_per_s_loop"] = n * 1e3 / row["loop_ms"]
         print(f"{case.name:<15} {steps:>6} {row['whole_ms']:>8.3f}ms {row['loop_ms']:>8.3f}ms "
               f"{row['pymunk_ms']:>8.3f}ms {row['whole_over_pymunk']:>9.2f} "
-              f"{row['loop_over_pymunk']:>8.2f} {row['agent_steps_per_s_whole']:>14,.0f} "
+              f"{row['loop_over_pymunk']:>8.2f} {row['pymunk_build_ms']:>7.3f}ms "
+              f"{row['whole_over_pymunk_built']:>17.2f} {row['agent_steps_per_s_whole']:>14,.0f} "
               f"{contacts:>9} {deviation:>10.2g}", flush=True)
         if case.big:
             row["fresh_process"] = [load_and_peak_memory(scenario.with_overrides(

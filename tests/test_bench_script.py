@@ -103,6 +103,8 @@ def test_script_writes_every_number_of_the_section_as_json(tmp_path):
         assert 0 < row["pymunk_ms"] and 0 < row["loop_ms"] <= row["whole_ms"]
         assert row["loop_over_pymunk"] == pytest.approx(row["loop_ms"] / row["pymunk_ms"])
         assert row["whole_over_pymunk"] == pytest.approx(row["whole_ms"] / row["pymunk_ms"])
+        assert 0 < row["pymunk_build_ms"] and row["whole_over_pymunk_built"] == pytest.approx(
+            row["whole_ms"] / (row["pymunk_ms"] + row["pymunk_build_ms"]))
         assert row["agent_steps_per_s_loop"] == pytest.approx(
             row["n_agents"] * 1e3 / row["loop_ms"])
     assert "form-up-1k" in done.stdout and "paper" in done.stdout
