@@ -96,3 +96,32 @@ def test_batch_and_per_body_give_bit_identical_trajectories():
     assert np.array_equal(path_batch, path_body)
     assert contacts_batch == contacts_body
     assert len(contacts_batch) > 0     # the comparison covered contacts too
+
+
+@pytest.mark.parametrize("order", ["added first", "after a static body", "shuffled"])
+def test_batch_forces_reach_each_agents_own_body(order):
+    """BatchIO's held forces land on the right bodies whether the agents' batch rows form
+    one block (a copy) or not (a scatter): read back through each body's own ``force``."""
+    import pymunk
+
+    from pmform.sim.world import BatchIO
+
+    space = pymunk.Space()
+    if order != "added first":
+        static = pymunk.Body(body_type=pymunk.Body.STATIC)
+        space.add(static, pymunk.Circle(static, 1.0, offset=(50.0, 50.0)))
+    bodies = [pymunk.Body(1.0, float("inf")) for _ in range(6)]
+    for k, body in enumerate(bodies):
+        body.position = (3.0 * k, 0.0)
+        space.add(body, pymunk.Circle(body, 0.5))
+    if order == "shuffled":
+        bodies = [bodies[k] for k in (4, 0, 5, 2, 1, 3)]
+    io = BatchIO(space, bodies)
+    # Chipmunk lists the dynamic bodies in the order they came, before the static ones
+    assert isinstance(io._held_rows, slice) == (order != "shuffled")
+    forces = np.arange(12.0).reshape(6, 2) + 1.0
+    io.hold_forces(forces)
+    io.push_forces()
+    np.testing.assert_array_equal([tuple(b.force) for b in bodies], forces)
+    x, v = io.state(np.empty((6, 2)), np.empty((6, 2)))
+    np.testing.assert_array_equal(x, [tuple(b.position) for b in bodies])

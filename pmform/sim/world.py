@@ -306,6 +306,11 @@ class BatchIO:
         row_of_id = {body_id: row for row, body_id in
                      enumerate(memoryview(ids.int_buf()).cast("P"))}
         self._rows = np.array([row_of_id[b.id] for b in bodies], dtype=np.intp)
+        first = int(self._rows[0]) if len(self._rows) else 0
+        self._held_rows: slice | np.ndarray = (   # the agents' rows as a block, where they are
+            slice(first, first + len(self._rows))
+            if np.array_equal(self._rows, np.arange(first, first + len(self._rows)))
+            else self._rows)
         self._state_buffer = pymunk.batch.Buffer()
         self._force_rows = np.zeros((len(row_of_id), 2))
         self._force_buffer = pymunk.batch.Buffer()
@@ -319,8 +324,10 @@ class BatchIO:
         return x, v
 
     def hold_forces(self, forces: np.ndarray) -> None:
-        """Forces to write before every step from now on (into the shared buffer's rows)."""
-        self._force_rows[self._rows] = forces
+        """Forces to write before every step from now on (into the shared buffer's rows: a
+        copy into one block where the agents' rows follow one another, as when they were
+        added first, else a scatter)."""
+        self._force_rows[self._held_rows] = forces
 
     def push_forces(self) -> None:
         """Write the held forces to pymunk (which clears them after each step)."""
