@@ -394,3 +394,5 @@ def test_fastest_speed_and_input_changes_report_a_state_gone_wrong():
     assert kernels.fastest_speed(np.array([[np.inf, 0.0], [1.0, 0.0]])) == np.inf
     changed, largest = kernels.input_changes(v, np.zeros((3, 2)), 1e-9)
     assert changed == 2 and np.isnan(largest)
+    late = np.array([[1.0, 0.0], [0.0, np.nan]])       # nan in the second component too
+    assert np.isnan(kernels.input_changes(late, np.zeros((2, 2)), 1e-9)[1])

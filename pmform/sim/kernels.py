@@ -757,13 +757,13 @@ def fastest_speed(v: np.ndarray) -> float:
 @njit(cache=True)
 def input_changes(u: np.ndarray, u_before: np.ndarray, tolerance: float) -> tuple[int, float]:
     """How a filter changed the inputs: the rows whose largest component changed by more than
-    ``tolerance``, and the largest change of a component (nan when one is not finite)."""
+    ``tolerance``, and the largest change of a component (nan when a change is nan, as
+    NumPy's ``max`` gives)."""
     changed = 0
     largest = 0.0
     for i in range(u.shape[0]):
-        d = max(abs(u[i, 0] - u_before[i, 0]), abs(u[i, 1] - u_before[i, 1]))
-        if d != d:
-            d = np.nan
+        dx, dy = abs(u[i, 0] - u_before[i, 0]), abs(u[i, 1] - u_before[i, 1])
+        d = np.nan if dx != dx or dy != dy else max(dx, dy)
         changed += d > tolerance
         if not d <= largest:
             largest = d if d > largest else np.nan
