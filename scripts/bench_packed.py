@@ -19,9 +19,18 @@ sweep's time per run beyond the runs' own loops (a sweep of the paper scenario o
 ``control.beta`` with one local worker process), and the agent-steps per second of one
 ``simulate_many`` call on the K runs.
 
+Beside VMAS (``--vmas``, where ``vmas`` and PyTorch are installed; neither is a dependency
+of pmform): VMAS 1.5 (M. Bettini, R. Kortvelesy, J. Blumenkamp, A. Prorok, "VMAS: A
+Vectorized Multi-Agent Simulator for Collective Robot Learning", DARS 2022) stepping K
+vectorised 4-agent environments of its ``simple_spread`` and ``navigation`` scenarios on
+the CPU with one thread (``torch.set_num_threads(1)``), continuous actions drawn once and
+given at every step (the step alone is timed), in the same run as pmform's pack: its
+agent-steps per second and pmform's over it.
+
 Usage::
 
     python scripts/bench_packed.py                       # K = 1000, 3 repeats
+    python scripts/bench_packed.py --vmas --sweep-pack 0  # and VMAS beside the pack
     python scripts/bench_packed.py --runs 200 --repeats 5
     python scripts/bench_packed.py --reference /tmp/pmform-before --rounds 5
 """
@@ -80,6 +89,53 @@ def bench_pack(k: int, repeats: int, sample: int) -> None:
     print(f"  ratio packed / alone: {statistics.median(rates) / statistics.median(single):.2f}")
     print(f"  largest position difference from the run alone over {len(alone)} runs: "
           f"{worst:.2e} m; status and steps equal: {same}")
+
+
+VMAS_SCENARIOS = ("simple_spread", "navigation")
+"""The VMAS scenarios measured beside the pack (4 agents each)."""
+
+
+def vmas_rate(name: str, k: int, steps: int) -> float:
+    """Agent-steps per second of VMAS stepping ``k`` vectorised environments of scenario
+    ``name`` (4 agents) for ``steps`` steps on the CPU, one thread, after 10 steps untimed."""
+    import torch
+    import vmas
+
+    torch.set_num_threads(1)
+    env = vmas.make_env(name, num_envs=k, device="cpu", continuous_actions=True, seed=0,
+                        n_agents=4)
+    env.reset()
+    actions = [env.get_random_action(agent) for agent in env.agents]
+    for _ in range(10):
+        env.step(actions)
+    started = time.perf_counter()
+    for _ in range(steps):
+        env.step(actions)
+    return steps * k * len(env.agents) / (time.perf_counter() - started)
+
+
+def bench_vmas(k: int, repeats: int) -> None:
+    """VMAS beside pmform's pack of K paper runs, alternating (medians of ``repeats``)."""
+    try:
+        import vmas  # noqa: F401
+    except ImportError:
+        print("VMAS: not installed (pip install vmas, with PyTorch); skipped")
+        return
+    scenarios = paper_runs(k)
+    pmform.simulate_many(scenarios[:2])
+    ours, theirs = [], {name: [] for name in VMAS_SCENARIOS}
+    for _ in range(repeats):
+        for name in VMAS_SCENARIOS:
+            theirs[name].append(vmas_rate(name, k, 300))
+        started = time.perf_counter()
+        steps = sum(r.metrics["steps"] for r in pmform.simulate_many(scenarios))
+        ours.append(4 * steps / (time.perf_counter() - started))
+    rate = statistics.median(ours)
+    print(f"pmform, {k} packed paper runs: {rate:12,.0f} agent-steps/s (median of {repeats})")
+    for name, rates in theirs.items():
+        median = statistics.median(rates)
+        print(f"VMAS {name}, {k} envs of 4 agents, one thread: {median:12,.0f} agent-steps/s;"
+              f" pmform / VMAS {rate / median:.2f}")
 
 
 def bench_sweep_pack(runs: int) -> None:
@@ -182,6 +238,8 @@ def main() -> None:
     parser.add_argument("--sweep-runs", type=int, default=24)
     parser.add_argument("--sweep-pack", type=int, default=200,
                         help="runs of the packed and unpacked sweep (0: skip)")
+    parser.add_argument("--vmas", action="store_true",
+                        help="VMAS beside the pack (needs vmas and PyTorch)")
     parser.add_argument("--child", choices=["single", "sweep", "pack"], help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
@@ -190,6 +248,8 @@ def main() -> None:
     print(f"load average {os.getloadavg()[0]:.2f}, pmform from "
           f"{Path(pmform.__file__).resolve().parent}")
     bench_pack(args.runs, args.repeats, args.sample)
+    if args.vmas:
+        bench_vmas(args.runs, args.repeats)
     if args.sweep_pack:
         bench_sweep_pack(args.sweep_pack)
     if args.reference is not None:
