@@ -121,15 +121,11 @@ def bench_vmas(k: int, repeats: int) -> None:
     except ImportError:
         print("VMAS: not installed (pip install vmas, with PyTorch); skipped")
         return
-    scenarios = paper_runs(k)
-    pmform.simulate_many(scenarios[:2])
     ours, theirs = [], {name: [] for name in VMAS_SCENARIOS}
     for _ in range(repeats):
         for name in VMAS_SCENARIOS:
             theirs[name].append(vmas_rate(name, k, 300))
-        started = time.perf_counter()
-        steps = sum(r.metrics["steps"] for r in pmform.simulate_many(scenarios))
-        ours.append(4 * steps / (time.perf_counter() - started))
+        ours.append(measure_pack(k)["rate"])
     rate = statistics.median(ours)
     print(f"pmform, {k} packed paper runs: {rate:12,.0f} agent-steps/s (median of {repeats})")
     for name, rates in theirs.items():
