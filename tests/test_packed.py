@@ -14,6 +14,8 @@ import scipy.sparse
 import pmform
 from pmform.cli import main
 from pmform.core import graph, stops
+from pmform.scenario.fields import FieldSpec, random_field
+from pmform.scenario.load import library_file
 from pmform.sim import kernels
 from pmform.sim.packed import Layout, _Pack, passes_fit
 from pmform.sim.script import Script
@@ -119,14 +121,86 @@ def test_a_run_that_leaves_its_fence_goes_on_alone_as_alone():
 
 
 def test_runs_the_passes_cannot_serve_are_run_by_run_as_alone():
-    """Blended mode, the boundary escape and the safety filter are not among the passes:
-    a pack holding one runs every run's own stages."""
+    """Blended mode and the safety filter are not among the passes: a pack holding one
+    runs every run's own stages."""
     scenarios = [paper(), paper(**{"control.mode": "blended"}),
-                 paper(**{"control.escape": "boundary", "simulation.duration": 30.0})]
+                 paper(**{"control.safety": "cbf", "simulation.duration": 30.0})]
     assert not passes_fit(scenarios) and passes_fit(scenarios[:1])
     pack = _Pack(scenarios)
     assert pack.passes is None
     for packed, sc in zip(pack.run(), scenarios, strict=True):
+        assert_as_alone(packed, pmform.simulate(sc))
+
+
+def narrow_gap_both_ways():
+    """The narrow gap with its escape and without."""
+    gap = pmform.load_scenario(library_file("narrow_gap.toml"))
+    return [gap, gap.with_overrides({"control.escape": "none"})]
+
+
+def wedge_fields_with_pockets():
+    """Two random wedge fields (six agents) where a follower is caught in a pocket and
+    follows a boundary out, with team avoidance."""
+    spec = FieldSpec(team="wedge", starts="random")
+    return [random_field(seed, spec).with_overrides({"control.escape": "boundary",
+                                                     "control.team_avoidance": True})
+            for seed in (13, 22)]
+
+
+def test_escaping_runs_pass_through_the_passes_as_alone():
+    """The boundary escape runs among the passes (its bookkeeping one pass over every run,
+    the runs with an agent trapped or following in Python): each run ends as alone, its
+    escape episodes too."""
+    scenarios = wedge_fields_with_pockets()
+    assert passes_fit(scenarios)
+    pack = _Pack(scenarios)
+    assert pack.passes is not None and pack.passes.escape is not None
+    results = pack.run()
+    alone = [pmform.simulate(sc) for sc in scenarios]
+    assert [r.metrics["status"] for r in alone] == ["goal_reached", "goal_reached"]
+    assert [r.metrics["escape_episodes"] for r in alone] == [1, 1]
+    for packed, a in zip(results, alone, strict=True):
+        assert packed.metrics["escape_episodes"] == a.metrics["escape_episodes"]
+        assert_as_alone(packed, a)
+
+
+def test_the_narrow_gap_packed_keeps_its_stated_outcomes():
+    """A mirror-symmetric trap is a tie the rounding of a pack breaks (see
+    :mod:`pmform.sim.packed`): its steps may differ from the run alone, but packed through
+    the passes, where the stall watch waits while the leader follows a boundary, the narrow
+    gap still reaches the goal with the escape and stalls without it."""
+    scenarios = narrow_gap_both_ways()
+    pack = _Pack(scenarios)
+    assert pack.passes is not None
+    results = pack.run()
+    assert [r.metrics["status"] for r in results] == ["goal_reached", "stalled"]
+    assert results[0].metrics["escape_episodes"] >= 1
+    assert [r.metrics["contacts_agent_obstacle"] + r.metrics["contacts_agent_agent"]
+            for r in results] == [0, 0]
+
+
+class _LeavesWhileFollowing(_Pack):
+    """A pack whose first run leaves the shared space (as a run that left its fence does)
+    at the first step one of its agents follows a boundary."""
+
+    def _outside(self):
+        passes, n = self.passes, self.n_agents
+        if (self.slots[0].alone is None and passes is not None
+                and passes.escape.following[:n].any()):
+            self.left_at = self.world.time
+            return [0]
+        return super()._outside()
+
+
+def test_a_run_that_leaves_the_pack_while_following_goes_on_as_alone():
+    """The boundary following's state goes with a run that leaves the pack (moved to its
+    own coordinates): it ends as alone."""
+    scenarios = wedge_fields_with_pockets()
+    pack = _LeavesWhileFollowing(scenarios)
+    results = pack.run()
+    assert pack.slots[0].alone is not None and 0 < pack.left_at < results[0].metrics[
+        "sim_time"]
+    for packed, sc in zip(results, scenarios, strict=True):
         assert_as_alone(packed, pmform.simulate(sc))
 
 

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -171,7 +173,9 @@ def test_a_leader_gives_up_after_escape_limit_and_the_run_stalls():
     limit too short to get round u_trap's walls, it ends stalled (without the give-up rule
     the leader was trapped again after escape_time, over and over, to the 300 s limit)."""
     controller = _escape_pair([[0.0, -0.5], [-4.0, -0.5]])
-    controller.escape.params = type(controller.escape.params)(1.0, 1.0, 1.0)  # limit 1 s
+    params = controller.escape.params                          # limit 1 s
+    controller.escape.params = dataclasses.replace(params, time=np.ones(1),
+                                                   progress=np.ones(1), limit=np.ones(1))
     x, v = np.array([[0.0, -0.5], [-4.0, -0.5]]), np.zeros((2, 2))
     for t in (0.0, 0.5, 1.5):
         controller(x, v, t)

@@ -247,8 +247,7 @@ class FormationController:
         self.team_arguments = np.array([pot.team_weight, pot.team_sigma, 0.0])
         self.safety = FILTERS.get(p.safety).function()
         if p.escape == "boundary" and self.escape is None:
-            self.escape = BoundaryEscape(EscapeParams(p.escape_time, p.escape_progress,
-                                                      p.escape_limit), len(self.radius))
+            self.escape = BoundaryEscape(EscapeParams.of([p]), len(self.radius))
         elif p.escape == "none":
             self.escape = None
         if p.safety != "none":
@@ -280,10 +279,7 @@ class FormationController:
     def escaping(self) -> bool:
         """Whether the leader (any agent, without a leader) is following a boundary out of
         a local minimum now."""
-        if self.escape is None:
-            return False
-        following = self.escape.following
-        return bool(following.any() if self.leader is None else following[self.leader])
+        return self.escape is not None and self.escape.escaping(0, self.leader)
 
     def new_state(self) -> None:
         """Forget what was found for the last state (the teammates), as every call does."""

@@ -40,6 +40,7 @@ potential rather than along a sensed surface:
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -49,9 +50,9 @@ from ..core.switching import velocity_tracking
 from . import kernels
 
 if TYPE_CHECKING:
-    from .control import FormationController
+    from .control import ControlParams, FormationController
 
-__all__ = ["BoundaryEscape", "EscapeParams"]
+__all__ = ["BoundaryEscape", "EscapeParams", "EscapeScene"]
 
 LEVEL_GAIN = 1.0
 """``κ`` (1/m): how fast an agent returns to the level set it follows."""
@@ -60,86 +61,190 @@ LEVEL_GAIN = 1.0
 @dataclass(frozen=True)
 class EscapeParams:
     """When an agent counts as trapped (``time``, ``progress``) and how long it may follow
-    a boundary (``limit``), in seconds and metres."""
+    a boundary (``limit``), in seconds and metres, by run; ``on`` whether the run escapes
+    at all (``control.escape = "boundary"``)."""
 
-    time: float
-    progress: float
-    limit: float
+    time: np.ndarray
+    progress: np.ndarray
+    limit: np.ndarray
+    on: np.ndarray
+
+    @classmethod
+    def of(cls, controls: Sequence[ControlParams]) -> EscapeParams:
+        """The parameters of runs with the control parameters ``controls``."""
+        return cls(np.array([c.escape_time for c in controls]),
+                   np.array([c.escape_progress for c in controls]),
+                   np.array([c.escape_limit for c in controls]),
+                   np.array([c.escape == "boundary" for c in controls]))
+
+
+@dataclass(frozen=True)
+class EscapeScene:
+    """What the boundary following of one run reads of its scene, in the coordinates of
+    its state: the capsules of its obstacles and walls (rows of
+    :class:`pmform.sim.proximity.Obstacles`), the potential's compiled kind and arguments
+    (:func:`pmform.sim.kernels.kind_callbacks`), its agents' radii, its leader (None for
+    none) and the speeds and gain of its law."""
+
+    starts: np.ndarray
+    ends: np.ndarray
+    capsule_radii: np.ndarray
+    term: Callable
+    slope: Callable
+    arguments: np.ndarray
+    radius: np.ndarray
+    leader: int | None
+    cruise_speed: float
+    max_speed: float
+    track_gain: float
+
+    def field(self, i: int, p: np.ndarray) -> tuple[float, np.ndarray]:
+        """The obstacle potential (circles and walls) for agent ``i`` at the point ``p``
+        and its gradient (:func:`pmform.sim.kernels.field_at`)."""
+        value, gx, gy = kernels.field_at(float(p[0]), float(p[1]), float(self.radius[i]),
+                                         self.starts, self.ends, self.capsule_radii,
+                                         self.term, self.slope, self.arguments)
+        return value, np.array([gx, gy])
 
 
 class BoundaryEscape:
-    """The boundary following of one run, agent by agent (see the module)."""
+    """The boundary following of runs of ``n`` agents, one for each run of ``params``,
+    agent by agent (see the module): one run's, or every run's of a pack
+    (:mod:`pmform.sim.packed`); run k's state is at the rows ``k·n .. k·n + n - 1``."""
 
     def __init__(self, params: EscapeParams, n: int) -> None:
         self.params = params
-        self.anchor = np.full((n, 2), np.nan)
-        self.target_anchor = np.full((n, 2), np.nan)
-        self.hit_target = np.zeros((n, 2))
-        self.since = np.zeros(n)
-        self.following = np.zeros(n, dtype=bool)
-        self.hit = np.zeros(n)
-        self.level = np.zeros(n)
-        self.side = np.ones(n)
-        self.started = np.zeros(n)
-        self.gave_up = np.zeros(n, dtype=bool)
-        self.episodes = 0
+        self.n = n
+        runs = len(params.on)
+        m = runs * n
+        self.anchor = np.full((m, 2), np.nan)
+        self.target_anchor = np.full((m, 2), np.nan)
+        self.hit_target = np.zeros((m, 2))
+        self.since = np.zeros(m)
+        self.following = np.zeros(m, dtype=bool)
+        self.hit = np.zeros(m)
+        self.level = np.zeros(m)
+        self.side = np.ones(m)
+        self.started = np.zeros(m)
+        self.gave_up = np.zeros(m, dtype=bool)
+        self.counts = np.zeros(runs, dtype=np.int64)
+        """Boundary-following episodes begun, by run."""
 
-    @staticmethod
-    def _obstacle_field(controller: FormationController, p: np.ndarray,
-                        radius: float) -> tuple[float, np.ndarray]:
-        """The obstacle potential (circles and walls) at the point ``p`` and its gradient
-        (:func:`pmform.sim.kernels.field_at`)."""
-        c = controller
-        obs = c.obstacles
-        value, gx, gy = kernels.field_at(float(p[0]), float(p[1]), float(radius), obs.starts,
-                                         obs.ends, obs.capsule_radii, c.term, c.slope,
-                                         np.array(c.potential.arguments()))
-        return value, np.array([gx, gy])
+    STATE = ("anchor", "target_anchor", "hit_target", "since", "following", "hit", "level",
+             "side", "started", "gave_up")
+    """The arrays of the state, agent by agent."""
+    PLACES = ("anchor", "target_anchor", "hit_target")
+    """The arrays of the state that are points (which a translation moves)."""
+
+    def adopt(self, other: BoundaryEscape, k: int, offset: np.ndarray) -> None:
+        """Take the state of run k of ``other`` (a pack's), whose points are ``offset``
+        from this run's coordinates (a run that leaves the pack goes on alone)."""
+        n = self.n
+        for name in self.STATE:
+            getattr(self, name)[:] = getattr(other, name)[k * n:(k + 1) * n]
+        for name in self.PLACES:
+            getattr(self, name)[:] -= offset
+        self.counts[:] = other.counts[k]
+
+    @property
+    def episodes(self) -> int:
+        """Boundary-following episodes begun, over every run."""
+        return int(self.counts.sum())
+
+    def escaping(self, k: int, leader: int | None) -> bool:
+        """Whether the leader of run k (any of its agents, without a leader) follows a
+        boundary now."""
+        following = self.following[k * self.n:(k + 1) * self.n]
+        return bool(following.any() if leader is None else following[leader])
 
     def adjust(self, controller: FormationController, x: np.ndarray, v: np.ndarray, t: float,
                u: np.ndarray, near: np.ndarray) -> np.ndarray:
         """``u`` with the inputs of the agents that follow a boundary replaced; ``near``
         marks the agents within the detection radius of an obstacle or a wall."""
-        c, prm = controller, self.params
-        target, trap, leave, stop, busy = kernels.escape_watch(
-            x, c.offsets, c.goal, -1 if c.leader is None else c.leader, self.anchor,
+        c = controller
+        obs, p = c.obstacles, c.params
+        lead = -1 if c.leader is None else c.leader
+        target, marks = self.watch(x, c.offsets, np.zeros(1, np.intp), np.array([lead]),
+                                   c.goal[None], near, t, np.array([p.slow_radius]))
+        if not (marks.any() or self.following.any()):
+            return u
+        scene = EscapeScene(obs.starts, obs.ends, obs.capsule_radii, c.term, c.slope,
+                            np.array(c.potential.arguments()), c.radius, c.leader,
+                            p.cruise_speed, p.max_speed, p.track_gain)
+
+        def beside(i: int) -> np.ndarray:
+            start, other, _, _ = c.teammates(x)
+            return other[start[i]:start[i + 1]]
+
+        def team() -> np.ndarray:
+            return c.team_force(x) if len(c.teammates(x)[2]) else np.zeros_like(x)
+
+        return self.respond(0, scene, x, v, t, u, target, marks, beside, team)
+
+    def watch(self, x: np.ndarray, offsets: np.ndarray, runs: np.ndarray, leader: np.ndarray,
+              goal: np.ndarray, near: np.ndarray, t: float,
+              slow_radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The bookkeeping of one control period for the runs ``runs`` (their agents the
+        rows of ``x``, run by run; their leaders, goals and slow radii by row), with
+        their parameters: :func:`pmform.sim.kernels.escape_watch`'s ``target`` and
+        ``marks``."""
+        p = self.params
+        target, marks, _ = kernels.escape_watch(
+            x, offsets, self.n, runs, leader, goal, p.on[runs], self.anchor,
             self.target_anchor, self.since, self.following, self.hit, self.hit_target,
-            self.started, self.gave_up, near, t, prm.progress, prm.time, prm.limit,
-            c.params.slow_radius)
-        for i in trap:
-            level, g = self._obstacle_field(c, x[i], c.radius[i])
+            self.started, self.gave_up, near, t, p.progress[runs], p.time[runs],
+            p.limit[runs], slow_radius)
+        return target, marks
+
+    def respond(self, k: int, scene: EscapeScene, x: np.ndarray, v: np.ndarray, t: float,
+                u: np.ndarray, target: np.ndarray, marks: np.ndarray,
+                beside: Callable[[int], np.ndarray],
+                team: Callable[[], np.ndarray]) -> np.ndarray:
+        """What run k's agents do once :func:`pmform.sim.kernels.escape_watch` has marked
+        them (``target``, ``marks``: its rows): the trapped whose way climbs the potential
+        begin to follow, the leaving whose way is free stop, and ``u`` (its rows) with the
+        inputs of those that follow replaced, each with the teammates' repulsion
+        (``team()``); ``beside(i)`` is agent i's teammates, as
+        :meth:`pmform.sim.control.FormationController.teammates` lists them."""
+        n = self.n
+        rows = slice(k * n, (k + 1) * n)
+        following, side = self.following[rows], self.side[rows]
+        hit, level, started = self.hit[rows], self.level[rows], self.started[rows]
+        for i in np.flatnonzero(marks == kernels.TRAP):
+            value, g = scene.field(i, x[i])
             if not (target[i] - x[i]) @ g > 0:
                 continue                       # no obstacle stands in its way
-            self.following[i], self.episodes = True, self.episodes + 1
-            self.hit[i], self.level[i], self.started[i] = np.hypot(*(target[i] - x[i])), level, t
-            self.hit_target[i] = target[i]
-            start, other, _, _ = c.teammates(x)
-            beside = other[start[i]:start[i + 1]]
-            along = beside[self.following[beside]]
+            following[i] = True
+            self.counts[k] += 1
+            hit[i], level[i], started[i] = np.hypot(*(target[i] - x[i])), value, t
+            self.hit_target[k * n + i] = target[i]
+            mates = beside(i)
+            along = mates[following[mates]]
             if len(along):                     # go the way a teammate beside it goes
-                self.side[i] = self.side[along[0]]
+                side[i] = side[along[0]]
             else:
                 tangent = np.array([-g[1], g[0]])
-                self.side[i] = 1.0 if tangent @ (target[i] - x[i]) >= 0 else -1.0
-        self.following[stop] = False
-        for i in leave:
-            _, g = self._obstacle_field(c, x[i], c.radius[i])
+                side[i] = 1.0 if tangent @ (target[i] - x[i]) >= 0 else -1.0
+        following[marks == kernels.STOP] = False
+        for i in np.flatnonzero(marks == kernels.LEAVE):
+            _, g = scene.field(i, x[i])
             if (target[i] - x[i]) @ g <= 0.0:  # the way to the target is free
-                self.following[i] = False
-                self.anchor[i], self.target_anchor[i], self.since[i] = x[i], target[i], t
-        if not ((busy or len(trap)) and self.following.any()):   # nobody follows now
+                following[i] = False
+                self.anchor[k * n + i], self.target_anchor[k * n + i] = x[i], target[i]
+                self.since[k * n + i] = t
+        if not following.any():                # nobody follows now
             return u
         u = u.copy()
-        team = c.team_force(x) if len(c.teammates(x)[2]) else np.zeros_like(x)
-        for i in np.flatnonzero(self.following):
-            level, g = self._obstacle_field(c, x[i], c.radius[i])
+        force = team()
+        for i in np.flatnonzero(following):
+            value, g = scene.field(i, x[i])
             size = float(np.hypot(*g))
             if not size > 0:
                 continue
             normal = g / size
-            direction = (self.side[i] * np.array([-normal[1], normal[0]])
-                         - LEVEL_GAIN * (level - self.level[i]) / size * normal)
+            direction = (side[i] * np.array([-normal[1], normal[0]])
+                         - LEVEL_GAIN * (value - level[i]) / size * normal)
             direction /= max(float(np.hypot(*direction)), 1e-300)
-            speed = c.params.cruise_speed if i == c.leader else c.params.max_speed
-            u[i] = velocity_tracking(v[i], speed * direction, c.params.track_gain) + team[i]
+            speed = scene.cruise_speed if i == scene.leader else scene.max_speed
+            u[i] = velocity_tracking(v[i], speed * direction, scene.track_gain) + force[i]
         return u

@@ -1198,16 +1198,26 @@ def local_filter(u_law: np.ndarray, x: np.ndarray, v: np.ndarray, radius: np.nda
     return u, feasible, smallest
 
 
+TRAP, LEAVE, STOP = 1, 2, 3
+"""What :func:`escape_watch` marks an agent with (0: nothing)."""
+
+
 @njit(cache=True)
-def escape_watch(x: np.ndarray, offsets: np.ndarray, goal: np.ndarray, leader: int,
-                 anchor: np.ndarray, target_anchor: np.ndarray, since: np.ndarray,
-                 following: np.ndarray, hit: np.ndarray, hit_target: np.ndarray,
-                 started: np.ndarray, gave_up: np.ndarray, near: np.ndarray, t: float,
-                 progress: float, wait: float, limit: float,
-                 slow_radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                              bool]:
+def escape_watch(x: np.ndarray, offsets: np.ndarray, n: int, runs: np.ndarray,
+                 leader: np.ndarray, goal: np.ndarray, on: np.ndarray, anchor: np.ndarray,
+                 target_anchor: np.ndarray, since: np.ndarray, following: np.ndarray,
+                 hit: np.ndarray, hit_target: np.ndarray, started: np.ndarray,
+                 gave_up: np.ndarray, near: np.ndarray, t: float, progress: np.ndarray,
+                 wait: np.ndarray, limit: np.ndarray,
+                 slow_radius: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The bookkeeping of :class:`pmform.sim.escape.BoundaryEscape` for one control period,
-    in one pass; the anchors are updated in place.
+    in one pass over the agents of every run; the anchors are updated in place.
+
+    Run r's agents are the rows ``r·n .. r·n + n - 1`` of ``x``, ``offsets`` and ``near``,
+    and their escape state is at the rows ``runs[r]·n + i`` of the state arrays (a pack
+    keeps every run's state, whichever runs are in the shared space); ``leader[r]`` (-1 for
+    none), ``goal[r]`` and the parameters ``progress[r]``, ``wait[r]``, ``limit[r]`` and
+    ``slow_radius[r]`` are the run's; a run with ``on[r]`` False is left alone.
 
     Each agent's target is the goal (the leader, or every agent when ``leader < 0``) or its
     slot ``x_leader - h_leader + h_i``. An agent that has moved, or whose target has moved,
@@ -1220,56 +1230,58 @@ def escape_watch(x: np.ndarray, offsets: np.ndarray, goal: np.ndarray, leader: i
 
     Returns
     -------
-    target : (N, 2) array
-    trap : int array
-        The agents not following, farther from their target than ``2·progress`` (the leader:
-        than ``slow_radius``), ``near`` an obstacle and without moving for more than
-        ``wait`` seconds: trapped if the way to their target climbs the potential.
-    leave : int array
-        The following agents ``progress`` closer to their target than where they were trapped:
-        they leave if the way to their target is free.
-    stop : int array
-        The following agents that stop following.
-    busy : bool
-        Whether an agent goes on following.
+    target : (R·n, 2) array
+    marks : (R·n,) int8 array
+        :data:`TRAP` for the agents not following, farther from their target than
+        ``2·progress`` (the leader: than ``slow_radius``), ``near`` an obstacle and without
+        moving for more than ``wait`` seconds: trapped if the way to their target climbs
+        the potential; :data:`LEAVE` for the following agents ``progress`` closer to their
+        target than where they were trapped: they leave if the way to their target is
+        free; :data:`STOP` for the following agents that stop following; else 0.
+    busy : (R,) bool array
+        Whether an agent of the run goes on following.
     """
-    n = x.shape[0]
-    target = np.empty((n, 2))
-    trap = np.zeros(n, np.bool_)
-    leave = np.zeros(n, np.bool_)
-    stop = np.zeros(n, np.bool_)
-    for i in range(n):
-        if leader < 0 or i == leader:
-            tx, ty = goal[0], goal[1]
-        else:
-            tx = x[leader, 0] - offsets[leader, 0] + offsets[i, 0]
-            ty = x[leader, 1] - offsets[leader, 1] + offsets[i, 1]
-        target[i, 0], target[i, 1] = tx, ty
-        distance = math.hypot(tx - x[i, 0], ty - x[i, 1])
-        still = (math.hypot(x[i, 0] - anchor[i, 0], x[i, 1] - anchor[i, 1]) <= progress
-                 and math.hypot(tx - target_anchor[i, 0], ty - target_anchor[i, 1])
-                 <= progress)                                  # nan anchors: moved
-        reset = not still
-        target_moved = math.hypot(tx - hit_target[i, 0], ty - hit_target[i, 1]) > progress
-        if following[i]:
-            if not near[i] or t - started[i] > limit or target_moved:
-                stop[i] = True
-                reset = True
-                gave_up[i] = (leader < 0 or i == leader) and near[i] and not target_moved
-            elif distance < hit[i] - progress:
-                leave[i] = True
-        else:
-            gave_up[i] = gave_up[i] and not target_moved          # a new goal: try again
-            if still and near[i] and t - since[i] > wait and not gave_up[i]:
-                trap[i] = distance > (slow_radius if i == leader else 2.0 * progress)
-        if reset:
-            anchor[i, 0], anchor[i, 1] = x[i, 0], x[i, 1]
-            target_anchor[i, 0], target_anchor[i, 1] = tx, ty
-            since[i] = t
-    busy = False
-    for i in range(n):
-        busy = busy or (following[i] and not stop[i])
-    return target, np.flatnonzero(trap), np.flatnonzero(leave), np.flatnonzero(stop), busy
+    target = np.empty((x.shape[0], 2))
+    marks = np.zeros(x.shape[0], np.int8)
+    busy = np.zeros(leader.shape[0], np.bool_)
+    for r in range(leader.shape[0]):
+        if not on[r]:
+            continue
+        a, b, lead = r * n, runs[r] * n, leader[r]
+        step = progress[r]
+        for i in range(n):
+            q, k = a + i, b + i
+            if lead < 0 or i == lead:
+                tx, ty = goal[r, 0], goal[r, 1]
+            else:
+                tx = x[a + lead, 0] - offsets[a + lead, 0] + offsets[q, 0]
+                ty = x[a + lead, 1] - offsets[a + lead, 1] + offsets[q, 1]
+            target[q, 0], target[q, 1] = tx, ty
+            distance = math.hypot(tx - x[q, 0], ty - x[q, 1])
+            still = (math.hypot(x[q, 0] - anchor[k, 0], x[q, 1] - anchor[k, 1]) <= step
+                     and math.hypot(tx - target_anchor[k, 0], ty - target_anchor[k, 1])
+                     <= step)                                  # nan anchors: moved
+            reset = not still
+            target_moved = math.hypot(tx - hit_target[k, 0], ty - hit_target[k, 1]) > step
+            if following[k]:
+                if not near[q] or t - started[k] > limit[r] or target_moved:
+                    marks[q] = STOP
+                    reset = True
+                    gave_up[k] = (lead < 0 or i == lead) and near[q] and not target_moved
+                else:
+                    busy[r] = True
+                    if distance < hit[k] - step:
+                        marks[q] = LEAVE
+            else:
+                gave_up[k] = gave_up[k] and not target_moved      # a new goal: try again
+                if (still and near[q] and t - since[k] > wait[r] and not gave_up[k]
+                        and distance > (slow_radius[r] if i == lead else 2.0 * step)):
+                    marks[q] = TRAP
+            if reset:
+                anchor[k, 0], anchor[k, 1] = x[q, 0], x[q, 1]
+                target_anchor[k, 0], target_anchor[k, 1] = tx, ty
+                since[k] = t
+    return target, marks, busy
 
 
 @njit(cache=True)
@@ -1360,9 +1372,10 @@ def packed_measure(x: np.ndarray, h: np.ndarray, n: int, leader: np.ndarray,
                    goal: np.ndarray, pair_agent: np.ndarray, pair_capsule: np.ndarray,
                    pair_gap: np.ndarray, is_wall: np.ndarray, radius: np.ndarray,
                    runaway: np.ndarray, tolerance: np.ndarray,
-                   formation_tolerance: np.ndarray, patience: np.ndarray, best: np.ndarray,
-                   since: np.ndarray, checking: bool, tick: bool, t: float, gaps: np.ndarray,
-                   summary: np.ndarray, status: np.ndarray) -> None:
+                   formation_tolerance: np.ndarray, patience: np.ndarray,
+                   escaping: np.ndarray, best: np.ndarray, since: np.ndarray, checking: bool,
+                   tick: bool, t: float, gaps: np.ndarray, summary: np.ndarray,
+                   status: np.ndarray) -> None:
     """The measure and checks stages of :class:`pmform.sim.loop._Run` for every run of a
     pack at once.
 
@@ -1374,8 +1387,10 @@ def packed_measure(x: np.ndarray, h: np.ndarray, n: int, leader: np.ndarray,
     ``(pair_agent, pair_capsule)``, a wall where ``is_wall[capsule]``) and agent-agent gap
     (every pair of its agents: what :class:`pmform.sim.proximity.AgentClearance` keeps
     exactly, here by brute force); ``status[r] = GOAL`` if
-    :func:`pmform.core.stops.in_goal`, else at a control ``tick`` for a run with a leader
-    ``STALLED`` if :func:`pmform.core.stops.stall_check` (``best``, ``since`` updated).
+    :func:`pmform.core.stops.in_goal`, else, while its leader follows a boundary
+    (``escaping[r]``), the stall watch begins again (``best = inf``, ``since = t``), else at
+    a control ``tick`` for a run with a leader ``STALLED`` if
+    :func:`pmform.core.stops.stall_check` (``best``, ``since`` updated).
     """
     runs = leader.shape[0]
     for r in range(runs):
@@ -1401,6 +1416,8 @@ def packed_measure(x: np.ndarray, h: np.ndarray, n: int, leader: np.ndarray,
         if _in_goal(error, cx, cy, goal[r, 0], goal[r, 1], tolerance[r],
                     formation_tolerance[r]):
             status[r] = GOAL
+        elif escaping[r]:                        # on its way out of a trap
+            best[r], since[r] = math.inf, t
         elif leader[r] >= 0 and tick:
             best[r], since[r], stuck = _stall_check(distance, t, best[r], since[r],
                                                     tolerance[r], patience[r])

@@ -21,17 +21,20 @@ at its own coordinates.
 
 The stages after the physics step
 ---------------------------------
-With ``control.mode = "paper"`` and no escape or safety filter (:func:`passes_fit`), each
+With ``control.mode = "paper"`` and no safety filter (:func:`passes_fit`), each
 stage of :class:`pmform.sim.loop._Run` is one compiled pass over all runs
 (:class:`_Passes`): measure and checks (:func:`pmform.sim.kernels.packed_measure`),
 record (:func:`~pmform.sim.kernels.packed_record`) and the control tick's switching scheme
-(:func:`~pmform.sim.kernels.packed_switching`), each calling the single run's kernels
+(:func:`~pmform.sim.kernels.packed_switching`, then the boundary escape's bookkeeping,
+:func:`~pmform.sim.kernels.escape_watch`), each calling the single run's kernels
 (:func:`~pmform.sim.kernels.formation_summary`, :func:`~pmform.sim.kernels.switching_inputs`,
 :func:`~pmform.sim.kernels.team_gradient`) and stop rules (:mod:`pmform.core.stops`) on
 every run's rows with its own gains, target and limits, in the shared space's
 coordinates; the runs' samples go to their own coordinates ``x = X - o_k``, exact since
 ``o_k`` is an integer and ``X`` a multiple of its own ulp (at most 1). Per pass, Python
-works once for the pack rather than once per run.
+works once for the pack rather than once per run; only the runs with an agent trapped or
+following a boundary (:class:`pmform.sim.escape.BoundaryEscape`) take a turn of their own
+in Python at a control tick.
 
 Otherwise every run's own stages run for it after the shared physics step, exactly as
 :func:`pmform.simulate` runs them: a :class:`pmform.sim.loop._Run` whose world is a
@@ -95,6 +98,7 @@ from .control import (
     neighbour_horizon,
     scenario_obstacles,
 )
+from .escape import BoundaryEscape, EscapeParams, EscapeScene
 from .loop import (
     MEASURABLE,
     _Run,
@@ -322,11 +326,11 @@ clearance is measured there by brute force, every pair of a run's agents each st
 def passes_key(scenario: Scenario) -> tuple | None:
     """What runs whose stages can run as passes (:class:`_Passes`) must share: the
     ``potential.kind`` and number of ``potential.headings``; None for a run the passes do
-    not serve (a ``control.mode`` other than ``"paper"``, an ``escape``, a ``safety``
-    filter, more than :data:`MOST_AGENTS` agents)."""
+    not serve (a ``control.mode`` other than ``"paper"``, a ``safety`` filter, more than
+    :data:`MOST_AGENTS` agents)."""
     control, potential = scenario.data["control"], scenario.data["potential"]
-    if (control["mode"] != "paper" or control["escape"] != "none"
-            or control["safety"] != "none" or scenario.n_agents > MOST_AGENTS):
+    if (control["mode"] != "paper" or control["safety"] != "none"
+            or scenario.n_agents > MOST_AGENTS):
         return None
     return potential["kind"], potential["headings"]
 
@@ -394,6 +398,14 @@ class _Passes:
         self.accel_limit = np.array([c.accel_limit for c in controls])
         self.laplacians = [scipy.sparse.csr_array(graph.laplacian(sc.adjacency))
                            for sc in scenarios]
+        self.speeds = self.gains[:, [2, 1, 0]]     # cruise, max speed, tracking gain
+        escape = EscapeParams.of(controls)
+        self.escape = BoundaryEscape(escape, n) if escape.on.any() else None
+        """Every run's boundary following (``control.escape``), None when no run escapes."""
+        self.escaping = np.zeros(len(scenarios), dtype=bool)
+        """Whether run k's leader (any agent of it, without a leader) follows a boundary:
+        its stall watch waits meanwhile."""
+        self._scenes: dict[int, EscapeScene] = {}
         self.term, self.slope = kernels.kind_callbacks(pots[0].kind)
         self.team_term, self.team_slope = kernels.kind_callbacks("gaussian")
         self.headings = potentials.heading_directions(pots[0].headings)
@@ -458,7 +470,7 @@ class _Passes:
                                capsule, gap, self.obstacles.is_wall, rows["radius"],
                                rows["runaway"],
                                rows["tolerance"], rows["formation_tolerance"],
-                               rows["patience"], best, since, checking,
+                               rows["patience"], self.escaping[ids], best, since, checking,
                                step % pack.substeps == 0, t, gaps, summary, status)
         kernels.packed_record(step, t, x, v, rows["offset"], self.n,
                               self.modes[ids].reshape(-1), summary, gaps, rows["horizon"],
@@ -471,7 +483,7 @@ class _Passes:
 
     def start(self) -> None:
         """t = 0: a control tick, then the first sample, as :meth:`_Run.start`."""
-        self.tick()
+        self.tick(0.0)
         self._measure(0, 0.0, checking=False)
 
     def after_physics(self, step: int, t: float) -> list[tuple[int, str, str]]:
@@ -496,15 +508,17 @@ class _Passes:
                 ended.append((k, "finished", "reached simulation.duration"))
         return ended
 
-    def tick(self) -> None:
-        """The control tick of every run: its inputs (the switching scheme, §IV, with the
-        teammates' repulsion and the acceleration limit) held from now on."""
+    def tick(self, t: float) -> None:
+        """The control tick of every run at time ``t``: its inputs (the switching scheme,
+        §IV, with the teammates' repulsion, the boundary escape and the acceleration limit)
+        held from now on."""
         pack, rows, n = self.pack, self.rows, self.n
         x, v = pack.x, pack.v
         m = len(x)
         agent, _, gap = self.lists.gaps(x)           # obstacles and walls alike
         near = np.zeros(m, dtype=bool)
         near[agent[gap < self.agent_detection[agent]]] = True
+        obstacle_near = near
         # one search of close pairs serves both the closing teammates and the repulsion:
         # a flagged pair's gap is below horizon · closing speed, which the speeds bound
         closing = min(float(self.agent_closing.max(initial=-np.inf)),
@@ -540,6 +554,7 @@ class _Passes:
                                  self.term, rows["potential"],
                                  team_start, team_other % n, self.team_term, rows["team"],
                                  rows["gains"], (FORMATION, AVOIDING, LEADER))
+        grad = None
         if len(pair_first):
             order = np.argsort(pair_first // n, kind="stable")
             pair_first, pair_second = pair_first[order], pair_second[order]
@@ -548,12 +563,59 @@ class _Passes:
                                                 rows["radius"], self.team_slope, rows["team"])
             clear = modes != AVOIDING
             u[clear] -= grad[clear]
+        if self.escape is not None:
+            self._escape(x, v, t, u, obstacle_near, team_start, team_other, grad)
         for r in self.limited:
             u[r * n:(r + 1) * n] = limit_acceleration(u[r * n:(r + 1) * n],
                                                       self.accel_limit[self.ids[r]])
         pack.u[:] = u
         pack.held = False
         self.modes[self.ids] = modes.reshape(-1, n)
+
+    def _scene(self, k: int) -> EscapeScene:
+        """What run k's boundary following reads of its scene (its capsules, in the shared
+        coordinates)."""
+        if k not in self._scenes:
+            obs, pack = self.obstacles, self.pack
+            mine = np.r_[pack.obstacle_base[k]:pack.obstacle_base[k + 1],
+                         obs.count + pack.wall_base[k]:obs.count + pack.wall_base[k + 1]]
+            leader = int(self.leader[k])
+            cruise, fastest, gain = self.speeds[k].tolist()
+            self._scenes[k] = EscapeScene(obs.starts[mine], obs.ends[mine],
+                                          obs.capsule_radii[mine], self.term, self.slope,
+                                          np.ascontiguousarray(self.potential[k, 2:]),
+                                          self.radius[k], None if leader < 0 else leader,
+                                          cruise, fastest, gain)
+        return self._scenes[k]
+
+    def _escape(self, x: np.ndarray, v: np.ndarray, t: float, u: np.ndarray,
+                near: np.ndarray, team_start: np.ndarray, team_other: np.ndarray,
+                grad: np.ndarray | None) -> None:
+        """The boundary escape of every run (:class:`pmform.sim.escape.BoundaryEscape`):
+        its bookkeeping in one pass, then a turn in Python for each run with an agent
+        marked or following, which replaces its rows of ``u``; ``near`` marks the agents
+        within the detection radius of an obstacle or a wall, ``team_start``,
+        ``team_other`` the teammates by agent and ``grad`` the gradient of their
+        repulsion (None without a pair)."""
+        escape, rows, ids, n = self.escape, self.rows, self.ids, self.n
+        target, marks = escape.watch(x, rows["h"], ids, rows["leader"], rows["goal"], near,
+                                     t, rows["gains"][:, 3])
+        acting = (marks.reshape(-1, n).any(axis=1)
+                  | escape.following.reshape(-1, n)[ids].any(axis=1))
+        for r in np.flatnonzero(acting).tolist():
+            k, a = int(ids[r]), r * n
+            mine = slice(a, a + n)
+
+            def beside(i: int, a: int = a) -> np.ndarray:
+                return team_other[team_start[a + i]:team_start[a + i + 1]] - a
+
+            def team(mine: slice = mine) -> np.ndarray:
+                return -grad[mine] if grad is not None else np.zeros((n, 2))
+
+            scene = self._scene(k)
+            u[mine] = escape.respond(k, scene, x[mine], v[mine], t, u[mine], target[mine],
+                                     marks[mine], beside, team)
+            self.escaping[k] = escape.escaping(k, scene.leader)
 
     def result(self, k: int, status: str, reason: str, steps: int, t: float,
                wall_time: float) -> Result:
@@ -567,9 +629,12 @@ class _Passes:
                       clearance_agents=self.rec_gaps[k, 1, :size])
         if sc.walls is not None:
             arrays["clearance_walls"] = self.rec_gaps[k, 2, :size]
-        return finished_result(sc, arrays, self.pack.slots[k].contacts.episodes, status,
-                               reason, t if status == "goal_reached" else None, steps,
-                               wall_time, sc.goal)
+        result = finished_result(sc, arrays, self.pack.slots[k].contacts.episodes, status,
+                                 reason, t if status == "goal_reached" else None, steps,
+                                 wall_time, sc.goal)
+        if self.escape is not None and self.escape.params.on[k]:
+            result.metrics["escape_episodes"] = int(self.escape.counts[k])
+        return result
 
     def detach(self, k: int) -> tuple[_Run, _RunState]:
         """Run ``k`` as a :class:`pmform.sim.loop._Run` of its own from now on, with its
@@ -596,6 +661,8 @@ class _Passes:
             rec.clearance_walls[:size] = self.rec_gaps[k, 2, :size]
         rec.size = size
         run.stall.best, run.stall.since = float(self.best[k]), float(self.since[k])
+        if run.builtin.escape is not None:
+            run.builtin.escape.adopt(self.escape, k, slot.offset)
         return run, s
 
 
@@ -733,7 +800,7 @@ class _Pack:
             for k in ended:
                 own.pop(k, None)
             if passes is not None and len(passes.ids) and step % self.substeps == 0:
-                passes.tick()
+                passes.tick(t)
             leaving = [k for k in self._outside() if k not in ended]
             for k in leaving:
                 if k not in own:
