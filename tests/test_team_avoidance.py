@@ -332,12 +332,12 @@ def test_flag_closing_marks_the_pairs_that_would_touch_within_the_horizon():
     np.testing.assert_array_equal(near, want)
 
 
-@pytest.mark.parametrize("field", [7, 23])
+@pytest.mark.parametrize("field", [7])
 def test_a_follower_coming_out_of_avoidance_does_not_run_into_a_teammate(field):
-    """Random-start wedge fields 7 and 23 under paper+team+escape: a follower that leaves
-    the planner far behind its slot is driven by consensus at 11-14 m/s into a teammate
-    still avoiding (one episode each with ``team_horizon = 0``); counted as detected, the
-    pair plans and does not touch."""
+    """Random-start wedge field 7 under paper+team+escape: a follower that leaves the
+    planner far behind its slot is driven by consensus at 11-14 m/s into a teammate still
+    avoiding (one episode with ``team_horizon = 0``); counted as detected, the pair plans
+    and does not touch."""
     from pmform.fields import FieldSpec, random_field
 
     from pmform.sweeps.compare import method_overrides

@@ -269,11 +269,14 @@ SCHEMA: dict[str, dict[str, Key]] = {
                             "paper mode with team avoidance: an agent also plans (eq. 19) "
                             "while a teammate within the detection radius closes on it fast "
                             "enough to touch within this time (s); 0: never"),
-        "escape": Key("none", '"none" or "boundary"', _one_of("none", "boundary"),
-                      "way out of a local minimum: boundary = the leader follows the level "
-                      "set of the obstacle potential (Bug2, Lumelsky & Stepanov 1987)"),
+        "escape": Key("auto", '"auto", "none" or "boundary"',
+                      _one_of("auto", "none", "boundary"),
+                      "way out of a local minimum: boundary = a trapped agent follows the "
+                      "level set of the obstacle potential (Bug2, Lumelsky & Stepanov "
+                      '1987); "auto", boundary with control.team_avoidance on, else none'),
         "escape_time": Key(5.0, "a number of seconds in (0, 1e6]", positive_up_to(1e6),
-                           "escape: the leader is trapped after this long without progress"),
+                           "escape: an agent near an obstacle is trapped after this long "
+                           "without progress"),
         "escape_progress": Key(1.0, LENGTH_TEXT, positive_length,
                                "escape: progress toward the goal that counts (m)"),
         "escape_limit": Key(120.0, "a number of seconds in (0, 1e6]", positive_up_to(1e6),

@@ -127,7 +127,7 @@ class ControlParams:
     obstacle_gain: float
     team_avoidance: bool = False
     team_horizon: float = 0.0
-    escape: str = "none"
+    escape: str = "auto"
     escape_time: float = 5.0
     escape_progress: float = 1.0
     escape_limit: float = 120.0
@@ -141,6 +141,12 @@ class ControlParams:
 
     def __hash__(self) -> int:
         return hash(tuple(getattr(self, f.name) for f in fields(self)[:-1]))
+
+    @property
+    def escapes(self) -> bool:
+        """Whether trapped agents follow a boundary out (:mod:`pmform.sim.escape`):
+        ``escape = "boundary"``, or ``"auto"`` with team avoidance on."""
+        return self.escape == "boundary" or (self.escape == "auto" and self.team_avoidance)
 
     @classmethod
     def from_table(cls, table: dict) -> ControlParams:
@@ -246,9 +252,9 @@ class FormationController:
         self._closing_pairs = AgentPairs(self.radius, 0.0)       # widened as asked
         self.team_arguments = np.array([pot.team_weight, pot.team_sigma, 0.0])
         self.safety = FILTERS.get(p.safety).function()
-        if p.escape == "boundary" and self.escape is None:
+        if p.escapes and self.escape is None:
             self.escape = BoundaryEscape(EscapeParams.of([p]), len(self.radius))
-        elif p.escape == "none":
+        elif not p.escapes:
             self.escape = None
         if p.safety != "none":
             from .laws.safety import SafetyRecord, barrier_params
@@ -271,7 +277,7 @@ class FormationController:
         self.new_state()
         u, modes = self.law(self, x, v, near, anyone)
         if self.escape is not None:
-            u = self.escape.adjust(self, x, v, t, u, near)
+            u = self.escape.adjust(self, x, v, t, u, near, anyone)
         u = self.safety(self, x, v, u)
         return limit_acceleration(u, self.params.accel_limit), modes
 

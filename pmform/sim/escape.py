@@ -8,13 +8,13 @@ Stepanov, "Path-planning strategies for a point mobile automaton moving amidst u
 obstacles of arbitrary shape", *Algorithmica* 2, 1987), along a level set of the obstacle
 potential rather than along a sensed surface:
 
-* **trapped**: the agent has moved less than ``escape_progress`` in ``escape_time`` seconds,
-  and so has its target (a follower's slot moves with the leader: a follower that lags
+* **trapped**: the agent has stayed within the detection radius of an obstacle or a wall
+  for ``escape_time`` seconds and moved less than ``escape_progress`` in them, and so has
+  its target (a follower's slot moves with the leader: a follower that lags
   behind a moving formation is not trapped, its law is bringing it along), while it is
   farther than ``2·escape_progress`` from its target (the leader: farther than
-  ``slow_radius`` from the goal), within the detection radius of an obstacle or a wall,
-  and the way to its target climbs the obstacle potential (``(target − x)·g > 0``, ``g``
-  below): an obstacle is what holds it. An agent held by its teammates, or with a free way
+  ``slow_radius`` from the goal), and the way to its target climbs the obstacle potential
+  (``(target − x)·g > 0``, ``g`` below): an obstacle is what holds it. An agent held by its teammates, or with a free way
   it does not take, has no boundary to follow round;
 * **following**: it tracks the velocity ``speed · unit(τ - κ·(U - U_hit)/|g| · ĝ)`` with
   ``g = ∇U_ob`` where it is, ``ĝ = g/|g|``, ``τ = ±ĝ⊥`` (the side closer to its target's
@@ -31,6 +31,8 @@ potential rather than along a sensed surface:
   longer measures progress, and the law leads it again), once no obstacle or wall is within
   its detection radius (the boundary is behind it), or after ``escape_limit`` seconds; then
   its law takes over again;
+* **by default** (``control.escape = "auto"``) every run with team avoidance escapes; the
+  report's law (``control.team_avoidance = false``) does not;
 * **give up**: the leader (every agent, without a leader), whose target is the goal, is
   not trapped again once it has followed for ``escape_limit`` seconds: a leader that finds
   no way out follows once, and the simulation loop's stall watch, which waits while the
@@ -46,13 +48,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..core.switching import velocity_tracking
 from . import kernels
 
 if TYPE_CHECKING:
     from .control import ControlParams, FormationController
 
 __all__ = ["BoundaryEscape", "EscapeParams", "EscapeScene"]
+
+ONE_RUN = np.zeros(1, dtype=np.intp)
+"""The runs of a run alone: its state is run 0's."""
 
 LEVEL_GAIN = 1.0
 """``κ`` (1/m): how fast an agent returns to the level set it follows."""
@@ -62,7 +66,7 @@ LEVEL_GAIN = 1.0
 class EscapeParams:
     """When an agent counts as trapped (``time``, ``progress``) and how long it may follow
     a boundary (``limit``), in seconds and metres, by run; ``on`` whether the run escapes
-    at all (``control.escape = "boundary"``)."""
+    at all (:attr:`pmform.sim.control.ControlParams.escapes`)."""
 
     time: np.ndarray
     progress: np.ndarray
@@ -75,7 +79,7 @@ class EscapeParams:
         return cls(np.array([c.escape_time for c in controls]),
                    np.array([c.escape_progress for c in controls]),
                    np.array([c.escape_limit for c in controls]),
-                   np.array([c.escape == "boundary" for c in controls]))
+                   np.array([c.escapes for c in controls]))
 
 
 @dataclass(frozen=True)
@@ -129,6 +133,11 @@ class BoundaryEscape:
         self.gave_up = np.zeros(m, dtype=bool)
         self.counts = np.zeros(runs, dtype=np.int64)
         """Boundary-following episodes begun, by run."""
+        self.busy = np.zeros(runs, dtype=bool)
+        """Whether an agent of run k follows a boundary."""
+        self.idle = False
+        """Whether no agent was near an obstacle or following at the last control period
+        (a run alone skips its watch then)."""
 
     STATE = ("anchor", "target_anchor", "hit_target", "since", "following", "hit", "level",
              "side", "started", "gave_up")
@@ -144,7 +153,7 @@ class BoundaryEscape:
             getattr(self, name)[:] = getattr(other, name)[k * n:(k + 1) * n]
         for name in self.PLACES:
             getattr(self, name)[:] -= offset
-        self.counts[:] = other.counts[k]
+        self.counts[:], self.busy[:] = other.counts[k], other.busy[k]
 
     @property
     def episodes(self) -> int:
@@ -158,15 +167,23 @@ class BoundaryEscape:
         return bool(following.any() if leader is None else following[leader])
 
     def adjust(self, controller: FormationController, x: np.ndarray, v: np.ndarray, t: float,
-               u: np.ndarray, near: np.ndarray) -> np.ndarray:
+               u: np.ndarray, near: np.ndarray, anyone: bool) -> np.ndarray:
         """``u`` with the inputs of the agents that follow a boundary replaced; ``near``
-        marks the agents within the detection radius of an obstacle or a wall."""
+        marks the agents within the detection radius of an obstacle or a wall, ``anyone``
+        whether there is one. With none near and none following, nothing can be trapped
+        and the watch is skipped."""
+        if not (anyone or self.busy[0]):
+            if not self.idle:                  # what the watch would do: nobody anchored
+                self.anchor[:, 0] = np.nan
+                self.idle = True
+            return u
+        self.idle = False
         c = controller
         obs, p = c.obstacles, c.params
         lead = -1 if c.leader is None else c.leader
-        target, marks = self.watch(x, c.offsets, np.zeros(1, np.intp), np.array([lead]),
-                                   c.goal[None], near, t, np.array([p.slow_radius]))
-        if not (marks.any() or self.following.any()):
+        target, marks, acting = self.watch(x, c.offsets, ONE_RUN, np.array([lead]),
+                                           c.goal[None], near, t, np.array([p.slow_radius]))
+        if not acting[0]:
             return u
         scene = EscapeScene(obs.starts, obs.ends, obs.capsule_radii, c.term, c.slope,
                             np.array(c.potential.arguments()), c.radius, c.leader,
@@ -183,18 +200,18 @@ class BoundaryEscape:
 
     def watch(self, x: np.ndarray, offsets: np.ndarray, runs: np.ndarray, leader: np.ndarray,
               goal: np.ndarray, near: np.ndarray, t: float,
-              slow_radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+              slow_radius: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The bookkeeping of one control period for the runs ``runs`` (their agents the
         rows of ``x``, run by run; their leaders, goals and slow radii by row), with
-        their parameters: :func:`pmform.sim.kernels.escape_watch`'s ``target`` and
-        ``marks``."""
+        their parameters: :func:`pmform.sim.kernels.escape_watch`'s ``target``, ``marks``
+        and ``acting``."""
         p = self.params
-        target, marks, _ = kernels.escape_watch(
-            x, offsets, self.n, runs, leader, goal, p.on[runs], self.anchor,
-            self.target_anchor, self.since, self.following, self.hit, self.hit_target,
-            self.started, self.gave_up, near, t, p.progress[runs], p.time[runs],
-            p.limit[runs], slow_radius)
-        return target, marks
+        if runs is not ONE_RUN:
+            p = EscapeParams(p.time[runs], p.progress[runs], p.limit[runs], p.on[runs])
+        return kernels.escape_watch(
+            x, offsets, self.n, runs, leader, goal, p.on, self.anchor, self.target_anchor,
+            self.since, self.following, self.hit, self.hit_target, self.started,
+            self.gave_up, near, t, p.progress, p.time, p.limit, slow_radius)
 
     def respond(self, k: int, scene: EscapeScene, x: np.ndarray, v: np.ndarray, t: float,
                 u: np.ndarray, target: np.ndarray, marks: np.ndarray,
@@ -232,19 +249,13 @@ class BoundaryEscape:
                 following[i] = False
                 self.anchor[k * n + i], self.target_anchor[k * n + i] = x[i], target[i]
                 self.since[k * n + i] = t
-        if not following.any():                # nobody follows now
+        self.busy[k] = following.any()
+        if not self.busy[k]:                   # nobody follows now
             return u
         u = u.copy()
-        force = team()
-        for i in np.flatnonzero(following):
-            value, g = scene.field(i, x[i])
-            size = float(np.hypot(*g))
-            if not size > 0:
-                continue
-            normal = g / size
-            direction = (side[i] * np.array([-normal[1], normal[0]])
-                         - LEVEL_GAIN * (value - level[i]) / size * normal)
-            direction /= max(float(np.hypot(*direction)), 1e-300)
-            speed = scene.cruise_speed if i == scene.leader else scene.max_speed
-            u[i] = velocity_tracking(v[i], speed * direction, scene.track_gain) + force[i]
+        kernels.boundary_inputs(u, x, v, following, side, level, scene.starts, scene.ends,
+                                scene.capsule_radii, scene.radius, scene.term, scene.slope,
+                                scene.arguments, -1 if scene.leader is None else scene.leader,
+                                LEVEL_GAIN, scene.cruise_speed, scene.max_speed,
+                                scene.track_gain, team())
         return u

@@ -1220,8 +1220,10 @@ def escape_watch(x: np.ndarray, offsets: np.ndarray, n: int, runs: np.ndarray,
     ``slow_radius[r]`` are the run's; a run with ``on[r]`` False is left alone.
 
     Each agent's target is the goal (the leader, or every agent when ``leader < 0``) or its
-    slot ``x_leader - h_leader + h_i``. An agent that has moved, or whose target has moved,
-    more than ``progress`` from its anchors gets new anchors at time ``t``. A following agent
+    slot ``x_leader - h_leader + h_i``. An agent that is not ``near`` an obstacle and not
+    following has no anchor (nan); one that is near, and has none or has moved, or whose
+    target has moved, more than ``progress`` from its anchors gets new anchors at time
+    ``t``: the time it may be trapped after counts from when it came near. A following agent
     stops following (new anchors) when it is not ``near`` an obstacle, its target has moved
     ``progress`` from where it was trapped, or it has followed ``limit`` seconds; in the
     last case an agent whose target is the goal has given up (``gave_up``) and is not
@@ -1238,12 +1240,12 @@ def escape_watch(x: np.ndarray, offsets: np.ndarray, n: int, runs: np.ndarray,
         the potential; :data:`LEAVE` for the following agents ``progress`` closer to their
         target than where they were trapped: they leave if the way to their target is
         free; :data:`STOP` for the following agents that stop following; else 0.
-    busy : (R,) bool array
-        Whether an agent of the run goes on following.
+    acting : (R,) bool array
+        Whether an agent of the run is marked or goes on following.
     """
     target = np.empty((x.shape[0], 2))
     marks = np.zeros(x.shape[0], np.int8)
-    busy = np.zeros(leader.shape[0], np.bool_)
+    acting = np.zeros(leader.shape[0], np.bool_)
     for r in range(leader.shape[0]):
         if not on[r]:
             continue
@@ -1264,24 +1266,61 @@ def escape_watch(x: np.ndarray, offsets: np.ndarray, n: int, runs: np.ndarray,
             reset = not still
             target_moved = math.hypot(tx - hit_target[k, 0], ty - hit_target[k, 1]) > step
             if following[k]:
+                acting[r] = True
                 if not near[q] or t - started[k] > limit[r] or target_moved:
                     marks[q] = STOP
                     reset = True
                     gave_up[k] = (lead < 0 or i == lead) and near[q] and not target_moved
-                else:
-                    busy[r] = True
-                    if distance < hit[k] - step:
-                        marks[q] = LEAVE
+                elif distance < hit[k] - step:
+                    marks[q] = LEAVE
             else:
                 gave_up[k] = gave_up[k] and not target_moved      # a new goal: try again
-                if (still and near[q] and t - since[k] > wait[r] and not gave_up[k]
+                if not near[q]:                # the clock starts when it comes near
+                    anchor[k, 0] = math.nan
+                    continue
+                if (still and t - since[k] > wait[r] and not gave_up[k]
                         and distance > (slow_radius[r] if i == lead else 2.0 * step)):
                     marks[q] = TRAP
+                    acting[r] = True
             if reset:
                 anchor[k, 0], anchor[k, 1] = x[q, 0], x[q, 1]
                 target_anchor[k, 0], target_anchor[k, 1] = tx, ty
                 since[k] = t
-    return target, marks, busy
+    return target, marks, acting
+
+
+@njit(cache=True)
+def boundary_inputs(u: np.ndarray, x: np.ndarray, v: np.ndarray, following: np.ndarray,
+                    side: np.ndarray, level: np.ndarray, starts: np.ndarray, ends: np.ndarray,
+                    capsule_radii: np.ndarray, radius: np.ndarray, term: Any, slope: Any,
+                    arguments: np.ndarray, leader: int, level_gain: float, cruise: float,
+                    fastest: float, gain: float, team: np.ndarray) -> None:
+    """The inputs of the agents that follow a boundary
+    (:class:`pmform.sim.escape.BoundaryEscape`), written into their rows of ``u``.
+
+    With ``U, g`` the obstacle potential and its gradient at ``x_i`` (:func:`field_at`),
+    ``ĝ = g/|g|`` and ``τ = side_i·ĝ⊥``, agent i tracks (``u = gain·(v_d - v)``,
+    :func:`pmform.core.switching.velocity_tracking`) the velocity
+    ``speed · unit(τ - level_gain·(U - level_i)/|g| · ĝ)``, ``speed`` being ``cruise`` for
+    the ``leader`` and ``fastest`` for the others, plus the teammates' repulsion
+    ``team_i``. An agent where the gradient vanishes keeps its input.
+    """
+    for i in range(x.shape[0]):
+        if not following[i]:
+            continue
+        value, gx, gy = field_at(x[i, 0], x[i, 1], radius[i], starts, ends, capsule_radii,
+                                 term, slope, arguments)
+        size = math.hypot(gx, gy)
+        if not size > 0:
+            continue
+        nx, ny = gx / size, gy / size
+        pull = level_gain * (value - level[i]) / size
+        dx = side[i] * -ny - pull * nx
+        dy = side[i] * nx - pull * ny
+        length = max(math.hypot(dx, dy), 1e-300)
+        speed = cruise if i == leader else fastest
+        u[i, 0] = gain * (speed * (dx / length) - v[i, 0]) + team[i, 0]
+        u[i, 1] = gain * (speed * (dy / length) - v[i, 1]) + team[i, 1]
 
 
 @njit(cache=True)

@@ -598,10 +598,8 @@ class _Passes:
         ``team_other`` the teammates by agent and ``grad`` the gradient of their
         repulsion (None without a pair)."""
         escape, rows, ids, n = self.escape, self.rows, self.ids, self.n
-        target, marks = escape.watch(x, rows["h"], ids, rows["leader"], rows["goal"], near,
-                                     t, rows["gains"][:, 3])
-        acting = (marks.reshape(-1, n).any(axis=1)
-                  | escape.following.reshape(-1, n)[ids].any(axis=1))
+        target, marks, acting = escape.watch(x, rows["h"], ids, rows["leader"], rows["goal"],
+                                             near, t, rows["gains"][:, 3])
         for r in np.flatnonzero(acting).tolist():
             k, a = int(ids[r]), r * n
             mine = slice(a, a + n)

@@ -4,8 +4,10 @@ random cluttered fields (:func:`pmform.scenario.fields.random_field`).
 A method is a name built from a mode and options, each a set of scenario overrides
 (:func:`method_overrides`): ``paper`` (the report's switching scheme, §IV) or ``blended``,
 then ``+team`` (teammates avoid one another), ``+cbf`` (the control-barrier-function filter)
-and ``+escape`` (boundary following out of local minima); a mode without ``+team`` is the
-report's law, which avoids obstacles only. Every method runs on every case through the
+and ``+escape`` (boundary following out of local minima); a part a name leaves out is off,
+so a mode alone is the report's law, which avoids obstacles only, and ``paper+team+escape``
+is the switching scheme as a scenario gives it by default (team avoidance on, and with it
+``control.escape = "auto"``). Every method runs on every case through the
 sweep machinery: worker processes or a Dask cluster, one run folder per resolved scenario
 (named by its digest, so an interrupted comparison resumes), and the table rebuilt from the
 run folders: ``comparison.csv`` (every run), ``comparison.md`` (per method: the cases crossed
@@ -64,14 +66,16 @@ def method_overrides(name: str) -> dict[str, Any]:
     Examples
     --------
     >>> method_overrides("blended+cbf")
-    {'control.mode': 'blended', 'control.team_avoidance': False, 'control.safety': 'cbf'}
+    {'control.mode': 'blended', 'control.team_avoidance': False, 'control.escape': 'none', \
+'control.safety': 'cbf'}
     """
     mode, *options = name.split("+")
     if mode not in MODES or len(set(options)) != len(options) or not set(options) <= set(
             OPTIONS):
         raise ValueError(f"method {name!r}: expected a mode ({', '.join(MODES)}) followed by "
                          f"options among {', '.join('+' + o for o in OPTIONS)}, each once")
-    overrides: dict[str, Any] = {"control.mode": mode, "control.team_avoidance": False}
+    overrides: dict[str, Any] = {"control.mode": mode, "control.team_avoidance": False,
+                                 "control.escape": "none"}
     for option in options:
         overrides.update(OPTIONS[option])
     return overrides
