@@ -61,7 +61,8 @@ def test_an_impossible_field_is_refused():
 
 def test_a_method_is_a_mode_and_options():
     assert method_overrides("paper") == {"control.mode": "paper",
-                                         "control.team_avoidance": False}
+                                         "control.team_avoidance": False,
+                                         "control.escape": "none"}
     assert method_overrides("blended+team+cbf+escape") == {
         "control.mode": "blended", "control.team_avoidance": True, "control.safety": "cbf",
         "control.escape": "boundary"}

@@ -362,6 +362,67 @@ def test_field_at_one_point_matches_the_numpy_potential_and_gradient(kind):
                                    atol=1e-12 * np.abs(want_grad).max())
 
 
+def test_boundary_inputs_match_the_numpy_statement():
+    """The following agents' inputs (``pmform.sim.escape``) against the NumPy statement:
+    ``k_v·(speed·unit(τ - κ(U - U_hit)/|g|·ĝ) - v) + team``, τ = side·ĝ⊥, the leader at the
+    cruise speed, the others at the top speed; the rows of agents not following untouched."""
+    rng = np.random.default_rng(5)
+    n, m = 12, 6
+    centers, radii = rng.uniform(-10, 10, (m, 2)), rng.uniform(0.5, 2.0, m)
+    p = potentials.PotentialParams(kind="gaussian", w2=100.0, sigma=4.0)
+    term, slope = kernels.kind_callbacks("gaussian")
+    x, v = rng.uniform(-12, 12, (n, 2)), rng.normal(size=(n, 2))
+    radius = rng.uniform(0.5, 1.0, n)
+    following = rng.random(n) < 0.6
+    following[0] = True
+    side, level = rng.choice([-1.0, 1.0], n), rng.uniform(0, 50, n)
+    team, u = rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
+    got = u.copy()
+    kernels.boundary_inputs(got, x, v, following, side, level, centers, centers, radii,
+                            radius, term, slope, np.array(p.arguments()), 0, 1.0, 2.0, 4.0,
+                            2.5, team)
+    for i in range(n):
+        if not following[i]:
+            np.testing.assert_array_equal(got[i], u[i])
+            continue
+        value = potentials.obstacle_potential(x[i], centers, radii, radius[i], p)
+        g = potentials.obstacle_gradient(x[i], centers, radii, radius[i], p)
+        normal = g / np.linalg.norm(g)
+        direction = side[i] * np.array([-normal[1], normal[0]]) - (
+            (value - level[i]) / np.linalg.norm(g) * normal)
+        speed = 2.0 if i == 0 else 4.0
+        want = 2.5 * (speed * direction / np.linalg.norm(direction) - v[i]) + team[i]
+        np.testing.assert_allclose(got[i], want, rtol=1e-9, atol=1e-12)
+    assert following.sum() < n
+
+
+def test_the_escape_watch_anchors_only_agents_near_an_obstacle():
+    """An agent away from every obstacle has no anchor, so its trap clock starts when it
+    comes near (``kernels.escape_watch``); one near is anchored where it is, at that time,
+    and trapped once it has stayed still for the wait."""
+    from pmform.sim.escape import BoundaryEscape, EscapeParams
+
+    class Control:
+        escape_time, escape_progress, escape_limit, escapes = 5.0, 1.0, 120.0, True
+
+    escape = BoundaryEscape(EscapeParams.of([Control]), 3)
+    x = np.array([[0.0, 0.0], [10.0, 0.0], [20.0, 0.0]])
+    h = np.zeros((3, 2))
+    near = np.array([False, True, True])
+    goal = np.array([[100.0, 0.0]])
+    for t in (0.0, 3.0, 5.5):
+        _, marks, acting = escape.watch(x, h, np.zeros(1, np.intp), np.array([-1]), goal,
+                                        near, t, np.array([10.0]))
+        assert np.isnan(escape.anchor[0, 0]) and (escape.anchor[1:] == x[1:]).all()
+        assert (escape.since[1:] == 0.0).all()
+    assert marks.tolist() == [0, kernels.TRAP, kernels.TRAP] and acting.tolist() == [True]
+    near[:] = [True, False, True]
+    _, marks, _ = escape.watch(x, h, np.zeros(1, np.intp), np.array([-1]), goal, near, 6.0,
+                               np.array([10.0]))
+    assert marks.tolist() == [0, 0, kernels.TRAP]           # agent 0's clock starts now
+    assert escape.since[0] == 6.0 and np.isnan(escape.anchor[1, 0])
+
+
 def _numpy_limit(u, limit):
     """The acceleration limit as NumPy states it: every row scaled by min(1, limit/|u|)."""
     norms = np.sqrt(u[:, 0] * u[:, 0] + u[:, 1] * u[:, 1])

@@ -84,10 +84,14 @@ def check_corridor():
     assert res.scenario.walls is not None
     # the rectangle (10 m across, plus the agents' radii) is wider than the corridor (8 m)
     assert np.ptp(res.scenario.offsets[:, 1]) + 2.0 > 8.0
-    # without the formation change the followers never get through
-    stuck = run("corridor.py", script=False)
+    # without the formation change and the escape the followers never get through
+    stuck = run("corridor.py", {"control.escape": "none"}, script=False)
     assert not stuck.metrics["reached_goal"]
     assert np.count_nonzero(stuck.positions[-1, :, 0] < 50.0) == 2    # behind the barrier
+    # with the escape (the default) they follow the barrier round, later and off-slot
+    round_it = run("corridor.py", script=False)
+    assert round_it.metrics["reached_goal"] and round_it.metrics["escape_episodes"] >= 1
+    assert round_it.metrics["time_to_goal"] > res.metrics["time_to_goal"] + 10.0
 
 
 def check_crossing():

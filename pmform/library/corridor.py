@@ -13,8 +13,10 @@ a hump at the entrance and the leader stalls in front of it).
 
 Should show: goal reached in the rectangle (about t = 66 s) with no contact of any kind and
 more than 2 m from the walls. Without the formation change (``scenario().with_script(None)``)
-the rectangle does not fit: the two followers whose slots lie beside the opening stay stuck
-behind the barrier, so the goal is not reached.
+the rectangle does not fit: the two followers whose slots lie beside the opening are held
+behind the barrier, and with ``control.escape = "none"`` they stay there, so the goal is not
+reached; with the escape (the default) they follow the barrier round and the goal is
+reached later (about t = 92 s).
 """
 
 from __future__ import annotations

@@ -285,7 +285,7 @@ class FormationController:
     def escaping(self) -> bool:
         """Whether the leader (any agent, without a leader) is following a boundary out of
         a local minimum now."""
-        return self.escape is not None and self.escape.escaping(0, self.leader)
+        return self.escape is not None and bool(self.escape.escaping[0])
 
     def new_state(self) -> None:
         """Forget what was found for the last state (the teammates), as every call does."""

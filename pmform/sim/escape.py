@@ -14,8 +14,8 @@ potential rather than along a sensed surface:
   behind a moving formation is not trapped, its law is bringing it along), while it is
   farther than ``2·escape_progress`` from its target (the leader: farther than
   ``slow_radius`` from the goal), and the way to its target climbs the obstacle potential
-  (``(target − x)·g > 0``, ``g`` below): an obstacle is what holds it. An agent held by its teammates, or with a free way
-  it does not take, has no boundary to follow round;
+  (``(target − x)·g > 0``, ``g`` below): an obstacle is what holds it. An agent held by
+  its teammates, or with a free way it does not take, has no boundary to follow round;
 * **following**: it tracks the velocity ``speed · unit(τ - κ·(U - U_hit)/|g| · ĝ)`` with
   ``g = ∇U_ob`` where it is, ``ĝ = g/|g|``, ``τ = ±ĝ⊥`` (the side closer to its target's
   direction when trapped, or the side of a teammate beside it that follows a boundary
@@ -135,6 +135,9 @@ class BoundaryEscape:
         """Boundary-following episodes begun, by run."""
         self.busy = np.zeros(runs, dtype=bool)
         """Whether an agent of run k follows a boundary."""
+        self.escaping = np.zeros(runs, dtype=bool)
+        """Whether run k's leader (any agent of it, without a leader) follows a boundary:
+        its stall watch waits meanwhile."""
         self.idle = False
         """Whether no agent was near an obstacle or following at the last control period
         (a run alone skips its watch then)."""
@@ -154,17 +157,12 @@ class BoundaryEscape:
         for name in self.PLACES:
             getattr(self, name)[:] -= offset
         self.counts[:], self.busy[:] = other.counts[k], other.busy[k]
+        self.escaping[:] = other.escaping[k]
 
     @property
     def episodes(self) -> int:
         """Boundary-following episodes begun, over every run."""
         return int(self.counts.sum())
-
-    def escaping(self, k: int, leader: int | None) -> bool:
-        """Whether the leader of run k (any of its agents, without a leader) follows a
-        boundary now."""
-        following = self.following[k * self.n:(k + 1) * self.n]
-        return bool(following.any() if leader is None else following[leader])
 
     def adjust(self, controller: FormationController, x: np.ndarray, v: np.ndarray, t: float,
                u: np.ndarray, near: np.ndarray, anyone: bool) -> np.ndarray:
@@ -250,6 +248,7 @@ class BoundaryEscape:
                 self.anchor[k * n + i], self.target_anchor[k * n + i] = x[i], target[i]
                 self.since[k * n + i] = t
         self.busy[k] = following.any()
+        self.escaping[k] = self.busy[k] if scene.leader is None else following[scene.leader]
         if not self.busy[k]:                   # nobody follows now
             return u
         u = u.copy()

@@ -402,7 +402,8 @@ class _Passes:
         escape = EscapeParams.of(controls)
         self.escape = BoundaryEscape(escape, n) if escape.on.any() else None
         """Every run's boundary following (``control.escape``), None when no run escapes."""
-        self.escaping = np.zeros(len(scenarios), dtype=bool)
+        self.escaping = (self.escape.escaping if self.escape is not None
+                         else np.zeros(len(scenarios), dtype=bool))
         """Whether run k's leader (any agent of it, without a leader) follows a boundary:
         its stall watch waits meanwhile."""
         self._scenes: dict[int, EscapeScene] = {}
@@ -613,7 +614,6 @@ class _Passes:
             scene = self._scene(k)
             u[mine] = escape.respond(k, scene, x[mine], v[mine], t, u[mine], target[mine],
                                      marks[mine], beside, team)
-            self.escaping[k] = escape.escaping(k, scene.leader)
 
     def result(self, k: int, status: str, reason: str, steps: int, t: float,
                wall_time: float) -> Result:
