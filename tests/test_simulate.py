@@ -132,7 +132,7 @@ def test_a_leader_trapped_in_a_local_minimum_stops_as_stalled():
         "simulation": {"duration": 200.0, "stall_time": 15.0},
         "agents": {"count": 1, "leader": 0, "positions": [[0.0, 0.0]]},
         "graph": {"kind": "complete"}, "formation": {"shape": "line"},
-        "control": {"mode": "blended"},
+        "control": {"mode": "blended", "escape": "none"},
         "obstacles": [{"x": 40.0, "y": 0.0, "radius": 5.0}],
         "goal": {"x": 80.0, "y": 0.0},
     })
@@ -142,6 +142,10 @@ def test_a_leader_trapped_in_a_local_minimum_stops_as_stalled():
     assert res.positions[-1, 0, 0] < 40.0 - 5.0          # still in front of the obstacle
     assert "stall_time" in res.metrics["reason"]
     assert res.contact_count() == 0
+    # with the escape (the default with team avoidance) it follows the obstacle round
+    out = pmform.simulate(sc.with_overrides({"control.escape": "auto"}))
+    assert out.metrics["status"] == "goal_reached" and out.contact_count() == 0
+    assert out.metrics["escape_episodes"] == 1
 
 
 def test_recorded_rows_are_put_in_place_chunk_by_chunk_and_hold_what_is_written():
