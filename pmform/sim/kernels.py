@@ -1233,6 +1233,7 @@ def escape_watch(x: np.ndarray, offsets: np.ndarray, n: int, runs: np.ndarray,
     Returns
     -------
     target : (R·n, 2) array
+        nan for the agents neither near, following nor given up (nothing reads it).
     marks : (R·n,) int8 array
         :data:`TRAP` for the agents not following, farther from their target than
         ``2·progress`` (the leader: than ``slow_radius``), ``near`` an obstacle and without
@@ -1243,7 +1244,7 @@ def escape_watch(x: np.ndarray, offsets: np.ndarray, n: int, runs: np.ndarray,
     acting : (R,) bool array
         Whether an agent of the run is marked or goes on following.
     """
-    target = np.empty((x.shape[0], 2))
+    target = np.full((x.shape[0], 2), np.nan)
     marks = np.zeros(x.shape[0], np.int8)
     acting = np.zeros(leader.shape[0], np.bool_)
     for r in range(leader.shape[0]):
@@ -1253,6 +1254,9 @@ def escape_watch(x: np.ndarray, offsets: np.ndarray, n: int, runs: np.ndarray,
         step = progress[r]
         for i in range(n):
             q, k = a + i, b + i
+            if not (following[k] or near[q] or gave_up[k]):
+                anchor[k, 0] = math.nan        # the clock starts when it comes near
+                continue
             if lead < 0 or i == lead:
                 tx, ty = goal[r, 0], goal[r, 1]
             else:
