@@ -398,7 +398,6 @@ class _Passes:
         self.accel_limit = np.array([c.accel_limit for c in controls])
         self.laplacians = [scipy.sparse.csr_array(graph.laplacian(sc.adjacency))
                            for sc in scenarios]
-        self.speeds = self.gains[:, [2, 1, 0]]     # cruise, max speed, tracking gain
         escape = EscapeParams.of(controls)
         self.escape = BoundaryEscape(escape, n) if escape.on.any() else None
         """Every run's boundary following (``control.escape``), None when no run escapes."""
@@ -581,7 +580,7 @@ class _Passes:
             mine = np.r_[pack.obstacle_base[k]:pack.obstacle_base[k + 1],
                          obs.count + pack.wall_base[k]:obs.count + pack.wall_base[k + 1]]
             leader = int(self.leader[k])
-            cruise, fastest, gain = self.speeds[k].tolist()
+            gain, fastest, cruise = self.gains[k, :3].tolist()   # track_gain, max, cruise
             self._scenes[k] = EscapeScene(obs.starts[mine], obs.ends[mine],
                                           obs.capsule_radii[mine], self.term, self.slope,
                                           np.ascontiguousarray(self.potential[k, 2:]),
