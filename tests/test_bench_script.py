@@ -119,4 +119,4 @@ def test_timed_stages_add_up_within_the_loop_and_are_taken_off_after(bench):
     assert [getattr(owner, name) for _, owner, name in bench.LOOP_STAGES] == originals
     assert spent["pymunk Space.step"] > 0 and spent["controller (FormationController.__call__)"] > 0
     assert sum(spent.values()) < result.metrics["wall_time"]   # only what the loop timed
-    assert spent["wall gaps (ObstacleNeighbours.min_wall_gap)"] == 0    # the run has no walls
+    assert spent["obstacle and wall gaps (ObstacleClearance.min_gaps)"] > 0

@@ -137,24 +137,34 @@ def capsule_case(seed):
 
 def test_listed_gaps_of_circles_and_walls_and_flags():
     x, agent, capsule, starts, ends, radius_sum, is_wall, expected = capsule_case(3)
-    gap, smallest, smallest_wall = kernels.listed_gaps(x, agent, capsule, starts, ends,
-                                                       radius_sum, is_wall)
+    gap = kernels.listed_gaps(x, agent, capsule, starts, ends, radius_sum)
     np.testing.assert_allclose(gap, expected, rtol=0, atol=1e-12)
-    assert smallest == expected[~is_wall[capsule]].min()
-    assert smallest_wall == expected[is_wall[capsule]].min()
-    assert kernels.listed_gaps(x, agent[:0], capsule[:0], starts, ends, radius_sum[:0],
-                               is_wall)[1:] == (np.inf, np.inf)
+    assert len(kernels.listed_gaps(x, agent[:0], capsule[:0], starts, ends,
+                                   radius_sum[:0])) == 0
     built = x + [0.3, 0.4]                                 # every agent moved 0.5
-    stale, current_gap, *current = kernels.current_listed_gaps(
-        x, built, 0.5 + 1e-9, starts, starts.copy(), agent, capsule, ends, radius_sum, is_wall)
-    assert not stale and current == [smallest, smallest_wall]
+    stale, current_gap = kernels.current_listed_gaps(
+        x, built, 0.5 + 1e-9, starts, starts.copy(), agent, capsule, ends, radius_sum)
+    assert not stale
     np.testing.assert_array_equal(current_gap, gap)
     assert kernels.current_listed_gaps(x, built, 0.49, starts, starts, agent, capsule, ends,
-                                       radius_sum, is_wall)[0]
+                                       radius_sum)[0]
     moved = starts.copy()
     moved[2] += [0.0, 0.6]                                 # an obstacle moved 0.6
     assert kernels.current_listed_gaps(x, x, 0.5, starts, moved, agent, capsule, ends,
-                                       radius_sum, is_wall)[0]
+                                       radius_sum)[0]
+    # the minima over obstacles and walls, the same gaps, and how far things moved
+    smallest, smallest_wall, distance = kernels.listed_capsule_minima(
+        x, built, starts, moved, agent, capsule, ends, radius_sum, is_wall)
+    assert smallest == gap[~is_wall[capsule]].min()
+    assert smallest_wall == gap[is_wall[capsule]].min()
+    assert distance == pytest.approx(0.5 + 0.6, abs=1e-12)
+    assert kernels.listed_capsule_minima(x, x, starts, starts, agent[:0], capsule[:0], ends,
+                                         radius_sum[:0], is_wall) == (np.inf, np.inf, 0.0)
+    x[agent[0], 0] = np.nan
+    assert all(np.isnan(kernels.listed_capsule_minima(x, built, starts, starts, agent,
+                                                      capsule, ends, radius_sum,
+                                                      is_wall)[k]) for k in (1 - int(
+        is_wall[capsule[0]]), 2))
     for distance in (4.0, -10.0):
         out, anyone = kernels.flag_agents(30, agent, gap, distance)
         truth = np.zeros(30, dtype=bool)

@@ -13,7 +13,7 @@ import pytest
 from pmform.core import capsules, potentials
 from pmform.core.capsules import capsule_points
 from pmform.sim import kernels
-from pmform.sim.proximity import ObstacleNeighbours, Obstacles
+from pmform.sim.proximity import ObstacleClearance, ObstacleNeighbours, Obstacles
 
 
 def brute(x, radius, obstacles):
@@ -88,15 +88,16 @@ def test_list_matches_brute_force_with_moving_obstacles_and_walls(seed):
     obstacles = Obstacles(rng.uniform(0, 60, (m, 2)), rng.uniform(0.5, 3.0, m), moving,
                           walls=walls)
     lists = ObstacleNeighbours(obstacles, radius, horizon=6.0, skin=3.0)
+    clearance = ObstacleClearance(obstacles, radius, horizon=6.0, skin=3.0)
     x = rng.uniform(0, 60, (n, 2))
     drift = rng.normal(0, 0.03, (n, 2))         # agents slow, some obstacles fast
     obstacle_velocity = rng.normal(0, 0.6, (int(moving.sum()), 2))
-    rebuilds = 0
+    rebuilds = clearance_rebuilds = 0
     for step in range(150):
         x = x + drift + rng.normal(0, 0.02, x.shape)
         obstacles.move(obstacles.centers[obstacles.moving_rows] + obstacle_velocity,
                        obstacle_velocity)
-        built = lists._built_at
+        built, clearance_built = lists._built_at, getattr(clearance, "_built_at", None)
         every = brute(x, radius, obstacles)
         agent, capsule, gap = lists.gaps(x)
         rebuilds += lists._built_at is not built
@@ -104,8 +105,11 @@ def test_list_matches_brute_force_with_moving_obstacles_and_walls(seed):
         close = np.argwhere(every < lists.horizon)
         listed = set(zip(agent.tolist(), capsule.tolist(), strict=True))
         assert {tuple(p) for p in close.tolist()} <= listed      # nothing below horizon lost
-        assert lists.min_gap(x) == pytest.approx(min(every[:, :m].min(), 6.0), abs=1e-12)
-        assert lists.min_wall_gap(x) == pytest.approx(min(every[:, m:].min(), 6.0), abs=1e-12)
+        obstacle_gap, wall_gap = clearance.min_gaps(x)
+        clearance_rebuilds += clearance._built_at is not clearance_built
+        assert obstacle_gap == pytest.approx(min(every[:, :m].min(), 6.0), abs=1e-12)
+        assert wall_gap == pytest.approx(min(every[:, m:].min(), 6.0), abs=1e-12)
+        assert len(clearance.agent) < len(agent)       # the closest pairs only
         near, anyone = lists.near(x, 2.5)
         np.testing.assert_array_equal(near, (every < 2.5).any(axis=1))
         assert anyone == near.any()
@@ -124,17 +128,29 @@ def test_list_matches_brute_force_with_moving_obstacles_and_walls(seed):
             moving = moving[keep]
             obstacle_velocity = obstacle_velocity[1:]
     assert 2 <= rebuilds <= 100                     # rebuilt as things move, not every step
+    assert 2 <= clearance_rebuilds <= 100, clearance_rebuilds
 
 
 def test_no_obstacles_and_a_circle_only():
-    lists = ObstacleNeighbours(Obstacles(np.zeros((0, 2)), np.zeros(0)), [0.5, 0.5], 5.0)
+    nothing = Obstacles(np.zeros((0, 2)), np.zeros(0))
+    lists = ObstacleNeighbours(nothing, [0.5, 0.5], 5.0)
     x = np.array([[0.0, 0.0], [3.0, 0.0]])
-    assert lists.min_gap(x) == 5.0 and lists.min_wall_gap(x) == 5.0
+    assert ObstacleClearance(nothing, [0.5, 0.5], 5.0).min_gaps(x) == (5.0, 5.0)
     assert not lists.near(x, 5.0)[1]
-    one = ObstacleNeighbours(Obstacles([[0.0, 2.0]], [1.0]), [0.5, 0.5], 5.0)
-    assert one.min_gap(x) == pytest.approx(0.5)
-    assert one.min_wall_gap(x) == 5.0
+    circle = Obstacles([[0.0, 2.0]], [1.0])
+    one = ObstacleNeighbours(circle, [0.5, 0.5], 5.0)
+    assert ObstacleClearance(circle, [0.5, 0.5], 5.0).min_gaps(x) == pytest.approx((0.5, 5.0))
     np.testing.assert_array_equal(one.near(x, 1.0)[0], [True, False])
+
+
+def test_obstacle_clearance_searches_wider_when_the_agents_leave_the_obstacles():
+    """An agent that leaves an obstacle fast outruns the list's bound: the list is found
+    again, wider until it reaches the horizon, and the gap is exact all the way."""
+    circle = Obstacles([[0.0, 0.0]], [1.0])
+    clearance = ObstacleClearance(circle, [0.5], horizon=20.0, skin=1.0)
+    for distance in (1.6, 1.7, 4.0, 9.0, 19.0, 30.0, 2.0):
+        gap = clearance.min_gaps(np.array([[distance, 0.0]]))[0]
+        assert gap == pytest.approx(min(distance - 1.5, 20.0), abs=1e-12)
 
 
 def brute_pairs(x, radius, limit_of):

@@ -174,7 +174,7 @@ class FormationController:
     params : ControlParams
     potential : potentials.PotentialParams
     neighbours : pmform.sim.proximity.ObstacleNeighbours, optional
-        A neighbour list over ``obstacles``, shared with the loop's clearance measurement so
+        A neighbour list over ``obstacles`` to share between detection and the planner, so
         the distances of a state are computed once: used for detection while its horizon
         covers the detection radius, and for the planner while it covers the potential's
         reach (see :func:`neighbour_horizon`); otherwise the controller keeps lists of its

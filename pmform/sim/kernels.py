@@ -135,12 +135,21 @@ def moved_beyond(x: np.ndarray, x0: np.ndarray, limit: float) -> bool:
     return False
 
 
+@njit(cache=True, inline="always")
+def _capsule_gap(x: np.ndarray, a: int, c: int, starts: np.ndarray, ends: np.ndarray,
+                 radius_sum: float) -> float:
+    """The surface gap of agent ``a`` and capsule ``c``: the distance from ``x[a]`` to the
+    nearest point of segment ``starts[c]``-``ends[c]`` (:func:`_segment_offset`) minus
+    ``radius_sum``, the two radii."""
+    dx, dy = _segment_offset(x[a, 0] - starts[c, 0], x[a, 1] - starts[c, 1],
+                             ends[c, 0] - starts[c, 0], ends[c, 1] - starts[c, 1])
+    return math.sqrt(dx * dx + dy * dy) - radius_sum
+
+
 @njit(cache=True)
 def listed_gaps(x: np.ndarray, agent: np.ndarray, capsule: np.ndarray, starts: np.ndarray,
-                ends: np.ndarray, radius_sum: np.ndarray,
-                is_wall: np.ndarray) -> tuple[np.ndarray, float, float]:
-    """Surface gaps of listed agent-capsule pairs, and their minima over obstacles and over
-    walls.
+                ends: np.ndarray, radius_sum: np.ndarray) -> np.ndarray:
+    """Surface gaps of listed agent-capsule pairs.
 
     A capsule is the segment ``starts[c]``-``ends[c]`` grown by a radius (a circle is the
     zero-length case); ``gap[k]`` is the distance from ``x[agent[k]]`` to the nearest point
@@ -152,26 +161,56 @@ def listed_gaps(x: np.ndarray, agent: np.ndarray, capsule: np.ndarray, starts: n
     Returns
     -------
     gap : (P,) array
-    smallest_obstacle, smallest_wall : float
-        ``gap[~is_wall[capsule]].min(initial=inf)`` and ``gap[is_wall[capsule]].min(...)``.
     """
     m = agent.shape[0]
     gap = np.empty(m)
+    for k in range(m):
+        gap[k] = _capsule_gap(x, agent[k], capsule[k], starts, ends, radius_sum[k])
+    return gap
+
+
+@njit(cache=True)
+def listed_capsule_minima(x: np.ndarray, x0: np.ndarray, starts: np.ndarray,
+                          starts0: np.ndarray, agent: np.ndarray, capsule: np.ndarray,
+                          ends: np.ndarray, radius_sum: np.ndarray,
+                          is_wall: np.ndarray) -> tuple[float, float, float]:
+    """The smallest gaps of a list of agent-capsule pairs now, over obstacles and over
+    walls, and how far agents and capsules have moved since ``x0`` and ``starts0``.
+
+    Returns
+    -------
+    smallest_obstacle, smallest_wall : float
+        ``gap[~is_wall[capsule]].min(initial=inf)`` and ``gap[is_wall[capsule]].min(...)``
+        of :func:`listed_gaps`' gaps, computed the same way (nan when a gap is not finite).
+    moved : float
+        ``max_i |x_i - x0_i| + max_c |starts_c - starts0_c|`` (nan when not finite): no
+        pair's gap has changed by more than this since then.
+    """
     smallest_obstacle = np.inf
     smallest_wall = np.inf
-    for k in range(m):
-        a = agent[k]
+    for k in range(agent.shape[0]):
         c = capsule[k]
-        dx, dy = _segment_offset(x[a, 0] - starts[c, 0], x[a, 1] - starts[c, 1],
-                                 ends[c, 0] - starts[c, 0], ends[c, 1] - starts[c, 1])
-        g = math.sqrt(dx * dx + dy * dy) - radius_sum[k]
-        gap[k] = g
+        g = _capsule_gap(x, agent[k], c, starts, ends, radius_sum[k])
         if is_wall[c]:
-            if g < smallest_wall:
-                smallest_wall = g
-        elif g < smallest_obstacle:
-            smallest_obstacle = g
-    return gap, smallest_obstacle, smallest_wall
+            if not g >= smallest_wall:
+                smallest_wall = g if g < smallest_wall else np.nan
+        elif not g >= smallest_obstacle:
+            smallest_obstacle = g if g < smallest_obstacle else np.nan
+    return smallest_obstacle, smallest_wall, _largest_move(x, x0) + _largest_move(starts,
+                                                                                 starts0)
+
+
+@njit(cache=True)
+def _largest_move(x: np.ndarray, x0: np.ndarray) -> float:
+    """``np.hypot(*(x - x0).T).max(initial=0)``, nan when a row is not finite."""
+    moved2 = 0.0
+    for i in range(x.shape[0]):
+        dx = x[i, 0] - x0[i, 0]
+        dy = x[i, 1] - x0[i, 1]
+        d2 = dx * dx + dy * dy
+        if not d2 <= moved2:
+            moved2 = d2 if d2 > moved2 else np.nan
+    return math.sqrt(moved2)
 
 
 @njit(cache=True)
@@ -189,17 +228,14 @@ def _segment_offset(ax: float, ay: float, ex: float, ey: float) -> tuple[float, 
 @njit(cache=True)
 def current_listed_gaps(x: np.ndarray, x0: np.ndarray, limit: float, starts: np.ndarray,
                         starts0: np.ndarray, agent: np.ndarray, capsule: np.ndarray,
-                        ends: np.ndarray, radius_sum: np.ndarray,
-                        is_wall: np.ndarray) -> tuple[bool, np.ndarray, float, float]:
+                        ends: np.ndarray, radius_sum: np.ndarray) -> tuple[bool, np.ndarray]:
     """:func:`listed_gaps` of a Verlet list built with the agents at ``x0`` and the capsules
-    at ``starts0``, with its staleness check in the same call: ``(True, empty, nan, nan)``
-    when :func:`moved_beyond` ``(x, x0, limit)`` or ``(starts, starts0, limit)`` (a moving
-    obstacle went that far), else ``(False, gap, smallest_obstacle, smallest_wall)``."""
+    at ``starts0``, with its staleness check in the same call: ``(True, empty)`` when
+    :func:`moved_beyond` ``(x, x0, limit)`` or ``(starts, starts0, limit)`` (a moving
+    obstacle went that far), else ``(False, gap)``."""
     if moved_beyond(x, x0, limit) or moved_beyond(starts, starts0, limit):
-        return True, np.empty(0), np.nan, np.nan
-    gap, smallest_obstacle, smallest_wall = listed_gaps(x, agent, capsule, starts, ends,
-                                                        radius_sum, is_wall)
-    return False, gap, smallest_obstacle, smallest_wall
+        return True, np.empty(0)
+    return False, listed_gaps(x, agent, capsule, starts, ends, radius_sum)
 
 
 @njit(cache=True)
@@ -262,8 +298,6 @@ def capsule_pairs(x: np.ndarray, agent_radius: np.ndarray, starts: np.ndarray,
     found_gap = np.empty(capacity)
     found = 0
     for k in range(c):
-        ex = ends[k, 0] - starts[k, 0]
-        ey = ends[k, 1] - starts[k, 1]
         reach = within + rmax + radii[k]
         a0 = max(int(math.floor((min(starts[k, 0], ends[k, 0]) - reach - xmin) * inv)), 0)
         a1 = min(int(math.floor((max(starts[k, 0], ends[k, 0]) + reach - xmin) * inv)), nx - 1)
@@ -274,9 +308,7 @@ def capsule_pairs(x: np.ndarray, agent_radius: np.ndarray, starts: np.ndarray,
                 cell_index = b * nx + a
                 for t in range(start[cell_index], start[cell_index + 1]):
                     i = order[t]
-                    dx, dy = _segment_offset(x[i, 0] - starts[k, 0], x[i, 1] - starts[k, 1],
-                                             ex, ey)
-                    g = math.sqrt(dx * dx + dy * dy) - (agent_radius[i] + radii[k])
+                    g = _capsule_gap(x, i, k, starts, ends, agent_radius[i] + radii[k])
                     if g < within:
                         if found == capacity:
                             capacity *= 2
@@ -477,7 +509,13 @@ def listed_pair_gaps(x: np.ndarray, x0: np.ndarray, first: np.ndarray, second: n
     for k in range(first.shape[0]):
         dx = x[first[k], 0] - x[second[k], 0]
         dy = x[first[k], 1] - x[second[k], 1]
-        g = math.sqrt(dx * dx + dy * dy) - radius_sum[k]
+        d2 = dx * dx + dy * dy
+        # a pair farther than the smallest gap so far (with a margin far above rounding)
+        # cannot change it: its square root is not taken
+        reach = smallest + radius_sum[k]
+        if d2 > (reach * reach * (1.0 + 1e-9) if reach > 0.0 else -1.0):
+            continue
+        g = math.sqrt(d2) - radius_sum[k]
         if not g >= smallest:
             smallest = g if g < smallest else np.nan
     return smallest, relative_motion(x, x0)

@@ -54,7 +54,7 @@ from ..scenario import Scenario
 from . import kernels
 from .control import FormationController, neighbour_horizon, scenario_obstacles
 from .events import OBSTACLE_ACTIONS, Plan, action_path
-from .proximity import AgentClearance, ObstacleNeighbours, Obstacles
+from .proximity import AgentClearance, ObstacleClearance, ObstacleNeighbours, Obstacles
 from .script import Script, ScriptedControl, View
 from .unicycle import ControlPoints
 from .world import World
@@ -183,9 +183,10 @@ class _RecordedRows:
 class _Recorder:
     """Preallocated arrays for the recorded samples; the obstacle positions and the wall
     clearance only when the scenario has something to put there (``scene``, ``walls``).
-    Obstacle and wall clearances are recorded capped at ``horizon``, which the shared
-    neighbour list may exceed. On a recorded step the physics step reads the state straight
-    into the rows the next sample goes to (:meth:`next_rows`). With unicycle robots
+    Obstacle and wall clearances are recorded capped at ``horizon`` (also when nothing was
+    measured since the last sample: a diverged step). On a recorded step the physics step
+    reads the state straight into the rows the next sample goes to (:meth:`next_rows`).
+    With unicycle robots
     (``robots``, the world) their headings and wheel speeds are recorded too."""
 
     def __init__(self, capacity: int, n: int, scene: _Scene | None, walls: bool,
@@ -423,17 +424,14 @@ class _Run:
         self.world = world = build_world(scenario) if world is None else world
         self.obstacles = obstacles = scenario_obstacles(scenario)
         horizon = sim["clearance_horizon"]
-        # one list for the clearance and the controller's detection and planner
-        self.obstacle_gaps = ObstacleNeighbours(obstacles, scenario.radius, max(
-            horizon, neighbour_horizon(scenario.data["control"]["detection_radius"],
-                                       scenario.potential, scenario.radius, obstacles)))
+        self.obstacle_gaps = ObstacleClearance(obstacles, scenario.radius, horizon)
         self.agent_gaps = AgentClearance(scenario.radius, horizon)
         unicycles = scenario.unicycle is not None
-        shared = self.obstacle_gaps
-        if unicycles:              # the controller measures their points ahead, in one list
-            shared = ObstacleNeighbours(obstacles, scenario.control_radius, neighbour_horizon(
-                scenario.data["control"]["detection_radius"], scenario.potential,
-                scenario.control_radius, obstacles))
+        # one list for the controller's detection and planner (of the points ahead of
+        # unicycle robots)
+        shared = ObstacleNeighbours(obstacles, scenario.control_radius, neighbour_horizon(
+            scenario.data["control"]["detection_radius"], scenario.potential,
+            scenario.control_radius, obstacles))
         self.builtin = self.controller = FormationController.from_scenario(
             scenario, obstacles, shared)
         self.scene = _Scene(scenario, world, obstacles)
@@ -457,8 +455,7 @@ class _Run:
         self.apply_accelerations, self.world_step = world.apply_accelerations, world.step
         self.world_state = world.state
         self.formation_summary = kernels.formation_summary
-        self.obstacle_min_gap, self.wall_min_gap = (self.obstacle_gaps.min_gap,
-                                                    self.obstacle_gaps.min_wall_gap)
+        self.obstacle_min_gaps = self.obstacle_gaps.min_gaps
         self.agent_min_gap = self.agent_gaps.min_gap
 
     def _attach(self, script: Script) -> None:
@@ -482,9 +479,10 @@ class _Run:
                       u=np.zeros_like(x), modes=np.zeros(scenario.n_agents, dtype=np.int8))
         self.control_tick(s, 0)
         s.error = formation.formation_error(self._formation_points(x), s.h, self.leader)
-        s.gap_obstacle, s.gap_agents = self.obstacle_min_gap(x), self.agent_min_gap(x)
+        s.gap_obstacle, gap_walls = self.obstacle_min_gaps(x)
+        s.gap_agents = self.agent_min_gap(x)
         if self.walls:
-            s.gap_walls = self.wall_min_gap(x)
+            s.gap_walls = gap_walls
         self.rec.append(s, 0.0)
         return s
 
@@ -571,16 +569,14 @@ class _Run:
         if not summary[3] <= self.runaway:          # the spread is nan when not finite
             s.status, s.reason = "diverged", divergence(summary[3], self.runaway_distance, t)
             return None
-        gap = self.obstacle_min_gap(x)          # as min(s.gap_..., gap), without the call
+        gap, gap_walls = self.obstacle_min_gaps(x)  # min(s.gap_..., gap), without the call
         if gap < s.gap_obstacle:
             s.gap_obstacle = gap
+        if self.walls and gap_walls < s.gap_walls:
+            s.gap_walls = gap_walls
         gap = self.agent_min_gap(x)
         if gap < s.gap_agents:
             s.gap_agents = gap
-        if self.walls:
-            gap = self.wall_min_gap(x)
-            if gap < s.gap_walls:
-                s.gap_walls = gap
         return summary
 
     def checks(self, s: _RunState, summary: tuple, step: int, t: float) -> None:

@@ -155,12 +155,11 @@ class ObstacleNeighbours:
         self.first = np.searchsorted(agent, np.arange(len(x) + 1))
         self._built_at, self._capsules_at = x.copy(), obs.starts.copy()
 
-    def _measure(self, x: np.ndarray) -> tuple[np.ndarray, float, float]:
-        """``(gap, smallest obstacle gap, smallest wall gap)`` of the listed pairs, the list
-        brought up to date first.
+    def _measure(self, x: np.ndarray) -> np.ndarray:
+        """The gaps of the listed pairs, the list brought up to date first.
 
         The answer for the last ``x`` is kept (until the obstacles move or change): the
-        loop measures the clearance and the controller detects obstacles on the same state
+        controller's laws read the list several times a control tick on the same state
         array, so the distances are computed once. (State arrays are fresh each step and
         never written to.)"""
         obs = self.obstacles
@@ -170,28 +169,25 @@ class ObstacleNeighbours:
         if not len(obs.capsule_radii):
             self.agent = self.capsule = np.zeros(0, dtype=np.intp)
             self.first = np.zeros(len(x) + 1, dtype=np.intp)
-            self._checked, self._measured_for = x, now
-            self._measured = np.zeros(0), np.inf, np.inf
+            self._checked, self._measured_for, self._measured = x, now, np.zeros(0)
             return self._measured
         stale = True
         if (self._version == obs.version and self._built_at is not None
                 and self._built_at.shape == x.shape):
-            stale, gap, smallest, smallest_wall = kernels.current_listed_gaps(
+            stale, gap = kernels.current_listed_gaps(
                 x, self._built_at, 0.5 * self.skin, obs.starts, self._capsules_at,
-                self.agent, self.capsule, obs.ends, self._radius_sum, obs.is_wall)
+                self.agent, self.capsule, obs.ends, self._radius_sum)
         if stale:
             self._rebuild(x)
-            gap, smallest, smallest_wall = kernels.listed_gaps(
-                x, self.agent, self.capsule, obs.starts, obs.ends, self._radius_sum,
-                obs.is_wall)
-        self._checked, self._measured_for = x, now
-        self._measured = gap, smallest, smallest_wall
-        return self._measured
+            gap = kernels.listed_gaps(x, self.agent, self.capsule, obs.starts, obs.ends,
+                                      self._radius_sum)
+        self._checked, self._measured_for, self._measured = x, now, gap
+        return gap
 
     def gaps(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(agent, capsule, gap)`` for the listed pairs; every pair with gap < horizon is
         among them."""
-        gap = self._measure(x)[0]
+        gap = self._measure(x)
         return self.agent, self.capsule, gap
 
     def pairs_within(self, x: np.ndarray, distance: float) -> tuple[np.ndarray, np.ndarray]:
@@ -214,13 +210,86 @@ class ObstacleNeighbours:
         agent, _, gap = self.gaps(x)
         return kernels.flag_agents(len(x), agent, gap, distance)
 
-    def min_gap(self, x: np.ndarray) -> float:
-        """Smallest agent-obstacle surface distance, or ``horizon`` if none is closer."""
-        return float(min(self._measure(x)[1], self.horizon))
 
-    def min_wall_gap(self, x: np.ndarray) -> float:
-        """Smallest agent-wall surface distance, or ``horizon`` if none is closer."""
-        return float(min(self._measure(x)[2], self.horizon))
+class ObstacleClearance:
+    """The smallest agent-obstacle and agent-wall surface distances of each state, each
+    capped at ``horizon``, kept exactly by a Verlet list of the closest pairs.
+
+    As :class:`AgentClearance` does for agent pairs: the list holds every agent-obstacle
+    pair whose gap was below ``limit = min(smallest obstacle gap, horizon) + skin`` when it
+    was built, and every agent-wall pair below the same limit of the walls
+    (:func:`pmform.sim.kernels.capsule_pairs`). A pair outside it had a gap of at least its
+    limit then; once the agents have moved by at most ``D`` and the capsules by at most
+    ``E`` (:func:`pmform.sim.kernels.listed_capsule_minima`), its gap is at least
+    ``limit - D - E``. So while each smallest listed gap (capped at ``horizon``) is below
+    that bound it is the answer, and otherwise the list is built again; a new set of
+    obstacles builds it again too. The list is short (the pairs within ``skin`` of the
+    closest), where the controller's list of everything within its reach
+    (:class:`ObstacleNeighbours`) is long, so measuring each physics step costs a pass over
+    the agents and a few pairs.
+
+    Parameters
+    ----------
+    obstacles : Obstacles
+        The same live rows the controller's lists read.
+    agent_radius : (N,) array
+    horizon : float
+        Gaps at or beyond it are reported as ``horizon``.
+    skin : float
+        Extra reach of the list; larger means fewer rebuilds and longer lists.
+    """
+
+    def __init__(self, obstacles: Obstacles, agent_radius: ArrayLike, horizon: float,
+                 skin: float = 2.0) -> None:
+        self.obstacles = obstacles
+        self.agent_radius = np.asarray(agent_radius, dtype=float)
+        self.horizon, self.skin = float(horizon), float(skin)
+        self._version = None
+        self._last = (self.horizon, self.horizon)     # the last answers: obstacles, walls
+
+    def _rebuild(self, x: np.ndarray) -> tuple[float, float]:
+        """List the pairs within ``min(gap, horizon) + skin`` of each kind; the two gaps."""
+        obs = self.obstacles
+        cap = self.horizon + self.skin
+        limits = [min(last, self.horizon) + self.skin for last in self._last]
+        while True:
+            agent, capsule, gap = kernels.capsule_pairs(x, self.agent_radius, obs.starts,
+                                                        obs.ends, obs.capsule_radii,
+                                                        max(limits))
+            wall = obs.is_wall[capsule]
+            found = [gap[~wall].min(initial=np.inf), gap[wall].min(initial=np.inf)]
+            # a kind with no pair below a limit short of the horizon has moved away from
+            # the agents: its gap is unknown, so search wider
+            short = [k for k in (0, 1) if found[k] >= limits[k] and limits[k] < self.horizon]
+            if not short:
+                break
+            for k in short:
+                limits[k] = min(max(2.0 * limits[k], limits[k] + self.skin), cap)
+        smallest = [min(float(found[k]), self.horizon) for k in (0, 1)]
+        # every pair below its kind's limit is listed; a limit never exceeds the search's
+        self._limits = [min(smallest[k] + self.skin, limits[k]) for k in (0, 1)]
+        keep = gap < np.where(wall, self._limits[1], self._limits[0])
+        self.agent, self.capsule = agent[keep], capsule[keep]
+        self._radius_sum = self.agent_radius[self.agent] + obs.capsule_radii[self.capsule]
+        self._built_at, self._capsules_at = x.copy(), obs.starts.copy()
+        self._version = obs.version
+        return smallest[0], smallest[1]
+
+    def min_gaps(self, x: np.ndarray) -> tuple[float, float]:
+        """``(obstacle, wall)``: the smallest agent-obstacle and agent-wall surface
+        distances, each ``horizon`` if none is closer (``x`` finite: the loop checks that
+        first)."""
+        obs = self.obstacles
+        if self._version == obs.version and self._built_at.shape == x.shape:
+            obstacle, wall, moved = kernels.listed_capsule_minima(
+                x, self._built_at, obs.starts, self._capsules_at, self.agent, self.capsule,
+                obs.ends, self._radius_sum, obs.is_wall)
+            answer = min(obstacle, self.horizon), min(wall, self.horizon)
+            if answer[0] <= self._limits[0] - moved and answer[1] <= self._limits[1] - moved:
+                self._last = answer
+                return answer
+        self._last = self._rebuild(x)
+        return self._last
 
 
 class AgentClearance:
@@ -254,7 +323,7 @@ class AgentClearance:
                 break
             limit = min(max(2.0 * limit, limit + self.skin), cap)   # the gap has grown
         smallest = min(float(gap.min(initial=np.inf)), self.horizon)
-        self._limit = smallest + self.skin
+        self._limit = min(smallest + self.skin, limit)     # every pair below it is listed
         keep = gap < self._limit
         self._first, self._second = first[keep], second[keep]
         self._radius_sum = self.agent_radius[self._first] + self.agent_radius[self._second]
