@@ -467,3 +467,12 @@ def test_fastest_speed_and_input_changes_report_a_state_gone_wrong():
     assert changed == 2 and np.isnan(largest)
     late = np.array([[1.0, 0.0], [0.0, np.nan]])       # nan in the second component too
     assert np.isnan(kernels.input_changes(late, np.zeros((2, 2)), 1e-9)[1])
+
+
+def test_slot_limits_compiled_as_the_numpy_statement():
+    from pmform.sim.control import slot_limits
+    rng = np.random.default_rng(4)
+    offsets, radius = rng.uniform(-30, 30, (200, 2)), rng.uniform(0.2, 1.0, 200)
+    first, second = rng.integers(0, 200, 5000), rng.integers(0, 200, 5000)
+    np.testing.assert_array_equal(kernels.slot_limits(offsets, radius, first, second),
+                                  slot_limits(offsets, radius, first, second))

@@ -331,8 +331,8 @@ class FormationController:
                                     p.detection_radius, p.team_horizon)
 
     def _slot_limits(self, first: np.ndarray, second: np.ndarray) -> np.ndarray:
-        """:func:`slot_limits` of the formation now."""
-        return slot_limits(self.offsets, self.radius, first, second)
+        """:func:`slot_limits` of the formation now (compiled)."""
+        return kernels.slot_limits(self.offsets, self.radius, first, second)
 
     def team_force(self, x: np.ndarray) -> np.ndarray:
         """``-∇U_team`` at every agent: the repulsion between teammates, eq. 21 with both
@@ -403,7 +403,8 @@ def slot_limits(offsets: np.ndarray, radius: np.ndarray, first: np.ndarray,
                 second: np.ndarray) -> np.ndarray:
     """Half the surface distance between the formation slots ``offsets`` of each pair
     ``(first[k], second[k])``: teammates repel only closer than that, so a formation that
-    holds feels no repulsion and its equilibrium (eq. 6, 14) is unchanged."""
+    holds feels no repulsion and its equilibrium (eq. 6, 14) is unchanged. (The NumPy
+    statement; the lists compute it with :func:`pmform.sim.kernels.slot_limits`.)"""
     return 0.5 * (np.hypot(*(offsets[first] - offsets[second]).T) - radius[first]
                   - radius[second])
 
@@ -418,7 +419,7 @@ def close_teammates(found: tuple[np.ndarray, np.ndarray, np.ndarray], radius: np
     :meth:`FormationController.teammates` lists them (its Verlet list finds the same
     pairs); for a pack of runs, which finds them afresh each tick."""
     first, second, gap = found
-    keep = (gap < team_range) & (gap < slot_limits(offsets, radius, first, second))
+    keep = (gap < team_range) & (gap < kernels.slot_limits(offsets, radius, first, second))
     first, second, gap = first[keep], second[keep], gap[keep]
     order = np.lexsort((second, first))
     return first[order], second[order], gap[order]

@@ -840,6 +840,20 @@ def field_at(px: float, py: float, agent_radius: float, starts: np.ndarray, ends
 
 
 @njit(cache=True)
+def slot_limits(offsets: np.ndarray, radius: np.ndarray, first: np.ndarray,
+                second: np.ndarray) -> np.ndarray:
+    """:func:`pmform.sim.control.slot_limits`: half the surface distance between the
+    formation slots of each pair, ``0.5 * (np.hypot(*(offsets[first] -
+    offsets[second]).T) - radius[first] - radius[second])``."""
+    out = np.empty(first.shape[0])
+    for k in range(first.shape[0]):
+        i, j = first[k], second[k]
+        out[k] = 0.5 * (np.hypot(offsets[i, 0] - offsets[j, 0], offsets[i, 1] - offsets[j, 1])
+                        - radius[i] - radius[j])
+    return out
+
+
+@njit(cache=True)
 def pairs_by_agent(n: int, first: np.ndarray,
                    second: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The pairs ``(first[k], second[k])`` listed by agent, both ways: agent i's partners
