@@ -7,6 +7,7 @@ planner, and plain NumPy expressions for the rest. Random cases are seeded.
 """
 
 import doctest
+import math
 
 import numpy as np
 import pytest
@@ -476,3 +477,21 @@ def test_slot_limits_compiled_as_the_numpy_statement():
     first, second = rng.integers(0, 200, 5000), rng.integers(0, 200, 5000)
     np.testing.assert_array_equal(kernels.slot_limits(offsets, radius, first, second),
                                   slot_limits(offsets, radius, first, second))
+
+
+def test_blended_leader_input_as_the_numpy_statements():
+    from pmform.core import potentials
+    from pmform.core.planar import unit
+    from pmform.core.switching import cruise_speed, velocity_tracking
+    rng = np.random.default_rng(8)
+    for k in range(200):
+        xl, vl, goal, grad = (rng.normal(0, 30, 2) for _ in range(4))
+        if k == 0:
+            grad = potentials.attraction_gradient(xl, goal, 0.7) * -1.0   # no descent left
+        w_a, cruise, slow, gain = 0.7, rng.uniform(0.5, 3), rng.uniform(1, 40), rng.uniform(1, 5)
+        descent = -(potentials.attraction_gradient(xl[None], goal, w_a) + grad[None])
+        dx, dy = (goal - xl).tolist()
+        speed = cruise_speed(math.sqrt(dx * dx + dy * dy), cruise, slow)
+        want = velocity_tracking(vl, speed * unit(descent)[0], gain)
+        got = kernels.blended_leader(xl, vl, goal, grad, w_a, cruise, slow, gain)
+        assert got == tuple(want.tolist())

@@ -56,7 +56,6 @@ from numpy.typing import ArrayLike
 from ..core import graph, potentials
 from ..core.laws import FILTERS, LAWS
 from ..core.modes import AVOIDING, FORMATION, LEADER
-from ..core.switching import cruise_speed
 from . import kernels
 from .escape import BoundaryEscape, EscapeParams
 from .proximity import GROWTH, AgentPairs, ObstacleNeighbours, Obstacles
@@ -383,12 +382,6 @@ class FormationController:
         if len(obs.capsule_radii) == 0 or self.params.detection_radius <= 0:
             return np.zeros(len(x), dtype=bool), False
         return self._detected.near(x, self.params.detection_radius)
-
-    def leader_speed(self, x_leader: np.ndarray) -> float:
-        """Cruise speed, falling linearly to zero inside ``slow_radius`` of the goal."""
-        dx, dy = (self.goal - x_leader).tolist()
-        return cruise_speed(math.sqrt(dx * dx + dy * dy), self.params.cruise_speed,
-                            self.params.slow_radius)
 
     def modes_from(self, near: np.ndarray) -> np.ndarray:
         """``AVOIDING`` for the agents ``near`` an obstacle, ``LEADER`` for a clear leader,

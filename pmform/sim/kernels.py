@@ -662,6 +662,27 @@ def switching_inputs(u: np.ndarray, modes: np.ndarray, x: np.ndarray, v: np.ndar
 
 
 @njit(cache=True)
+def blended_leader(xl: np.ndarray, vl: np.ndarray, goal: np.ndarray, grad: np.ndarray,
+                   w_a: float, cruise: float, slow_radius: float,
+                   gain: float) -> tuple[float, float]:
+    """The blended law's leader input: velocity tracking (``gain·(v_des - vl)``) of the
+    cruise speed (:func:`pmform.core.switching.cruise_speed` of its distance to ``goal``)
+    along the descent of the total potential, ``-(attraction_gradient(xl, goal, w_a) +
+    grad)`` (eq. 20 plus the obstacles' gradient ``grad`` at the leader), made a unit vector
+    as :func:`pmform.core.planar.unit` makes it; the same operations in the same order as
+    those NumPy statements, so the same bits."""
+    c = -2.0 * w_a
+    dx = -(c * (goal[0] - xl[0]) + grad[0])
+    dy = -(c * (goal[1] - xl[1]) + grad[1])
+    length = math.sqrt(dx * dx + dy * dy)
+    if not length > 0.0:
+        length = 1.0
+    gx, gy = goal[0] - xl[0], goal[1] - xl[1]
+    speed = _cruise_speed(math.sqrt(gx * gx + gy * gy), cruise, slow_radius)
+    return gain * (speed * (dx / length) - vl[0]), gain * (speed * (dy / length) - vl[1])
+
+
+@njit(cache=True)
 def potential_gradient(x: np.ndarray, first: np.ndarray, capsule: np.ndarray,
                        starts: np.ndarray, ends: np.ndarray, radii: np.ndarray,
                        agent_radius: np.ndarray, slope: Any, arguments: np.ndarray) -> np.ndarray:

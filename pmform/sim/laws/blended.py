@@ -16,9 +16,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ...core import potentials
-from ...core.planar import unit
-from ...core.switching import velocity_tracking
 from .. import kernels
 
 if TYPE_CHECKING:
@@ -37,12 +34,10 @@ def inputs(controller: FormationController, x: np.ndarray, v: np.ndarray, near: 
                                       np.array(c.potential.arguments()))
     u = c.consensus(x, v)
     u -= p.obstacle_gain * grad             # the leader's row is replaced below
-    if c.leader is not None:
-        xl = x[c.leader]
-        descent = -(potentials.attraction_gradient(xl[None], c.goal, c.potential.w_a)
-                    + grad[c.leader][None])
-        v_des = c.leader_speed(xl) * unit(descent)[0]
-        u[c.leader] = velocity_tracking(v[c.leader], v_des, p.track_gain)
+    if c.leader is not None:               # down the total potential at its cruise speed
+        u[c.leader] = kernels.blended_leader(x[c.leader], v[c.leader], c.goal, grad[c.leader],
+                                             c.potential.w_a, p.cruise_speed, p.slow_radius,
+                                             p.track_gain)
     if len(c.teammates(x)[2]):
         u += c.team_force(x)
     return u, c.modes_from(near)
