@@ -8,16 +8,20 @@ Obstacles and walls are one primitive here, the **capsule**: a segment grown by 
 wall is a segment of its half-thickness (pymunk's ``Segment``), a circular obstacle, standing
 or moving, the zero-length case (both ends at its centre). :class:`Obstacles` holds them as
 one set of rows, :class:`ObstacleNeighbours` keeps one Verlet list of agent-capsule pairs,
-measured by one gap kernel (:func:`pmform.sim.kernels.listed_gaps`), and the controller's
-laws read the same list.
+measured by one gap kernel (:func:`pmform.sim.kernels.listed_gaps`), which the controller's
+detection and laws read once per control tick.
 
 The pairs whose surfaces are within ``horizon + skin`` are found on a grid of cells
 (:func:`pmform.sim.kernels.capsule_pairs`, which finds what
 :func:`pmform.core.capsules.close_pairs` states), and the list is rebuilt only when some
 agent, or some moving obstacle, has moved more than ``skin / 2`` since the last build.
 Between rebuilds every pair whose surface distance is below ``horizon`` is in the list, so
-the distances reported below ``horizon`` are exact. The closest agent pairs are kept the
-same way, in a list rebuilt on a grid of cells (:class:`AgentClearance`).
+the distances reported below ``horizon`` are exact.
+
+The clearances of every physics step need only the smallest gaps, so they keep shorter
+lists, of the pairs within a skin of the closest: agent-obstacle and agent-wall pairs
+(:class:`ObstacleClearance`) and agent pairs (:class:`AgentClearance`), each rebuilt on a
+grid of cells when the agents have moved too far for its minimum to be exact.
 """
 
 from __future__ import annotations
