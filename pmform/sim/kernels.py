@@ -493,9 +493,14 @@ def relative_motion(x: np.ndarray, x0: np.ndarray) -> float:
 
 @njit(cache=True)
 def listed_pair_gaps(x: np.ndarray, x0: np.ndarray, first: np.ndarray, second: np.ndarray,
-                     radius_sum: np.ndarray) -> tuple[float, float]:
+                     radius_sum: np.ndarray, built_gap: np.ndarray) -> tuple[float, float]:
     """The smallest gap of a list of agent pairs now, and how far the agents have moved
     relative to one another since ``x0``.
+
+    The list is in ascending order of ``built_gap``, each pair's gap at ``x0``. A gap has
+    changed by at most twice the relative motion ``D`` since then, so once
+    ``built_gap[k] - 2D`` exceeds the smallest gap found, no later pair can be smaller and
+    the rest of the list is not measured (a margin of 1e-9 m keeps rounding out of it).
 
     Returns
     -------
@@ -505,20 +510,18 @@ def listed_pair_gaps(x: np.ndarray, x0: np.ndarray, first: np.ndarray, second: n
     moved : float
         :func:`relative_motion` ``(x, x0)``.
     """
+    moved = relative_motion(x, x0)
+    reach = 2.0 * moved + 1e-9
     smallest = np.inf
     for k in range(first.shape[0]):
+        if built_gap[k] - reach > smallest:
+            break
         dx = x[first[k], 0] - x[second[k], 0]
         dy = x[first[k], 1] - x[second[k], 1]
-        d2 = dx * dx + dy * dy
-        # a pair farther than the smallest gap so far (with a margin far above rounding)
-        # cannot change it: its square root is not taken
-        reach = smallest + radius_sum[k]
-        if d2 > (reach * reach * (1.0 + 1e-9) if reach > 0.0 else -1.0):
-            continue
-        g = math.sqrt(d2) - radius_sum[k]
+        g = math.sqrt(dx * dx + dy * dy) - radius_sum[k]
         if not g >= smallest:
             smallest = g if g < smallest else np.nan
-    return smallest, relative_motion(x, x0)
+    return smallest, moved
 
 
 @njit(cache=True)

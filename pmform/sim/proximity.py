@@ -305,7 +305,9 @@ class AgentClearance:
     gap of at least ``limit`` then; once the agents have moved by at most ``D`` relative to
     one another (the team's common motion taken out), its gap is at least ``limit - 2D``.
     So while the list's smallest gap is below that bound it is the answer, and otherwise
-    the list is built again.
+    the list is built again. The list is kept closest first, so that each step measures
+    only the pairs that could be the closest now (:func:`pmform.sim.kernels.listed_pair_gaps`):
+    in a formation, whose neighbours are all about as far apart, that is a few of them.
     """
 
     def __init__(self, agent_radius: ArrayLike, horizon: float, skin: float = 2.0) -> None:
@@ -328,8 +330,9 @@ class AgentClearance:
             limit = min(max(2.0 * limit, limit + self.skin), cap)   # the gap has grown
         smallest = min(float(gap.min(initial=np.inf)), self.horizon)
         self._limit = min(smallest + self.skin, limit)     # every pair below it is listed
-        keep = gap < self._limit
-        self._first, self._second = first[keep], second[keep]
+        keep = np.flatnonzero(gap < self._limit)
+        keep = keep[np.argsort(gap[keep], kind="stable")]    # closest first: see the kernel
+        self._first, self._second, self._built_gap = first[keep], second[keep], gap[keep]
         self._radius_sum = self.agent_radius[self._first] + self.agent_radius[self._second]
         self._built_at = x.copy()
         return smallest
@@ -341,7 +344,8 @@ class AgentClearance:
             return self.horizon
         if self._built_at is not None:
             smallest, moved = kernels.listed_pair_gaps(x, self._built_at, self._first,
-                                                       self._second, self._radius_sum)
+                                                       self._second, self._radius_sum,
+                                                       self._built_gap)
             answer = min(smallest, self.horizon)
             if answer <= self._limit - 2.0 * moved:
                 self._last = answer
