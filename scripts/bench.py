@@ -471,21 +471,35 @@ class PlainSpace:
         pymunk.batch.get_space_bodies(self.space, pymunk.batch.BodyFields.POSITION, buffer)
         return np.frombuffer(buffer.float_buf(), dtype=float).reshape(-1, 2)[self.rows]
 
-    def replay(self, velocities: np.ndarray, dt: float) -> float:
+    def replay(self, velocities: np.ndarray, dt: float, read: bool = False) -> float:
         """Step once per row of ``velocities``, (steps, n_rows, 2) in batch row order, each
         written as the bodies' velocity before the step; returns the seconds per step.
 
         Per step: one ``Buffer.set_float_buf`` on the step's rows (no copy), one
         ``pymunk.batch.set_space_bodies`` of the velocities (``cpBodySetVelocity`` for
-        every body, in C) and ``Space.step(dt)``."""
-        space, buffer = self.space, self._buffer
+        every body, in C) and ``Space.step(dt)``; with ``read``, then one
+        ``pymunk.batch.get_space_bodies`` of every body's position and velocity into a
+        cleared buffer, seen as a NumPy array (what any controller driving the bodies
+        through pymunk's API must do to know their state)."""
+        space, buffer, state = self.space, self._buffer, pymunk.batch.Buffer()
         set_float_buf, set_bodies = buffer.set_float_buf, pymunk.batch.set_space_bodies
+        get_bodies, clear = pymunk.batch.get_space_bodies, state.clear
         fields = pymunk.batch.BodyFields.VELOCITY
+        state_fields = pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY
         started = time.perf_counter()
-        for rows in velocities:
-            set_float_buf(rows)
-            set_bodies(space, fields, buffer)
-            space.step(dt)
+        if read:
+            for rows in velocities:
+                set_float_buf(rows)
+                set_bodies(space, fields, buffer)
+                space.step(dt)
+                clear()
+                get_bodies(space, state_fields, state)
+                np.frombuffer(state.float_buf(), dtype=float)
+        else:
+            for rows in velocities:
+                set_float_buf(rows)
+                set_bodies(space, fields, buffer)
+                space.step(dt)
         return (time.perf_counter() - started) / len(velocities)
 
 
@@ -569,14 +583,17 @@ def bench_pymunk(cases, repeats: int, big_repeats: int, quick: bool) -> list[dic
     whole call and its loop per step, pymunk alone per step (:meth:`PlainSpace.replay` of
     the velocities of pmform's run), the two ratios, pymunk's own cost of building that space
     (:class:`PlainSpace`, per step of the run) and the whole call over pymunk's build and
-    steps together (what a user of pymunk alone pays for the same run), agent-steps per
-    second, the contact
+    steps together (what a user of pymunk alone pays for the same run), the replay that
+    also reads the state after each step (``+read``: the least a controller driving the
+    bodies through pymunk's API pays) over the replay and pmform's loop over it, agent-steps
+    per second, the contact
     episodes of pmform's run and how far the replay ends from pmform's final positions (0:
     the same motion); for the big case, load time and peak memory in fresh processes."""
     print(f"against pymunk alone: median ms per physics step over {repeats} repeats "
           f"({big_repeats} for the big case), {os.cpu_count()} cores")
     print(f"{'case':<15} {'steps':>6} {'whole':>10} {'loop':>10} {'pymunk':>10} "
           f"{'whole/pm':>9} {'loop/pm':>8} {'build':>9} {'whole/(pm+build)':>17} "
+          f"{'+read/pm':>9} {'loop/(pm+read)':>15} "
           f"{'agent-steps/s':>14} {'contacts':>9} {'replay dx':>10}")
     rows = []
     for case in cases:
@@ -584,7 +601,7 @@ def bench_pymunk(cases, repeats: int, big_repeats: int, quick: bool) -> list[dic
         settings = space_settings(scenario)
         track, final = velocity_track(scenario, PlainSpace(scenario, settings))
         dt, steps, n = scenario.data["simulation"]["dt"], len(track), scenario.n_agents
-        whole, loop, alone, built, deviation = [], [], [], [], 0.0
+        whole, loop, alone, reading, built, deviation = [], [], [], [], [], 0.0
         for _ in range(big_repeats if case.big else repeats):
             gc.collect()            # pymunk objects are freed by the collector: not in a timing
             seconds, result = time_pmform_call(scenario)
@@ -603,23 +620,32 @@ def bench_pymunk(cases, repeats: int, big_repeats: int, quick: bool) -> list[dic
             alone.append(plain.replay(track, dt))
             deviation = max(deviation, float(np.abs(plain.positions() - final).max()))
             del plain
+            gc.collect()
+            plain = PlainSpace(scenario, settings)
+            gc.collect()
+            reading.append(plain.replay(track, dt, read=True))
+            del plain
         del track
         row = {"case": case.name, "label": case.label, "n_agents": n, "steps": steps,
                "dt": dt, "repeats": len(whole), "whole_ms": 1e3 * statistics.median(whole),
                "loop_ms": 1e3 * statistics.median(loop),
                "pymunk_ms": 1e3 * statistics.median(alone),
+               "pymunk_read_ms": 1e3 * statistics.median(reading),
                "pymunk_build_ms": 1e3 * statistics.median(built), "contact_episodes": contacts,
                "replay_max_deviation_m": deviation}
         row["whole_over_pymunk"] = row["whole_ms"] / row["pymunk_ms"]
         row["whole_over_pymunk_built"] = row["whole_ms"] / (row["pymunk_ms"]
                                                             + row["pymunk_build_ms"])
         row["loop_over_pymunk"] = row["loop_ms"] / row["pymunk_ms"]
+        row["read_over_pymunk"] = row["pymunk_read_ms"] / row["pymunk_ms"]
+        row["loop_over_pymunk_read"] = row["loop_ms"] / row["pymunk_read_ms"]
         row["agent_steps_per_s_whole"] = n * 1e3 / row["whole_ms"]
         row["agent_steps_per_s_loop"] = n * 1e3 / row["loop_ms"]
         print(f"{case.name:<15} {steps:>6} {row['whole_ms']:>8.3f}ms {row['loop_ms']:>8.3f}ms "
               f"{row['pymunk_ms']:>8.3f}ms {row['whole_over_pymunk']:>9.2f} "
               f"{row['loop_over_pymunk']:>8.2f} {row['pymunk_build_ms']:>7.3f}ms "
-              f"{row['whole_over_pymunk_built']:>17.2f} {row['agent_steps_per_s_whole']:>14,.0f} "
+              f"{row['whole_over_pymunk_built']:>17.2f} {row['read_over_pymunk']:>9.2f} "
+              f"{row['loop_over_pymunk_read']:>15.2f} {row['agent_steps_per_s_whole']:>14,.0f} "
               f"{contacts:>9} {deviation:>10.2g}", flush=True)
         if case.big:
             row["fresh_process"] = [load_and_peak_memory(scenario.with_overrides(

@@ -107,6 +107,10 @@ def test_script_writes_every_number_of_the_section_as_json(tmp_path):
             row["whole_ms"] / (row["pymunk_ms"] + row["pymunk_build_ms"]))
         assert row["agent_steps_per_s_loop"] == pytest.approx(
             row["n_agents"] * 1e3 / row["loop_ms"])
+        assert row["read_over_pymunk"] == pytest.approx(row["pymunk_read_ms"]
+                                                        / row["pymunk_ms"])
+        assert row["loop_over_pymunk_read"] == pytest.approx(row["loop_ms"]
+                                                             / row["pymunk_read_ms"])
     assert "form-up-1k" in done.stdout and "paper" in done.stdout
 
 
