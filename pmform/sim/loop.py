@@ -186,8 +186,8 @@ class _Recorder:
     Obstacle and wall clearances are recorded capped at ``horizon`` (also when nothing was
     measured since the last sample: a diverged step). On a recorded step the physics step
     reads the state straight into the rows the next sample goes to (:meth:`next_rows`).
-    With unicycle robots
-    (``robots``, the world) their headings and wheel speeds are recorded too."""
+    With unicycle robots (``robots``, the world) their headings and wheel speeds are
+    recorded too."""
 
     def __init__(self, capacity: int, n: int, scene: _Scene | None, walls: bool,
                  horizon: float, robots: World | None = None) -> None:
