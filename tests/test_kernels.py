@@ -161,11 +161,10 @@ def test_listed_gaps_of_circles_and_walls_and_flags():
     assert distance == pytest.approx(0.5 + 0.6, abs=1e-12)
     assert kernels.listed_capsule_minima(x, x, starts, starts, agent[:0], capsule[:0], ends,
                                          radius_sum[:0], is_wall) == (np.inf, np.inf, 0.0)
-    x[agent[0], 0] = np.nan
-    assert all(np.isnan(kernels.listed_capsule_minima(x, built, starts, starts, agent,
-                                                      capsule, ends, radius_sum,
-                                                      is_wall)[k]) for k in (1 - int(
-        is_wall[capsule[0]]), 2))
+    x[agent[0], 0] = np.nan                    # the minimum of its pair's kind, and the move
+    minima = kernels.listed_capsule_minima(x, built, starts, starts, agent, capsule, ends,
+                                           radius_sum, is_wall)
+    assert np.isnan(minima[1 if is_wall[capsule[0]] else 0]) and np.isnan(minima[2])
     for distance in (4.0, -10.0):
         out, anyone = kernels.flag_agents(30, agent, gap, distance)
         truth = np.zeros(30, dtype=bool)
