@@ -1,7 +1,9 @@
-"""Small helpers for arrays of planar vectors, shape (N, 2), on the per-step path.
+"""Small helpers for arrays of planar vectors, shape (N, 2), for scripts and analysis.
 
 For (N, 2) arrays NumPy's general machinery (``np.linalg.norm(a, axis=1)``) costs several
-times more than the explicit forms below.
+times more than the explicit forms below. The simulation's per-step path no longer calls
+them (the blended leader's input is :func:`pmform.sim.kernels.blended_leader`, which
+states :func:`unit` as written here); ``pmform.planar`` still imports this module.
 """
 
 from __future__ import annotations
