@@ -28,6 +28,11 @@ being finite or runs away (status ``diverged``), when the leader has come no clo
 target for ``simulation.stall_time`` (status ``stalled``), when a hook calls
 ``view.stop(reason)`` (status ``stopped``), or at ``simulation.duration``.
 
+Between two control ticks a run with no script, no moving obstacles, point-mass agents and
+nothing touching takes its steps in one compiled call (:mod:`pmform.sim.substeps`), which
+does what these stages do on such steps and hands back to them, already taken, any step
+that needs more (the tick, a contact, a list to build again, the goal, divergence).
+
 Everything a scenario does not use costs nothing per step: what a run needs is chosen once
 before the loop (the script stage and the moving obstacles' physics step in
 :meth:`_Run.stages`, walls by a flag), so without a script, moving obstacles or walls the
@@ -56,6 +61,7 @@ from .control import FormationController, neighbour_horizon, scenario_obstacles
 from .events import OBSTACLE_ACTIONS, Plan, action_path
 from .proximity import AgentClearance, ObstacleClearance, ObstacleNeighbours, Obstacles
 from .script import Script, ScriptedControl, View
+from .substeps import Substeps
 from .unicycle import ControlPoints
 from .world import World
 
@@ -238,6 +244,13 @@ class _Recorder:
             self.wheel_speeds[k] = self.robots.wheel_speeds
         self.size = k + 1
         s.gap_obstacle = s.gap_agents = s.gap_walls = np.inf
+
+    def prepare(self, row: int) -> None:
+        """Put the pages of the rows up to ``row`` in place, for rows written in compiled
+        code (:mod:`pmform.sim.substeps`), which cannot."""
+        row = min(row, len(self.t) - 1)
+        for rows in self._mapped:
+            rows.ready(row)
 
     def next_rows(self) -> tuple[np.ndarray, np.ndarray]:
         """The rows of ``positions`` and ``velocities`` the next sample goes to, for the
@@ -491,6 +504,16 @@ class _Run:
         ahead of unicycle robots (what the controller steers; clearances are the bodies')."""
         return x if self.robots is None else self.world.points_ahead
 
+    def glide(self) -> Substeps | None:
+        """The compiled path for the steps between control ticks (:mod:`pmform.sim.substeps`)
+        when this run's stages on them are only those it takes: no script, no moving
+        obstacles, point-mass agents; None otherwise."""
+        if self.view is not None or self.scene.paths is not None or self.robots is not None:
+            return None
+        return Substeps(self.world, self.rec, self.builtin, self.obstacles, self.obstacle_gaps,
+                        self.agent_gaps, self.dt, self.substeps, self.every, self.n_steps,
+                        self.leader_row, self.runaway, self.walls)
+
     def stages(self) -> tuple:
         """The stages this scenario needs, chosen once, in the order they run: (physics step,
         measure, checks, script or None, record, control tick)."""
@@ -700,16 +723,22 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
     """
     run = _Run(scenario)
     s = run.start()
-    physics_step, after_physics = run.stages()[0], run.advance()
+    physics_step, after_physics, glide = run.stages()[0], run.advance(), run.glide()
     dt, n_steps = run.dt, run.n_steps
     bar = tqdm(total=round(n_steps * dt, 6), unit="s", disable=not progress, leave=False,
                bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s simulated [{elapsed}<{remaining}]")
     started = time.perf_counter()
-    step = 0                                    # if there is no step to take
-    for step in range(1, n_steps + 1):
-        physics_step(s, step)
-        if progress and step % 100 == 0:
-            bar.update(round(100 * dt, 6))
+    step = shown = 0
+    while step < n_steps:
+        taken = None if glide is None else glide.take(s, step)
+        if taken is None:
+            step += 1
+            physics_step(s, step)
+        else:                                   # steps taken in one call, the last to finish
+            step = taken
+        if progress and step - shown >= 100:
+            bar.update(round((step - shown) * dt, 6))
+            shown = step
         if after_physics(s, step):
             break
     wall_time = time.perf_counter() - started

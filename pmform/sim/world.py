@@ -29,6 +29,7 @@ Examples
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import functools
 import gc
 import operator
@@ -39,6 +40,7 @@ import numpy as np
 import pymunk
 import pymunk.batch
 from numpy.typing import ArrayLike
+from pymunk._chipmunk import ffi, lib
 
 from ..core.contacts import AGENT_AGENT, AGENT_OBSTACLE, AGENT_WALL, ContactEpisode
 from ..core.unicycle import UnicycleParams
@@ -179,6 +181,9 @@ class BatchContactRecorder:
         self._begun: dict[tuple[int, int], ContactEpisode] = {}
         self._slot_episode: list[ContactEpisode | None] = []
         self._touching = 0
+        self.begun_count = np.zeros(1, dtype=np.int64)
+        """Episodes opened so far: a compiled loop stepping the space itself
+        (:class:`DirectSteps`) sees a contact begin by this count."""
         for type_b in (OBSTACLE, AGENT, WALL):
             space.on_collision(AGENT, type_b, begin=self._begin)
 
@@ -199,6 +204,21 @@ class BatchContactRecorder:
         episode = ContactEpisode(kind, a, b, begin=self.time)
         self.episodes.append(episode)
         self._begun[a, other] = episode
+        self.begun_count[0] += 1
+
+    @property
+    def quiet(self) -> bool:
+        """Whether nothing touches and nothing has begun since the last :meth:`record`: then
+        :meth:`record` has nothing to read until a ``begin`` callback runs."""
+        return not self._touching and not self._begun
+
+    def begun_at(self, time: float) -> None:
+        """The episodes begun since the last :meth:`record` began at ``time``, and so does
+        anything recorded from now on: for steps taken by :class:`DirectSteps`, during which
+        ``time`` was not kept here."""
+        self.time = time
+        for episode in self._begun.values():
+            episode.begin = time
 
     def bind(self, agents: Sequence[pymunk.Body],
              others: Iterable[tuple[pymunk.Body, int, int]]) -> None:
@@ -332,6 +352,94 @@ class BatchIO:
     def push_forces(self) -> None:
         """Write the held forces to pymunk (which clears them after each step)."""
         pymunk.batch.set_space_bodies(self._space, self._FORCE, self._force_buffer)
+
+
+_C_STEP = ctypes.CFUNCTYPE(None, ctypes.c_uint64, ctypes.c_double)
+"""``cpSpaceStep(space, dt)`` as a compiled loop calls it (pointers as integers)."""
+_C_EACH_BODY = ctypes.CFUNCTYPE(None, ctypes.c_uint64, ctypes.c_uint64, ctypes.c_uint64)
+"""``cpSpaceEachBody(space, iterator, data)`` likewise."""
+
+
+def _address(cdata: Any) -> int:
+    """The address of a CFFI pointer or function, as an integer."""
+    return int(ffi.cast("uintptr_t", cdata))
+
+
+class DirectSteps:
+    """What a compiled loop needs to take physics steps itself: Chipmunk's entry points and
+    the space's batch buffers as integers and NumPy views (:mod:`pmform.sim.substeps`).
+
+    A step of :meth:`World.step` with :class:`BatchIO` and :class:`BatchContactRecorder` is
+    three calls into pymunk's extension: the held forces written through
+    ``pymunk.batch.set_space_bodies`` (``cpSpaceEachBody`` with pymunk's set iterator over
+    the force buffer, whose ``num`` is its cursor, reset to 0 and put back around the
+    call), ``cpSpaceStep`` (which is all ``Space.step`` calls while nothing waits to be added
+    or removed: :meth:`World.direct_steps`), and the state read through
+    ``pymunk.batch.get_space_bodies`` (the same with the get iterator, which appends to the
+    state buffer from ``num = 0``). A compiled loop makes the same calls with the same data
+    through these pointers, so its steps are the world's steps bit for bit.
+
+    Attributes
+    ----------
+    step : ctypes function
+        ``cpSpaceStep(space, dt)``.
+    each_body : ctypes function
+        ``cpSpaceEachBody(space, iterator, data)``.
+    handles : (6,) uint64 array
+        Addresses: the ``cpSpace``; pymunk's set iterator and its ``pmBatchedData`` (the
+        force buffer); its get iterator and its data (the state buffer); the state buffer's
+        rows now (they move only if the buffer grows, which a read of the same bodies never
+        makes it do).
+    set_count, get_count : (2,) int32 arrays
+        Views of the force and state buffers' ``(num, max)``.
+    force_count : int
+        The force buffer's ``num`` to put back after a write.
+    get_buffer : (2,) uint64 array
+        A view of the state buffer's header; entry 1 is the address of its rows.
+    rows : (B, 4) array
+        The state buffer's rows ``(x, y, vx, vy)``, one per body of the space.
+    agent_rows : (N,) intp array
+        The row of each agent.
+    begun : (1,) int64 array
+        The contact recorder's count of episodes opened.
+    """
+
+    def __init__(self, space: pymunk.Space, io: BatchIO,
+                 contacts: BatchContactRecorder) -> None:
+        io.state(np.empty((len(io._rows), 2)), np.empty((len(io._rows), 2)))  # rows sized
+        self._keep = []                     # CFFI objects that must outlive the integers
+        self.step = _C_STEP(_address(ffi.addressof(lib, "cpSpaceStep")))
+        self.each_body = _C_EACH_BODY(_address(ffi.addressof(lib, "cpSpaceEachBody")))
+        self.set_count = self._view(io._force_buffer._float_arr, np.int32)[:2]
+        self.get_count = self._view(io._state_buffer._float_arr, np.int32)[:2]
+        self.force_count = int(self.set_count[0])
+        self.get_buffer = self._view(io._state_buffer._float_arr, np.uint64)
+        self.handles = np.array([
+            _address(space._space),
+            _address(ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched")),
+            self._batched_data(io._FORCE, io._force_buffer),
+            _address(ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")),
+            self._batched_data(io._STATE, io._state_buffer), self.get_buffer[1]],
+            dtype=np.uint64)
+        float_arr = io._state_buffer._float_arr
+        self.rows = np.frombuffer(ffi.buffer(float_arr.arr, 8 * float_arr.num),
+                                  dtype=float).reshape(-1, 4)
+        self.agent_rows = io._rows
+        self.begun = contacts.begun_count
+
+    def _batched_data(self, fields: pymunk.batch.BodyFields,
+                      buffer: pymunk.batch.Buffer) -> int:
+        data = ffi.new("pmBatchedData *")
+        data.fields = fields.value
+        data.floatArray = buffer._float_arr
+        data.intArray = buffer._int_arr
+        self._keep.append((data, buffer))
+        return _address(data)
+
+    @staticmethod
+    def _view(array: Any, dtype: type) -> np.ndarray:
+        """A writable view of a pymunk batch array's header ``{int num, max; double *arr}``."""
+        return np.frombuffer(ffi.buffer(array, ffi.sizeof("pmFloatArray")), dtype=dtype)
 
 
 class UnicycleIO:
@@ -630,6 +738,7 @@ class World:
         else:
             self._io = (BatchIO if self._batch else PerBodyIO)(self.space, self._stepped)
         self._io.hold_forces(self._forces)
+        self._direct: DirectSteps | None = None
         self.contacts.bind(self.bodies, [(shape.body, kind, j) for kind, shapes in (
             (OBSTACLE, self._obstacles), (WALL, self._walls)) for j, shape in shapes.items()])
 
@@ -720,6 +829,31 @@ class World:
         """The robots' points ahead and their velocities (eq. U1, U2), two (N, 2) arrays, at
         the last state read (unicycles only)."""
         return self._io.control_points()
+
+    def direct_steps(self) -> DirectSteps | None:
+        """The entry points for a compiled loop to take the next steps itself
+        (:class:`DirectSteps`), or None while it cannot: unicycle robots, the per-body or
+        per-contact reference paths, a threaded space, something pymunk's ``Space.step``
+        would do besides ``cpSpaceStep`` (bodies to check or objects to add or remove after
+        the step, post-step callbacks), or a contact open or begun (the recorder reads the
+        arbiters after each such step: :meth:`BatchContactRecorder.quiet`)."""
+        space = self.space
+        if (self.unicycle is not None or not isinstance(self._io, BatchIO)
+                or not isinstance(self.contacts, BatchContactRecorder) or space.threaded
+                or space._bodies_to_check or space._add_later or space._remove_later
+                or space._post_step_callbacks or not self.contacts.quiet):
+            return None
+        if self._direct is None:
+            self._direct = DirectSteps(space, self._io, self.contacts)
+        return self._direct
+
+    def stepped_directly(self, time: float) -> None:
+        """Steps were taken through :meth:`direct_steps` up to ``time``: keep it, and record
+        the contacts of the last of them (which began at ``time``, the only step of a
+        direct call in which a contact may begin)."""
+        self.time = time
+        self.contacts.begun_at(time)
+        self.contacts.record()
 
     def step(self, dt: float) -> None:
         """Advance the physics by one step of ``dt`` seconds under the held forces."""
