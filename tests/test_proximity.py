@@ -63,6 +63,20 @@ def test_compiled_capsule_pairs_find_what_the_k_d_tree_finds(seed):
     assert len(kernels.capsule_pairs(p, radius, starts, ends, capsule_radii, 5.0)[0]) == 0
 
 
+def test_compiled_capsule_pairs_grow_their_output_past_its_first_size():
+    # 3 agents beside 200 obstacles: 600 pairs, where the first allocation holds 4 N + 16
+    rng = np.random.default_rng(7)
+    p, radius = rng.uniform(0, 10, (3, 2)), np.full(3, 0.5)
+    starts, ends, capsule_radii = capsules.as_capsules(rng.uniform(0, 10, (200, 2)),
+                                                       np.full(200, 0.5), None)
+    want = capsules.close_pairs(p, radius, starts, ends, capsule_radii, 50.0)
+    got = kernels.capsule_pairs(p, radius, starts, ends, capsule_radii, 50.0)
+    assert len(got[0]) == 600
+    for g, w in zip(got[:2], want[:2], strict=True):
+        np.testing.assert_array_equal(g, w)
+    np.testing.assert_allclose(got[2], want[2], rtol=0, atol=1e-12)
+
+
 def test_capsule_points_cover_each_segment_within_half_the_spacing():
     rng = np.random.default_rng(0)
     starts, ends = rng.uniform(0, 50, (6, 2)), rng.uniform(0, 50, (6, 2))

@@ -298,6 +298,11 @@ def capsule_pairs(x: np.ndarray, agent_radius: np.ndarray, starts: np.ndarray,
     found_gap = np.empty(capacity)
     found = 0
     for k in range(c):
+        if capacity - found < n:                # room for capsule k's pairs, at most n
+            capacity = 2 * capacity + n
+            found_agent = _grown(found_agent, capacity)
+            found_capsule = _grown(found_capsule, capacity)
+            found_gap = _grown(found_gap, capacity)
         reach = within + rmax + radii[k]
         a0 = max(int(math.floor((min(starts[k, 0], ends[k, 0]) - reach - xmin) * inv)), 0)
         a1 = min(int(math.floor((max(starts[k, 0], ends[k, 0]) + reach - xmin) * inv)), nx - 1)
@@ -310,11 +315,6 @@ def capsule_pairs(x: np.ndarray, agent_radius: np.ndarray, starts: np.ndarray,
                     i = order[t]
                     g = _capsule_gap(x, i, k, starts, ends, agent_radius[i] + radii[k])
                     if g < within:
-                        if found == capacity:
-                            capacity *= 2
-                            found_agent = _grown(found_agent, capacity)
-                            found_capsule = _grown(found_capsule, capacity)
-                            found_gap = _grown(found_gap, capacity)
                         found_agent[found] = i
                         found_capsule[found] = k
                         found_gap[found] = g
@@ -426,6 +426,11 @@ def close_pairs(x: np.ndarray, radius: np.ndarray,
         pr[s] = radius[i]
 
     for s in range(n):
+        if capacity - found < n:                # room for agent s's pairs, at most n - 1
+            capacity = 2 * capacity + n
+            first = _grown(first, capacity)
+            second = _grown(second, capacity)
+            gaps = _grown(gaps, capacity)
         i = order[s]
         xi, yi, ri = px[s], py[s], pr[s]
         # the own cell's later entries, then the forward neighbours: right, and the row above
@@ -448,11 +453,6 @@ def close_pairs(x: np.ndarray, radius: np.ndarray,
                     if d2 < reach * reach and reach > 0.0:
                         g = math.sqrt(d2) - ri - pr[t]
                         if g < limit:
-                            if found == capacity:       # grow the output
-                                capacity *= 2
-                                first = _grown(first, capacity)
-                                second = _grown(second, capacity)
-                                gaps = _grown(gaps, capacity)
                             first[found] = min(i, order[t])
                             second[found] = max(i, order[t])
                             gaps[found] = g
@@ -462,7 +462,11 @@ def close_pairs(x: np.ndarray, radius: np.ndarray,
 
 @njit(cache=True)
 def _grown(a: np.ndarray, capacity: int) -> np.ndarray:
-    """``a`` copied into a new array of ``capacity`` entries."""
+    """``a`` copied into a new array of ``capacity`` entries.
+
+    The grid searches grow their output before the loops over one agent's or one capsule's
+    candidates, never inside them: an array that may be replaced inside the innermost loop
+    keeps Numba from optimising it (close_pairs took three times as long)."""
     out = np.empty(capacity, a.dtype)
     out[:a.shape[0]] = a
     return out
