@@ -135,7 +135,7 @@ from pmform.output.render import (
     frame_samples,
     render_frames,
 )
-from pmform.sim import kernels, loop, proximity, world
+from pmform.sim import kernels, loop, proximity, substeps, world
 from pmform.sim.control import FormationController
 from pmform.sim.loop import build_world
 from pmform.sim.script import Script
@@ -666,6 +666,7 @@ def bench_pymunk(cases, repeats: int, big_repeats: int, quick: bool) -> list[dic
 # ------------------------------------------------------------------ stages of the loop
 
 LOOP_STAGES = (
+    ("compiled substeps (substeps.glide: physics, measure, record)", substeps, "glide"),
     ("pymunk Space.step", pymunk.Space, "step"),
     ("state read (BatchIO.state)", world.BatchIO, "state"),
     ("force write (BatchIO.push_forces)", world.BatchIO, "push_forces"),
@@ -737,8 +738,8 @@ def bench_stages(cases, quick: bool) -> list[dict]:
         print(f"{case.name}: {steps} steps, loop {row['loop_ms']:.4f} ms")
         for label, ms in sorted(per_step.items(), key=lambda item: -item[1]):
             if ms > 0:
-                print(f"  {label:<48} {ms:9.4f} ms")
-        print(f"  {'rest of the loop':<48} {row['rest_of_loop_ms']:9.4f} ms", flush=True)
+                print(f"  {label:<60} {ms:9.4f} ms")
+        print(f"  {'rest of the loop':<60} {row['rest_of_loop_ms']:9.4f} ms", flush=True)
         rows.append(row)
     return rows
 

@@ -118,7 +118,7 @@ def test_a_team_in_formation_is_the_same_whatever_it_records(monkeypatch, every)
                                        monkeypatch)
     _assert_same(fast, reference)
     assert len(fast.t) == len(reference.t) == 203 // every + 1 + (203 % every != 0)
-    assert kept > 100 and why[substeps.TICK] >= 40
+    assert kept > 100 and why[substeps.TICK] >= 30      # 40 ticks, a few of them rebuilds
 
 
 def test_contacts_that_begin_between_ticks_are_the_same_episodes(monkeypatch):

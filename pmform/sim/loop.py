@@ -523,16 +523,27 @@ class _Run:
 
     def advance(self) -> Callable[[_RunState, int], bool]:
         """The stages after the physics step, chosen once and bound as one function
-        ``after_physics(s, step) -> ended``: measure, checks, the script, record (every
-        ``record_every`` steps and at the end), then, unless the run ended at ``step``, the
-        control tick at the end of a control period. :func:`simulate` calls it after each
-        physics step, and so does a pack of runs (:func:`pmform.sim.packed.simulate_many`)."""
-        _, measure, checks, script_hooks, record, control_tick = self.stages()
-        dt, substeps, every, n_steps = self.dt, self.substeps, self.every, self.n_steps
+        ``after_physics(s, step) -> ended``: measure, then :meth:`after_measure`'s stages.
+        :func:`simulate` calls it after each physics step, and so does a pack of runs
+        (:func:`pmform.sim.packed.simulate_many`)."""
+        measure, after_measure, dt = self.measure, self.after_measure(), self.dt
 
         def after_physics(s: _RunState, step: int) -> bool:
+            return after_measure(s, step, measure(s, step * dt))
+
+        return after_physics
+
+    def after_measure(self) -> Callable[[_RunState, int, tuple | None], bool]:
+        """The stages after the measure, chosen once and bound as one function
+        ``after_measure(s, step, summary) -> ended`` (``summary`` as :meth:`measure` returns
+        it): checks, the script, record (every ``record_every`` steps and at the end), then,
+        unless the run ended at ``step``, the control tick at the end of a control period.
+        The compiled substeps call it for a step they have measured."""
+        _, _, checks, script_hooks, record, control_tick = self.stages()
+        dt, substeps, every, n_steps = self.dt, self.substeps, self.every, self.n_steps
+
+        def after_measure(s: _RunState, step: int, summary: tuple | None) -> bool:
             t = step * dt
-            summary = measure(s, t)
             if summary is not None:
                 checks(s, summary, step, t)
             if script_hooks is not None:
@@ -546,7 +557,7 @@ class _Run:
                 control_tick(s, step)
             return False
 
-        return after_physics
+        return after_measure
 
     # ---------------------------------------------------------------- the stages, in order
 
@@ -724,6 +735,7 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
     run = _Run(scenario)
     s = run.start()
     physics_step, after_physics, glide = run.stages()[0], run.advance(), run.glide()
+    after_measure = run.after_measure()
     dt, n_steps = run.dt, run.n_steps
     bar = tqdm(total=round(n_steps * dt, 6), unit="s", disable=not progress, leave=False,
                bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s simulated [{elapsed}<{remaining}]")
@@ -734,12 +746,15 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
         if taken is None:
             step += 1
             physics_step(s, step)
+            ended = after_physics(s, step)
         else:                                   # steps taken in one call, the last to finish
-            step = taken
+            step, summary = taken
+            ended = (after_physics(s, step) if summary is None
+                     else after_measure(s, step, summary))
         if progress and step - shown >= 100:
             bar.update(round((step - shown) * dt, 6))
             shown = step
-        if after_physics(s, step):
+        if ended:
             break
     wall_time = time.perf_counter() - started
     bar.close()

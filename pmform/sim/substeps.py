@@ -22,7 +22,9 @@ its stages on as it does on every step:
 * a step at which a clearance's list must be built again (its Verlet bound fails);
 * a step after which the state is not finite or has run away, or the goal is reached.
 
-The steps it takes itself are those whose stages would only update the running clearance
+It measures the step of a tick and one that reaches the goal, as the measure stage would,
+and the loop goes on from its checks; the others it leaves to the loop to measure. The
+steps it takes to the end are those whose stages would only update the running clearance
 minima and the recording. :class:`Substeps` says when a run may use it: no script, no moving
 obstacles, point-mass agents on the world's batch paths, no escape under way (whose watch
 acts every step), nothing touching.
@@ -31,11 +33,12 @@ acts every step), nothing touching.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
 from . import kernels
 
@@ -45,9 +48,35 @@ if TYPE_CHECKING:
     from .proximity import AgentClearance, ObstacleClearance, Obstacles
     from .world import World
 
-TICK, CONTACT, REBUILD, DIVERGED, GOAL = range(5)
-"""Why :func:`glide` stopped at a step: the step of the next control tick (or the last),
-a contact began, a clearance list must be built again, the state diverged, the goal."""
+TICK, GOAL, CONTACT, REBUILD, DIVERGED = range(5)
+"""Why :func:`glide` stopped at a step: measured, the step of the next control tick (or the
+last) and the goal reached; not measured, a contact began, a clearance list must be built
+again, the state diverged."""
+
+
+@intrinsic
+def _space_step(typingctx: object, address: types.Integer, space: types.Integer,
+                dt: types.Float) -> tuple:
+    """``cpSpaceStep(space, dt)``, the function at ``address`` (compiled only)."""
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+        function = ir.FunctionType(ir.VoidType(), [ir.IntType(64), ir.DoubleType()])
+        builder.call(builder.inttoptr(args[0], function.as_pointer()), [args[1], args[2]])
+        return context.get_dummy_value()
+    return types.void(types.uint64, types.uint64, types.float64), codegen
+
+
+@intrinsic
+def _each_body(typingctx: object, address: types.Integer, space: types.Integer,
+               iterator: types.Integer, data: types.Integer) -> tuple:
+    """``cpSpaceEachBody(space, iterator, data)``, the function at ``address`` (compiled
+    only): pointers called from their addresses, so a kernel taking them stays cached on
+    disk and its call costs no ctypes conversion (about 2 µs a function pointer)."""
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+        word = ir.IntType(64)
+        function = ir.FunctionType(ir.VoidType(), [word, word, word])
+        builder.call(builder.inttoptr(args[0], function.as_pointer()), list(args[1:]))
+        return context.get_dummy_value()
+    return types.void(types.uint64, types.uint64, types.uint64, types.uint64), codegen
 
 
 @njit(cache=True)
@@ -57,8 +86,7 @@ def _min(a: float, b: float) -> float:
 
 
 @njit(cache=True)
-def glide(step_space: Callable, each_body: Callable, handles: np.ndarray,
-          set_count: np.ndarray, get_count: np.ndarray, force_count: int,
+def glide(handles: np.ndarray, set_count: np.ndarray, get_count: np.ndarray, force_count: int,
           get_buffer: np.ndarray, rows: np.ndarray, agent_rows: np.ndarray, begun: np.ndarray,
           clock: np.ndarray, dt: float, first: int, stop: int, every: int, x: np.ndarray,
           v: np.ndarray, positions: np.ndarray, velocities: np.ndarray, rec_t: np.ndarray,
@@ -71,22 +99,23 @@ def glide(step_space: Callable, each_body: Callable, handles: np.ndarray,
           is_wall: np.ndarray, obstacle_limit: float, wall_limit: float,
           pairs_at: np.ndarray, first_agent: np.ndarray, second_agent: np.ndarray,
           pair_radius_sum: np.ndarray, built_gap: np.ndarray, pair_limit: float,
-          gaps: np.ndarray, last: np.ndarray) -> tuple[int, int]:
+          gaps: np.ndarray, last: np.ndarray, summary: np.ndarray) -> tuple[int, int]:
     """Take physics steps ``first, first + 1, ...`` until one needs the loop's stages
     (the module's list), and return ``(step, why)`` for that step, taken and read.
 
     Each step, as :meth:`pmform.sim.world.World.step` and the loop's stages do it:
 
-    1. the held forces written (``each_body`` with the set iterator, ``handles[1:3]``, the
-       force buffer's cursor ``set_count[0]`` from 0 and put back to ``force_count``);
-    2. ``clock[0] += dt`` and ``step_space(space, dt)``;
+    1. the held forces written (``cpSpaceEachBody``, ``handles[7]``, with the set iterator
+       and its data, ``handles[1:3]``, the force buffer's cursor ``set_count[0]`` from 0
+       and put back to ``force_count``);
+    2. ``clock[0] += dt`` and ``cpSpaceStep(space, dt)`` (``handles[6]``, ``handles[0]``);
     3. the state read (the get iterator, ``handles[3:5]``, from ``get_count[0] = 0``) from
        ``rows`` through ``agent_rows`` (:func:`pmform.sim.kernels.gather_state`), into the
        recording's next rows ``positions[k]``, ``velocities[k]`` (``k = size[0]``) on a step
        that ``every`` divides, else into ``x`` and ``v``;
-    4. ``step == stop``, or a new contact (``begun[0]`` changed): stop here;
+    4. a new contact (``begun[0]`` changed): stop here (``CONTACT``);
     5. the summary (:func:`pmform.sim.kernels.formation_summary` over ``h``, ``leader``,
-       ``goal``): a spread beyond ``runaway`` (or nan) stops here;
+       ``goal``): a spread beyond ``runaway`` (or nan) stops here (``DIVERGED``);
     6. the clearances' minima from their lists, as
        :meth:`pmform.sim.proximity.ObstacleClearance.min_gaps` (``built_at``, ``starts``,
        ``starts0``, ``agent``, ``capsule``, ``ends``, ``capsule_radius_sum``, ``is_wall``,
@@ -94,29 +123,33 @@ def glide(step_space: Callable, each_body: Callable, handles: np.ndarray,
        :meth:`pmform.sim.proximity.AgentClearance.min_gap` (``pairs_at``, ``first_agent``,
        ``second_agent``, ``pair_radius_sum``, ``built_gap``, ``pair_limit``; no list when
        ``pairs_at`` is empty: fewer than two agents) compute them, capped at ``horizon``:
-       a failed bound stops here;
-    7. the goal (:func:`pmform.core.stops.in_goal` with ``tolerance`` and
-       ``formation_tolerance``): reached stops here;
-    8. the step is kept: ``last`` = the three answers (obstacles, walls, agents), the
-       running minima ``gaps`` (obstacles, agents, walls if ``walls``) lowered, and on a
-       recorded step the sample written (``rec_t``, ``rec_modes`` = ``modes``,
+       a failed bound stops here (``REBUILD``);
+    7. the step is measured, as the measure stage keeps it: ``last`` = the three answers
+       (obstacles, walls, agents), the running minima ``gaps`` (obstacles, agents, walls if
+       ``walls``) lowered;
+    8. the step of the next tick or the last (``step == stop``: ``TICK``), or the goal
+       reached (:func:`pmform.core.stops.in_goal` with ``tolerance`` and
+       ``formation_tolerance``: ``GOAL``): ``summary`` = the summary, and stop here;
+    9. on a recorded step the sample written (``rec_t``, ``rec_modes`` = ``modes``,
        ``rec_error``, the minima capped as :meth:`pmform.sim.loop._Recorder.append` caps
        them), ``size[0]`` raised and ``gaps`` set back to inf.
 
-    Nothing of a step that stops is kept but its physics, its clock and its state read.
+    Of a step that stops at 4–6 nothing is kept but its physics, its clock and its state
+    read: the loop measures it again. One that stops at 8 is measured: the loop goes on
+    from its checks.
     """
-    space = handles[0]
+    space, step_space, each_body = handles[0], handles[6], handles[7]
     rows_address = handles[5]
     begun_before = begun[0]
     agents = x.shape[0]
     for step in range(first, stop + 1):
         set_count[0] = 0
-        each_body(space, handles[1], handles[2])
+        _each_body(each_body, space, handles[1], handles[2])
         set_count[0] = force_count
         clock[0] += dt
-        step_space(space, dt)
+        _space_step(step_space, space, dt)
         get_count[0] = 0
-        each_body(space, handles[3], handles[4])
+        _each_body(each_body, space, handles[3], handles[4])
         if get_buffer[1] != rows_address:
             raise RuntimeError("pymunk moved its state buffer during a read")
         k = size[0]
@@ -124,11 +157,9 @@ def glide(step_space: Callable, each_body: Callable, handles: np.ndarray,
         xs = positions[k] if recorded else x
         vs = velocities[k] if recorded else v
         kernels.gather_state(rows, agent_rows, xs, vs)
-        if step == stop:
-            return step, TICK
         if begun[0] != begun_before:
             return step, CONTACT
-        error, cx, cy, spread, _ = kernels.formation_summary(xs, h, leader, goal)
+        error, cx, cy, spread, leader_distance = kernels.formation_summary(xs, h, leader, goal)
         if not spread <= runaway:
             return step, DIVERGED
         obstacle, wall, moved = kernels.listed_capsule_minima(
@@ -145,8 +176,6 @@ def glide(step_space: Callable, each_body: Callable, handles: np.ndarray,
             pair = _min(smallest, horizon)
             if not pair <= pair_limit - 2.0 * moved:
                 return step, REBUILD
-        if kernels._in_goal(error, cx, cy, goal[0], goal[1], tolerance, formation_tolerance):
-            return step, GOAL
         last[0] = obstacle
         last[1] = wall
         last[2] = pair
@@ -156,6 +185,15 @@ def glide(step_space: Callable, each_body: Callable, handles: np.ndarray,
             gaps[2] = wall
         if pair < gaps[1]:
             gaps[1] = pair
+        reached = kernels._in_goal(error, cx, cy, goal[0], goal[1], tolerance,
+                                   formation_tolerance)
+        if step == stop or reached:
+            summary[0] = error
+            summary[1] = cx
+            summary[2] = cy
+            summary[3] = spread
+            summary[4] = leader_distance
+            return step, TICK if step == stop else GOAL
         if recorded:
             rec_t[k] = step * dt
             rec_modes[k] = modes
@@ -208,7 +246,7 @@ class Substeps:
         self._x, self._v = np.empty((n, 2)), np.empty((n, 2))
         self._clock = np.zeros(1)
         self._size = np.zeros(1, dtype=np.int64)
-        self._gaps, self._last = np.zeros(3), np.zeros(3)
+        self._gaps, self._last, self._summary = np.zeros(3), np.zeros(3), np.zeros(5)
         none = np.zeros(0, dtype=np.int64)
         self._no_pairs = np.zeros((0, 2)), none, none, np.zeros(0), np.zeros(0), 0.0
         self._rows = (recorder.positions, recorder.velocities, recorder.t, recorder.modes,
@@ -219,11 +257,18 @@ class Substeps:
         self.steps_taken = 0
         """Steps taken inside :func:`glide` and kept (not handed back), for the tests."""
 
-    def take(self, s: _RunState, step: int) -> int | None:
-        """Take the steps after ``step`` up to the first that needs the loop's stages, and
-        return it, taken, with ``s.x`` and ``s.v`` its state (the recording's next rows on
-        a recorded step, else new arrays) and the running minima in ``s``; or None when
-        the steps cannot be taken here now (the loop then takes the next one itself)."""
+    def take(self, s: _RunState, step: int) -> tuple[int, tuple | None] | None:
+        """Take the steps after ``step`` up to the first that needs the loop's stages.
+
+        Returns
+        -------
+        (step, summary) or None
+            The step taken last, with ``s.x`` and ``s.v`` its state (the recording's next
+            rows on a recorded step, else new arrays) and the running minima in ``s``; and,
+            when it was measured, the measure stage's summary and ``s.error`` (else None:
+            the loop measures it). None when the steps cannot be taken here now (the loop
+            then takes the next one itself).
+        """
         if step >= self.n_steps or self.controller.escaping:
             return None
         direct = self.world.direct_steps()
@@ -243,7 +288,7 @@ class Substeps:
             pairs = self._no_pairs
         if direct is not self._direct:
             self._direct = direct
-            self._io = (direct.step, direct.each_body, direct.handles, direct.set_count,
+            self._io = (direct.handles, direct.set_count,
                         direct.get_count, direct.force_count, direct.get_buffer, direct.rows,
                         direct.agent_rows, direct.begun)
         stop = min((step // self.substeps + 1) * self.substeps, self.n_steps)
@@ -255,13 +300,13 @@ class Substeps:
         gaps[0], gaps[1], gaps[2] = s.gap_obstacle, s.gap_agents, s.gap_walls
         (last[0], last[1]), last[2] = obstacle_gaps._last, agent_gaps._last
         limits = obstacle_gaps._limits
-        taken, _ = glide(
+        taken, why = glide(
             *self._io, clock, self.dt, step + 1, stop, self.every, x, v, *self._rows, size,
             s.modes, s.h, self.leader, s.goal, s.tolerance, s.formation_tolerance,
             self.runaway, self.horizon, self.walls, obstacle_gaps._built_at, obstacles.starts,
             obstacle_gaps._capsules_at, obstacle_gaps.agent, obstacle_gaps.capsule,
             obstacles.ends, obstacle_gaps._radius_sum, obstacles.is_wall, limits[0],
-            limits[1], *pairs, gaps, last)
+            limits[1], *pairs, gaps, last, self._summary)
         world.stepped_directly(float(clock[0]))
         rec.size = int(size[0])
         s.gap_obstacle, s.gap_agents, s.gap_walls = gaps.tolist()
@@ -272,4 +317,8 @@ class Substeps:
             s.x, s.v = rec.next_rows()
         else:
             s.x, s.v = x, v
-        return taken
+        if why > GOAL:
+            return taken, None
+        summary = tuple(self._summary.tolist())
+        s.error = summary[0]
+        return taken, summary

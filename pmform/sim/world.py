@@ -29,7 +29,6 @@ Examples
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import functools
 import gc
 import operator
@@ -354,12 +353,6 @@ class BatchIO:
         pymunk.batch.set_space_bodies(self._space, self._FORCE, self._force_buffer)
 
 
-_C_STEP = ctypes.CFUNCTYPE(None, ctypes.c_uint64, ctypes.c_double)
-"""``cpSpaceStep(space, dt)`` as a compiled loop calls it (pointers as integers)."""
-_C_EACH_BODY = ctypes.CFUNCTYPE(None, ctypes.c_uint64, ctypes.c_uint64, ctypes.c_uint64)
-"""``cpSpaceEachBody(space, iterator, data)`` likewise."""
-
-
 def _address(cdata: Any) -> int:
     """The address of a CFFI pointer or function, as an integer."""
     return int(ffi.cast("uintptr_t", cdata))
@@ -381,15 +374,12 @@ class DirectSteps:
 
     Attributes
     ----------
-    step : ctypes function
-        ``cpSpaceStep(space, dt)``.
-    each_body : ctypes function
-        ``cpSpaceEachBody(space, iterator, data)``.
-    handles : (6,) uint64 array
+    handles : (8,) uint64 array
         Addresses: the ``cpSpace``; pymunk's set iterator and its ``pmBatchedData`` (the
         force buffer); its get iterator and its data (the state buffer); the state buffer's
         rows now (they move only if the buffer grows, which a read of the same bodies never
-        makes it do).
+        makes it do); the functions ``cpSpaceStep(space, dt)`` and
+        ``cpSpaceEachBody(space, iterator, data)``.
     set_count, get_count : (2,) int32 arrays
         Views of the force and state buffers' ``(num, max)``.
     force_count : int
@@ -408,8 +398,6 @@ class DirectSteps:
                  contacts: BatchContactRecorder) -> None:
         io.state(np.empty((len(io._rows), 2)), np.empty((len(io._rows), 2)))  # rows sized
         self._keep = []                     # CFFI objects that must outlive the integers
-        self.step = _C_STEP(_address(ffi.addressof(lib, "cpSpaceStep")))
-        self.each_body = _C_EACH_BODY(_address(ffi.addressof(lib, "cpSpaceEachBody")))
         self.set_count = self._view(io._force_buffer._float_arr, np.int32)[:2]
         self.get_count = self._view(io._state_buffer._float_arr, np.int32)[:2]
         self.force_count = int(self.set_count[0])
@@ -419,8 +407,9 @@ class DirectSteps:
             _address(ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched")),
             self._batched_data(io._FORCE, io._force_buffer),
             _address(ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")),
-            self._batched_data(io._STATE, io._state_buffer), self.get_buffer[1]],
-            dtype=np.uint64)
+            self._batched_data(io._STATE, io._state_buffer), self.get_buffer[1],
+            _address(ffi.addressof(lib, "cpSpaceStep")),
+            _address(ffi.addressof(lib, "cpSpaceEachBody"))], dtype=np.uint64)
         float_arr = io._state_buffer._float_arr
         self.rows = np.frombuffer(ffi.buffer(float_arr.arr, 8 * float_arr.num),
                                   dtype=float).reshape(-1, 4)
