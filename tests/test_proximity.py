@@ -167,6 +167,34 @@ def test_obstacle_clearance_searches_wider_when_the_agents_leave_the_obstacles()
         assert gap == pytest.approx(min(distance - 1.5, 20.0), abs=1e-12)
 
 
+def test_the_clearances_lists_measured_elsewhere_give_their_own_answer():
+    """``listed`` hands out a list only while it is current, and the minima computed from
+    what it hands out are those ``min_gaps`` / ``min_gap`` give (the compiled substeps
+    measure with it)."""
+    from pmform.sim.proximity import AgentClearance
+
+    rng = np.random.default_rng(4)
+    x = rng.uniform(0, 30, (40, 2))
+    obstacles = Obstacles(rng.uniform(0, 30, (5, 2)), np.full(5, 1.0))
+    near_obstacles = ObstacleClearance(obstacles, np.full(40, 0.3), horizon=10.0)
+    near_agents = AgentClearance(np.full(40, 0.3), horizon=10.0)
+    assert near_obstacles.listed(x) is None and near_agents.listed(x) is None   # none yet
+    near_obstacles.min_gaps(x)                                       # the lists built
+    near_agents.min_gap(x)
+    moved = x + rng.normal(0, 0.05, x.shape)
+    listed = near_obstacles.listed(moved)
+    got = kernels.listed_capsule_minima(moved, *listed[:8])
+    assert min(got[0], 10.0) == near_obstacles.min_gaps(moved)[0]
+    assert got[1] == np.inf and near_obstacles.last[1] == 10.0               # no walls
+    pairs = near_agents.listed(moved)
+    assert min(kernels.listed_pair_gaps(moved, *pairs[:5])[0], 10.0) == near_agents.min_gap(
+        moved)
+    assert near_agents.listed(moved[:20]) is None                    # another team size
+    obstacles.replace(obstacles.centers + 1.0, obstacles.radii)
+    assert near_obstacles.listed(moved) is None                      # the obstacles changed
+    assert AgentClearance(np.full(1, 0.3), horizon=10.0).listed(x[:1])[1].size == 0
+
+
 def brute_pairs(x, radius, limit_of):
     """Every pair i < j closer than its limit, by the dense table, in (i, j) order."""
     d = np.hypot(*(x[:, None] - x[None]).transpose(2, 0, 1)) - radius[:, None] - radius

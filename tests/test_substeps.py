@@ -80,7 +80,7 @@ def _both(scenario: pmform.Scenario, monkeypatch: pytest.MonkeyPatch):
     # the clearances' lists end as they do step by step (what their next rebuild starts from)
     for name in ("obstacle_gaps", "agent_gaps"):
         a, b = getattr(made[0], name), getattr(runs[0], name)
-        assert a._last == b._last, name
+        assert a.last == b.last, name
         for attribute in ("_built_at", "agent", "capsule", "_first", "_second"):
             if hasattr(b, attribute):
                 assert np.array_equal(getattr(a, attribute), getattr(b, attribute)), name

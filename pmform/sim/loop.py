@@ -510,9 +510,9 @@ class _Run:
         obstacles, point-mass agents; None otherwise."""
         if self.view is not None or self.scene.paths is not None or self.robots is not None:
             return None
-        return Substeps(self.world, self.rec, self.builtin, self.obstacles, self.obstacle_gaps,
-                        self.agent_gaps, self.dt, self.substeps, self.every, self.n_steps,
-                        self.leader_row, self.runaway, self.walls)
+        return Substeps(self.world, self.rec, self.builtin, self.obstacle_gaps, self.agent_gaps,
+                        self.dt, self.substeps, self.every, self.n_steps, self.leader_row,
+                        self.runaway, self.walls)
 
     def stages(self) -> tuple:
         """The stages this scenario needs, chosen once, in the order they run: (physics step,

@@ -295,6 +295,30 @@ class ObstacleClearance:
         self._last = self._rebuild(x)
         return self._last
 
+    def listed(self, x: np.ndarray) -> tuple | None:
+        """What a compiled pass measures the list with, as :meth:`min_gaps` does
+        (:mod:`pmform.sim.substeps`): ``(built_at, starts, starts0, agent, capsule, ends,
+        radius_sum, is_wall, obstacle_limit, wall_limit)``, the arguments of
+        :func:`pmform.sim.kernels.listed_capsule_minima` after ``x`` and the two bounds'
+        limits; None when the list must be built first (none yet, or the obstacles
+        changed)."""
+        obs = self.obstacles
+        if self._version != obs.version or self._built_at.shape != x.shape:
+            return None
+        return (self._built_at, obs.starts, self._capsules_at, self.agent, self.capsule,
+                obs.ends, self._radius_sum, obs.is_wall, self._limits[0], self._limits[1])
+
+    @property
+    def last(self) -> tuple[float, float]:
+        """The last answers ``(obstacle, wall)``, where the next rebuild starts its search."""
+        return self._last
+
+    @last.setter
+    def last(self, answers: tuple[float, float]) -> None:
+        """Answers found from the list elsewhere (:meth:`listed`), as :meth:`min_gaps` keeps
+        its own."""
+        self._last = answers
+
 
 class AgentClearance:
     """The smallest agent-agent surface distance of each state, capped at ``horizon``, kept
@@ -352,6 +376,31 @@ class AgentClearance:
                 return answer
         self._last = self._rebuild(x)
         return self._last
+
+    def listed(self, x: np.ndarray) -> tuple | None:
+        """What a compiled pass measures the list with, as :meth:`min_gap` does
+        (:mod:`pmform.sim.substeps`): ``(built_at, first, second, radius_sum, built_gap,
+        limit)``, the arguments of :func:`pmform.sim.kernels.listed_pair_gaps` after ``x``
+        and the bound's limit; None when the list must be built first (none yet, or another
+        number of agents). Fewer than two agents have no list and no pair: empty arrays."""
+        if len(x) < 2:
+            none = np.zeros(0, dtype=np.int64)
+            return np.zeros((0, 2)), none, none, np.zeros(0), np.zeros(0), 0.0
+        if self._built_at is None or self._built_at.shape != x.shape:
+            return None
+        return (self._built_at, self._first, self._second, self._radius_sum,
+                self._built_gap, self._limit)
+
+    @property
+    def last(self) -> float:
+        """The last answer, where the next rebuild starts its search."""
+        return self._last
+
+    @last.setter
+    def last(self, answer: float) -> None:
+        """An answer found from the list elsewhere (:meth:`listed`), as :meth:`min_gap`
+        keeps its own."""
+        self._last = answer
 
 
 GROWTH = 1.1

@@ -8,7 +8,7 @@ dozen of them, and their dispatch and the Python around them cost, at N = 1000, 
 as the physics step itself.
 
 :func:`glide` takes such steps in one compiled call. It makes the same calls into pymunk's
-extension (:class:`pmform.sim.world.DirectSteps`), measures with the same kernels
+extension (:mod:`pmform.sim.chipmunk`), measures with the same kernels
 (:func:`pmform.sim.kernels.formation_summary`, the clearances' Verlet lists through
 :func:`~pmform.sim.kernels.listed_capsule_minima` and
 :func:`~pmform.sim.kernels.listed_pair_gaps`) and writes the same recorded rows, so a run is
@@ -36,47 +36,20 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
-from llvmlite import ir
-from numba import njit, types
-from numba.extending import intrinsic
+from numba import njit
 
-from . import kernels
+from . import chipmunk, kernels
 
 if TYPE_CHECKING:
     from .control import FormationController
-    from .loop import _RunState
-    from .proximity import AgentClearance, ObstacleClearance, Obstacles
+    from .loop import _Recorder, _RunState
+    from .proximity import AgentClearance, ObstacleClearance
     from .world import World
 
 TICK, GOAL, CONTACT, REBUILD, DIVERGED = range(5)
 """Why :func:`glide` stopped at a step: measured, the step of the next control tick (or the
 last) and the goal reached; not measured, a contact began, a clearance list must be built
 again, the state diverged."""
-
-
-@intrinsic
-def _space_step(typingctx: object, address: types.Integer, space: types.Integer,
-                dt: types.Float) -> tuple:
-    """``cpSpaceStep(space, dt)``, the function at ``address`` (compiled only)."""
-    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
-        function = ir.FunctionType(ir.VoidType(), [ir.IntType(64), ir.DoubleType()])
-        builder.call(builder.inttoptr(args[0], function.as_pointer()), [args[1], args[2]])
-        return context.get_dummy_value()
-    return types.void(types.uint64, types.uint64, types.float64), codegen
-
-
-@intrinsic
-def _each_body(typingctx: object, address: types.Integer, space: types.Integer,
-               iterator: types.Integer, data: types.Integer) -> tuple:
-    """``cpSpaceEachBody(space, iterator, data)``, the function at ``address`` (compiled
-    only): pointers called from their addresses, so a kernel taking them stays cached on
-    disk and its call costs no ctypes conversion (about 2 µs a function pointer)."""
-    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
-        word = ir.IntType(64)
-        function = ir.FunctionType(ir.VoidType(), [word, word, word])
-        builder.call(builder.inttoptr(args[0], function.as_pointer()), list(args[1:]))
-        return context.get_dummy_value()
-    return types.void(types.uint64, types.uint64, types.uint64, types.uint64), codegen
 
 
 @njit(cache=True)
@@ -105,14 +78,13 @@ def glide(handles: np.ndarray, set_count: np.ndarray, get_count: np.ndarray, for
 
     Each step, as :meth:`pmform.sim.world.World.step` and the loop's stages do it:
 
-    1. the held forces written (``cpSpaceEachBody``, ``handles[7]``, with the set iterator
-       and its data, ``handles[1:3]``, the force buffer's cursor ``set_count[0]`` from 0
-       and put back to ``force_count``);
-    2. ``clock[0] += dt`` and ``cpSpaceStep(space, dt)`` (``handles[6]``, ``handles[0]``);
-    3. the state read (the get iterator, ``handles[3:5]``, from ``get_count[0] = 0``) from
-       ``rows`` through ``agent_rows`` (:func:`pmform.sim.kernels.gather_state`), into the
-       recording's next rows ``positions[k]``, ``velocities[k]`` (``k = size[0]``) on a step
-       that ``every`` divides, else into ``x`` and ``v``;
+    1. the held forces written (:func:`pmform.sim.chipmunk.write_forces` with
+       ``handles``, ``set_count`` and ``force_count``);
+    2. ``clock[0] += dt`` and the space stepped (:func:`pmform.sim.chipmunk.space_step`);
+    3. the state read (:func:`pmform.sim.chipmunk.read_state` with ``get_count``,
+       ``get_buffer``, ``rows`` and ``agent_rows``) into the recording's next rows
+       ``positions[k]``, ``velocities[k]`` (``k = size[0]``) on a step that ``every``
+       divides, else into ``x`` and ``v``;
     4. a new contact (``begun[0]`` changed): stop here (``CONTACT``);
     5. the summary (:func:`pmform.sim.kernels.formation_summary` over ``h``, ``leader``,
        ``goal``): a spread beyond ``runaway`` (or nan) stops here (``DIVERGED``);
@@ -138,25 +110,17 @@ def glide(handles: np.ndarray, set_count: np.ndarray, get_count: np.ndarray, for
     read: the loop measures it again. One that stops at 8 is measured: the loop goes on
     from its checks.
     """
-    space, step_space, each_body = handles[0], handles[6], handles[7]
-    rows_address = handles[5]
     begun_before = begun[0]
     agents = x.shape[0]
     for step in range(first, stop + 1):
-        set_count[0] = 0
-        _each_body(each_body, space, handles[1], handles[2])
-        set_count[0] = force_count
+        chipmunk.write_forces(handles, set_count, force_count)
         clock[0] += dt
-        _space_step(step_space, space, dt)
-        get_count[0] = 0
-        _each_body(each_body, space, handles[3], handles[4])
-        if get_buffer[1] != rows_address:
-            raise RuntimeError("pymunk moved its state buffer during a read")
+        chipmunk.space_step(handles, dt)
         k = size[0]
         recorded = step % every == 0
         xs = positions[k] if recorded else x
         vs = velocities[k] if recorded else v
-        kernels.gather_state(rows, agent_rows, xs, vs)
+        chipmunk.read_state(handles, get_count, get_buffer, rows, agent_rows, xs, vs)
         if begun[0] != begun_before:
             return step, CONTACT
         error, cx, cy, spread, leader_distance = kernels.formation_summary(xs, h, leader, goal)
@@ -217,9 +181,10 @@ class Substeps:
     controller : pmform.sim.control.FormationController
         The built-in controller: while its escape is under way, the loop's stall watch acts
         on every step.
-    obstacles : pmform.sim.proximity.Obstacles
     obstacle_gaps : pmform.sim.proximity.ObstacleClearance
     agent_gaps : pmform.sim.proximity.AgentClearance
+        The clearances' lists, measured here as they measure them
+        (:meth:`~pmform.sim.proximity.ObstacleClearance.listed`).
     dt : float
         The physics step.
     substeps, every, n_steps : int
@@ -232,13 +197,12 @@ class Substeps:
         Whether wall clearances are kept.
     """
 
-    def __init__(self, world: World, recorder: object, controller: FormationController,
-                 obstacles: Obstacles,
+    def __init__(self, world: World, recorder: _Recorder, controller: FormationController,
                  obstacle_gaps: ObstacleClearance, agent_gaps: AgentClearance, dt: float,
                  substeps: int, every: int, n_steps: int, leader: int, runaway: float,
                  walls: bool) -> None:
         self.world, self.rec, self.controller = world, recorder, controller
-        self.obstacles, self.obstacle_gaps, self.agent_gaps = obstacles, obstacle_gaps, agent_gaps
+        self.obstacle_gaps, self.agent_gaps = obstacle_gaps, agent_gaps
         self.dt, self.substeps, self.every, self.n_steps = dt, substeps, every, n_steps
         self.leader, self.runaway, self.walls = leader, runaway, walls
         self.horizon = obstacle_gaps.horizon
@@ -247,8 +211,6 @@ class Substeps:
         self._clock = np.zeros(1)
         self._size = np.zeros(1, dtype=np.int64)
         self._gaps, self._last, self._summary = np.zeros(3), np.zeros(3), np.zeros(5)
-        none = np.zeros(0, dtype=np.int64)
-        self._no_pairs = np.zeros((0, 2)), none, none, np.zeros(0), np.zeros(0), 0.0
         self._rows = (recorder.positions, recorder.velocities, recorder.t, recorder.modes,
                       recorder.formation_error, recorder.clearance_obstacle,
                       recorder.clearance_agents,
@@ -274,44 +236,34 @@ class Substeps:
         direct = self.world.direct_steps()
         if direct is None:
             return None
-        obstacle_gaps, agent_gaps = self.obstacle_gaps, self.agent_gaps
         x, v = np.empty_like(self._x), np.empty_like(self._v)      # new arrays: see loop
-        if (obstacle_gaps._version != self.obstacles.version
-                or obstacle_gaps._built_at.shape != x.shape):
+        obstacle_list = self.obstacle_gaps.listed(x)
+        agent_list = self.agent_gaps.listed(x)
+        if obstacle_list is None or agent_list is None:
             return None
-        if len(x) >= 2:
-            if agent_gaps._built_at is None or agent_gaps._built_at.shape != x.shape:
-                return None
-            pairs = (agent_gaps._built_at, agent_gaps._first, agent_gaps._second,
-                     agent_gaps._radius_sum, agent_gaps._built_gap, agent_gaps._limit)
-        else:
-            pairs = self._no_pairs
         if direct is not self._direct:
             self._direct = direct
             self._io = (direct.handles, direct.set_count,
                         direct.get_count, direct.force_count, direct.get_buffer, direct.rows,
-                        direct.agent_rows, direct.begun)
+                        direct.agent_rows, self.world.contacts.begun_count)
         stop = min((step // self.substeps + 1) * self.substeps, self.n_steps)
-        rec, world, obstacles = self.rec, self.world, self.obstacles
+        rec, world = self.rec, self.world
         rec.prepare(rec.size + (stop - step) // self.every + 1)
         clock, size, gaps, last = self._clock, self._size, self._gaps, self._last
         clock[0] = world.time
         size[0] = rec.size
         gaps[0], gaps[1], gaps[2] = s.gap_obstacle, s.gap_agents, s.gap_walls
-        (last[0], last[1]), last[2] = obstacle_gaps._last, agent_gaps._last
-        limits = obstacle_gaps._limits
+        (last[0], last[1]), last[2] = self.obstacle_gaps.last, self.agent_gaps.last
         taken, why = glide(
             *self._io, clock, self.dt, step + 1, stop, self.every, x, v, *self._rows, size,
             s.modes, s.h, self.leader, s.goal, s.tolerance, s.formation_tolerance,
-            self.runaway, self.horizon, self.walls, obstacle_gaps._built_at, obstacles.starts,
-            obstacle_gaps._capsules_at, obstacle_gaps.agent, obstacle_gaps.capsule,
-            obstacles.ends, obstacle_gaps._radius_sum, obstacles.is_wall, limits[0],
-            limits[1], *pairs, gaps, last, self._summary)
+            self.runaway, self.horizon, self.walls, *obstacle_list, *agent_list, gaps, last,
+            self._summary)
         world.stepped_directly(float(clock[0]))
         rec.size = int(size[0])
         s.gap_obstacle, s.gap_agents, s.gap_walls = gaps.tolist()
         obstacle, wall, agents = last.tolist()
-        obstacle_gaps._last, agent_gaps._last = (obstacle, wall), agents
+        self.obstacle_gaps.last, self.agent_gaps.last = (obstacle, wall), agents
         self.steps_taken += taken - step - 1
         if taken % self.every == 0:
             s.x, s.v = rec.next_rows()

@@ -11,9 +11,10 @@ contact", recorded here as contact *episodes*: by default from one ``pymunk.batc
 all arbiters after each step (:class:`BatchContactRecorder`), or from Python collision
 callbacks per contact (:class:`ContactRecorder`, the reference it is tested against).
 
-State is read and forces are written for all agents at once through ``pymunk.batch`` (marked
-experimental upstream), kept in :class:`BatchIO`; :class:`PerBodyIO` does the same one body at
-a time and serves as the reference the batch adapter is tested against bit for bit.
+State is read and forces are written for all agents at once with the calls of
+``pymunk.batch`` (marked experimental upstream), made from compiled code
+(:mod:`pmform.sim.chipmunk`), kept in :class:`BatchIO`; :class:`PerBodyIO` does the same one
+body at a time and serves as the reference the batch adapter is tested against bit for bit.
 
 Examples
 --------
@@ -43,7 +44,7 @@ from pymunk._chipmunk import ffi, lib
 
 from ..core.contacts import AGENT_AGENT, AGENT_OBSTACLE, AGENT_WALL, ContactEpisode
 from ..core.unicycle import UnicycleParams
-from . import kernels, unicycle
+from . import chipmunk, unicycle
 from .arbiters import OpenPairs, obstacle_code, wall_code
 
 AGENT = 1
@@ -304,6 +305,80 @@ class PerBodyIO:
             body.force = fx, fy
 
 
+def _address(cdata: Any) -> int:
+    """The address of a CFFI pointer or function, as an integer."""
+    return int(ffi.cast("uintptr_t", cdata))
+
+
+class DirectSteps:
+    """What compiled code needs to write a space's forces, read its state and step it:
+    Chipmunk's entry points and the batch buffers of a :class:`BatchIO` as integers and
+    NumPy views (:mod:`pmform.sim.chipmunk`).
+
+    ``pymunk.batch.set_space_bodies`` is one call of ``cpSpaceEachBody`` with pymunk's set
+    iterator over the force buffer, whose ``num`` is its cursor (reset to 0 and put back
+    around the call); ``get_space_bodies`` the same with the get iterator, which appends to
+    the state buffer from ``num = 0``; ``Space.step`` calls ``cpSpaceStep`` (and, after it,
+    what waits to be added or removed: :meth:`World.direct_steps`). Compiled code makes the
+    same calls with the same data through these, so the bodies get the same forces and give
+    the same state, bit for bit.
+
+    Attributes
+    ----------
+    handles : (8,) uint64 array
+        Addresses: the ``cpSpace``; pymunk's set iterator and its ``pmBatchedData`` (the
+        force buffer); its get iterator and its data (the state buffer); the state buffer's
+        rows now (they move only if the buffer grows, which a read of the same bodies never
+        makes it do); the functions ``cpSpaceStep(space, dt)`` and
+        ``cpSpaceEachBody(space, iterator, data)``.
+    set_count, get_count : (2,) int32 arrays
+        Views of the force and state buffers' ``(num, max)``.
+    force_count : int
+        The force buffer's ``num`` to put back after a write.
+    get_buffer : (2,) uint64 array
+        A view of the state buffer's header; entry 1 is the address of its rows.
+    rows : (B, 4) array
+        The state buffer's rows ``(x, y, vx, vy)``, one per body of the space.
+    agent_rows : (N,) intp array
+        The row of each agent.
+    """
+
+    def __init__(self, space: pymunk.Space, io: BatchIO) -> None:
+        sized = io._state_buffer                        # a first read sizes the rows
+        pymunk.batch.get_space_bodies(space, io._STATE, sized)
+        self._keep = []                     # CFFI objects that must outlive the integers
+        self.set_count = self._view(io._force_buffer._float_arr, np.int32)[:2]
+        self.get_count = self._view(io._state_buffer._float_arr, np.int32)[:2]
+        self.force_count = int(self.set_count[0])
+        self.get_buffer = self._view(io._state_buffer._float_arr, np.uint64)
+        self.handles = np.array([
+            _address(space._space),
+            _address(ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched")),
+            self._batched_data(io._FORCE, io._force_buffer),
+            _address(ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")),
+            self._batched_data(io._STATE, io._state_buffer), self.get_buffer[1],
+            _address(ffi.addressof(lib, "cpSpaceStep")),
+            _address(ffi.addressof(lib, "cpSpaceEachBody"))], dtype=np.uint64)
+        float_arr = io._state_buffer._float_arr
+        self.rows = np.frombuffer(ffi.buffer(float_arr.arr, 8 * float_arr.num),
+                                  dtype=float).reshape(-1, 4)
+        self.agent_rows = io._rows
+
+    def _batched_data(self, fields: pymunk.batch.BodyFields,
+                      buffer: pymunk.batch.Buffer) -> int:
+        data = ffi.new("pmBatchedData *")
+        data.fields = fields.value
+        data.floatArray = buffer._float_arr
+        data.intArray = buffer._int_arr
+        self._keep.append((data, buffer))
+        return _address(data)
+
+    @staticmethod
+    def _view(array: Any, dtype: type) -> np.ndarray:
+        """A writable view of a pymunk batch array's header ``{int num, max; double *arr}``."""
+        return np.frombuffer(ffi.buffer(array, ffi.sizeof("pmFloatArray")), dtype=dtype)
+
+
 class BatchIO:
     """Reads state and writes forces for all bodies at once through ``pymunk.batch``.
 
@@ -312,7 +387,9 @@ class BatchIO:
     the row of every agent is looked up once by ``BODY_ID``. Get and set use separate
     buffers; the force buffer is a NumPy array shared with pymunk: new forces are an in-place
     assignment to its rows once per control period (:meth:`hold_forces`), and each step
-    writes them with one ``set_space_bodies`` call (:meth:`push_forces`).
+    writes them with one ``set_space_bodies`` (:meth:`push_forces`). Both calls are made
+    from compiled code through :attr:`direct` (:mod:`pmform.sim.chipmunk`), the same calls
+    with the same buffers, without pymunk's few microseconds of Python around each.
     """
 
     _STATE = pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY
@@ -334,12 +411,13 @@ class BatchIO:
         self._force_rows = np.zeros((len(row_of_id), 2))
         self._force_buffer = pymunk.batch.Buffer()
         self._force_buffer.set_float_buf(self._force_rows)
+        self.direct = direct = DirectSteps(space, self)
+        self._read = (direct.handles, direct.get_count, direct.get_buffer, direct.rows,
+                      direct.agent_rows)
+        self._write = direct.handles, direct.set_count, direct.force_count
 
     def state(self, x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        self._state_buffer.clear()
-        pymunk.batch.get_space_bodies(self._space, self._STATE, self._state_buffer)
-        rows = np.frombuffer(self._state_buffer.float_buf(), dtype=float).reshape(-1, 4)
-        kernels.gather_state(rows, self._rows, x, v)
+        chipmunk.read_state(*self._read, x, v)
         return x, v
 
     def hold_forces(self, forces: np.ndarray) -> None:
@@ -350,85 +428,7 @@ class BatchIO:
 
     def push_forces(self) -> None:
         """Write the held forces to pymunk (which clears them after each step)."""
-        pymunk.batch.set_space_bodies(self._space, self._FORCE, self._force_buffer)
-
-
-def _address(cdata: Any) -> int:
-    """The address of a CFFI pointer or function, as an integer."""
-    return int(ffi.cast("uintptr_t", cdata))
-
-
-class DirectSteps:
-    """What a compiled loop needs to take physics steps itself: Chipmunk's entry points and
-    the space's batch buffers as integers and NumPy views (:mod:`pmform.sim.substeps`).
-
-    A step of :meth:`World.step` with :class:`BatchIO` and :class:`BatchContactRecorder` is
-    three calls into pymunk's extension: the held forces written through
-    ``pymunk.batch.set_space_bodies`` (``cpSpaceEachBody`` with pymunk's set iterator over
-    the force buffer, whose ``num`` is its cursor, reset to 0 and put back around the
-    call), ``cpSpaceStep`` (which is all ``Space.step`` calls while nothing waits to be added
-    or removed: :meth:`World.direct_steps`), and the state read through
-    ``pymunk.batch.get_space_bodies`` (the same with the get iterator, which appends to the
-    state buffer from ``num = 0``). A compiled loop makes the same calls with the same data
-    through these pointers, so its steps are the world's steps bit for bit.
-
-    Attributes
-    ----------
-    handles : (8,) uint64 array
-        Addresses: the ``cpSpace``; pymunk's set iterator and its ``pmBatchedData`` (the
-        force buffer); its get iterator and its data (the state buffer); the state buffer's
-        rows now (they move only if the buffer grows, which a read of the same bodies never
-        makes it do); the functions ``cpSpaceStep(space, dt)`` and
-        ``cpSpaceEachBody(space, iterator, data)``.
-    set_count, get_count : (2,) int32 arrays
-        Views of the force and state buffers' ``(num, max)``.
-    force_count : int
-        The force buffer's ``num`` to put back after a write.
-    get_buffer : (2,) uint64 array
-        A view of the state buffer's header; entry 1 is the address of its rows.
-    rows : (B, 4) array
-        The state buffer's rows ``(x, y, vx, vy)``, one per body of the space.
-    agent_rows : (N,) intp array
-        The row of each agent.
-    begun : (1,) int64 array
-        The contact recorder's count of episodes opened.
-    """
-
-    def __init__(self, space: pymunk.Space, io: BatchIO,
-                 contacts: BatchContactRecorder) -> None:
-        io.state(np.empty((len(io._rows), 2)), np.empty((len(io._rows), 2)))  # rows sized
-        self._keep = []                     # CFFI objects that must outlive the integers
-        self.set_count = self._view(io._force_buffer._float_arr, np.int32)[:2]
-        self.get_count = self._view(io._state_buffer._float_arr, np.int32)[:2]
-        self.force_count = int(self.set_count[0])
-        self.get_buffer = self._view(io._state_buffer._float_arr, np.uint64)
-        self.handles = np.array([
-            _address(space._space),
-            _address(ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched")),
-            self._batched_data(io._FORCE, io._force_buffer),
-            _address(ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")),
-            self._batched_data(io._STATE, io._state_buffer), self.get_buffer[1],
-            _address(ffi.addressof(lib, "cpSpaceStep")),
-            _address(ffi.addressof(lib, "cpSpaceEachBody"))], dtype=np.uint64)
-        float_arr = io._state_buffer._float_arr
-        self.rows = np.frombuffer(ffi.buffer(float_arr.arr, 8 * float_arr.num),
-                                  dtype=float).reshape(-1, 4)
-        self.agent_rows = io._rows
-        self.begun = contacts.begun_count
-
-    def _batched_data(self, fields: pymunk.batch.BodyFields,
-                      buffer: pymunk.batch.Buffer) -> int:
-        data = ffi.new("pmBatchedData *")
-        data.fields = fields.value
-        data.floatArray = buffer._float_arr
-        data.intArray = buffer._int_arr
-        self._keep.append((data, buffer))
-        return _address(data)
-
-    @staticmethod
-    def _view(array: Any, dtype: type) -> np.ndarray:
-        """A writable view of a pymunk batch array's header ``{int num, max; double *arr}``."""
-        return np.frombuffer(ffi.buffer(array, ffi.sizeof("pmFloatArray")), dtype=dtype)
+        chipmunk.write_forces(*self._write)
 
 
 class UnicycleIO:
@@ -727,7 +727,6 @@ class World:
         else:
             self._io = (BatchIO if self._batch else PerBodyIO)(self.space, self._stepped)
         self._io.hold_forces(self._forces)
-        self._direct: DirectSteps | None = None
         self.contacts.bind(self.bodies, [(shape.body, kind, j) for kind, shapes in (
             (OBSTACLE, self._obstacles), (WALL, self._walls)) for j, shape in shapes.items()])
 
@@ -832,9 +831,7 @@ class World:
                 or space._bodies_to_check or space._add_later or space._remove_later
                 or space._post_step_callbacks or not self.contacts.quiet):
             return None
-        if self._direct is None:
-            self._direct = DirectSteps(space, self._io, self.contacts)
-        return self._direct
+        return self._io.direct
 
     def stepped_directly(self, time: float) -> None:
         """Steps were taken through :meth:`direct_steps` up to ``time``: keep it, and record
