@@ -148,6 +148,61 @@ def test_a_leader_trapped_in_a_local_minimum_stops_as_stalled():
     assert out.metrics["escape_episodes"] == 1
 
 
+def test_a_recording_let_go_lends_its_pages_to_the_next_and_a_live_one_never_does():
+    import gc
+
+    from pmform.sim import loop
+
+    team = pmform.Scenario.from_dict({
+        "simulation": {"duration": 2.0},
+        "agents": {"count": 400, "radius": 0.5, "leader": 0, "start": "formation",
+                   "box": [0.0, 0.0, 10.0, 10.0]},
+        "graph": {"kind": "knn", "k": 4}, "formation": {"shape": "grid", "spacing": 6.0},
+        "control": {"mode": "blended"}, "obstacles": [], "goal": {"x": 300.0, "y": 5.0}})
+    loop._PAGES._free.clear()
+    kept = pmform.simulate(team)                        # 201 rows of 400 agents: 1.3 MB
+    before = kept.positions.copy(), kept.velocities.copy()
+    again = pmform.simulate(team)                       # `kept` is alive: fresh pages
+    gc.collect()
+    assert np.array_equal(kept.positions, before[0])
+    assert np.array_equal(kept.velocities, before[1])
+    assert np.array_equal(again.positions, kept.positions)
+    def pooled():                                       # where the kept mappings start
+        return {np.frombuffer(m, np.uint8, count=1).ctypes.data for m, _ in loop._PAGES._free}
+
+    def starts(result):                                 # where its recorded rows start
+        return {result.positions.ctypes.data, result.velocities.ctypes.data}
+
+    assert not pooled() & (starts(kept) | starts(again))
+    let_go = starts(again)
+    del again
+    gc.collect()                                        # its run and Result are gone
+    assert let_go <= pooled()
+    third = pmform.simulate(team)
+    assert starts(third) == let_go
+    # what the lent pages held before is overwritten: the run is the run
+    assert np.array_equal(third.positions, kept.positions)
+    assert np.array_equal(third.velocities, kept.velocities)
+
+
+def test_the_page_pool_keeps_a_bounded_number_of_bytes_oldest_let_go_first():
+    import mmap
+
+    from pmform.sim.loop import _PagePool
+
+    pool = _PagePool()
+    pool.KEPT_BYTES = 1 << 19                           # 512 kB
+    for size in (1 << 16, 1 << 17, 1 << 21, 1 << 18):   # 2 MB is more than it keeps
+        pool.give([mmap.mmap(-1, size), 4096])
+    assert [len(m) for m, _ in pool._free] == [1 << 16, 1 << 17, 1 << 18]
+    pool.give([mmap.mmap(-1, 1 << 18), 0])              # 704 kB: the two oldest go
+    assert [len(m) for m, _ in pool._free] == [1 << 18, 1 << 18]
+    assert pool.take(1 << 16) is None                   # 256 kB is more than twice 64 kB
+    mapping, ready = pool.take(1 << 17)
+    assert len(mapping) == 1 << 18 and ready == 4096    # the older of the two fits first
+    assert pool.take(1 << 19) is None and len(pool._free) == 1
+
+
 def test_recorded_rows_are_put_in_place_chunk_by_chunk_and_hold_what_is_written():
     from pmform.sim.loop import _RecordedRows
 

@@ -45,6 +45,7 @@ import dataclasses
 import math
 import mmap
 import time
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -130,9 +131,55 @@ def anonymous_memory(shape: tuple[int, ...],
     (:mod:`pmform.sim.packed`) live in such memory.
     """
     count = math.prod(shape)
-    mapping = mmap.mmap(-1, max(1, count * np.dtype(dtype).itemsize),
-                        flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
+    mapping = _anonymous_mapping(count * np.dtype(dtype).itemsize)
     return mapping, np.frombuffer(mapping, dtype=dtype, count=count).reshape(shape)
+
+
+def _anonymous_mapping(size: int) -> mmap.mmap:
+    """A private anonymous memory mapping of ``size`` bytes (at least one)."""
+    return mmap.mmap(-1, max(1, size), flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
+
+
+class _PagePool:
+    """The mappings of recordings nothing refers to any more, their pages still in place,
+    for the next recordings of the process (:class:`_RecordedRows`).
+
+    A fresh page costs the kernel a clearing on its first write (2 ms for the 4.8 MB of one
+    recorded array of 300 steps at N = 1000 here, 0.07 ms when its pages are in place
+    already), so a process that runs one simulation after another (a sweep's worker, a
+    notebook, a benchmark) writes the next recording into the pages of the last one it let
+    go, which are still mapped. A mapping comes back when the last array or view of its
+    memory is gone (a finalizer on the array that owns it: NumPy's views refer to that
+    array, not to one another). At most :data:`KEPT_BYTES` are kept, the oldest let go (and
+    unmapped) first; a mapping is handed out for a recording of at least half its size.
+    """
+
+    KEPT_BYTES = 256 << 20
+    """Bytes of mappings kept at most; a larger mapping is unmapped as usual."""
+
+    def __init__(self) -> None:
+        self._free: list[tuple[mmap.mmap, int]] = []
+
+    def take(self, size: int) -> tuple[mmap.mmap, int] | None:
+        """The smallest kept mapping of ``size`` to ``2 · size`` bytes, taken out, with the
+        bytes of its start whose pages are in place; None when there is none."""
+        fits = [k for k, (mapping, _) in enumerate(self._free)
+                if size <= len(mapping) <= 2 * size]
+        if not fits:
+            return None
+        return self._free.pop(min(fits, key=lambda k: len(self._free[k][0])))
+
+    def give(self, held: list) -> None:
+        """``held = [mapping, bytes in place]``: a recording's mapping, let go."""
+        mapping, ready = held
+        if len(mapping) > self.KEPT_BYTES:
+            return
+        self._free.append((mapping, ready))
+        while sum(len(m) for m, _ in self._free) > self.KEPT_BYTES:
+            del self._free[0]
+
+
+_PAGES = _PagePool()
 
 
 class _RecordedRows:
@@ -146,8 +193,10 @@ class _RecordedRows:
     anonymous mapping whose pages are asked for in chunks of :data:`CHUNK` bytes with one
     ``madvise(MADV_POPULATE_WRITE)`` call each, before the rows in them are written: the
     same pages in far fewer kernel entries, paid as the run goes (a run that stops early
-    never pays for the rest, and the first step waits for no more than a chunk). Elsewhere
-    (no such advice, or a small array) it is a plain ``numpy.empty``.
+    never pays for the rest, and the first step waits for no more than a chunk). The
+    mapping is one a recording of the process let go, when there is one (:class:`_PagePool`:
+    its pages are in place already). Elsewhere (no such advice, or a small array) it is a
+    plain ``numpy.empty``.
     """
 
     CHUNK = 32 << 20
@@ -157,14 +206,20 @@ class _RecordedRows:
     """Bytes below which an array is a plain ``numpy.empty`` (its faults cost little)."""
 
     def __init__(self, shape: tuple[int, ...]) -> None:
-        size = int(np.prod(shape)) * 8
+        count = math.prod(shape)
         self._map: mmap.mmap | None = None
-        if size >= self.SMALLEST and hasattr(mmap.mmap, "madvise"):
-            self._map, self.array = anonymous_memory(shape)
+        self._ready = 0                                # bytes in place so far
+        if 8 * count >= self.SMALLEST and hasattr(mmap.mmap, "madvise"):
+            kept = _PAGES.take(8 * count)
+            self._map, self._ready = (_anonymous_mapping(8 * count), 0) if kept is None else kept
+            # the array that owns the memory: every view of it refers to it, not to a view
+            owner = np.frombuffer(self._map, dtype=float, count=count)
+            self._held = [self._map, self._ready]       # what goes back to the pool
+            weakref.finalize(owner, _PAGES.give, self._held)
+            self.array = owner.reshape(shape)
         else:
             self.array = np.empty(shape)
         self._row_bytes = self.array[0].nbytes if len(self.array) else 0
-        self._ready = 0                                # bytes in place so far
 
     @property
     def mapped(self) -> bool:
@@ -183,7 +238,7 @@ class _RecordedRows:
         except OSError:                                # an older kernel: fault page by page
             self._map = None
             return
-        self._ready = stop
+        self._ready = self._held[1] = stop
 
 
 class _Recorder:
