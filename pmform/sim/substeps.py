@@ -206,8 +206,7 @@ class Substeps:
         self.dt, self.substeps, self.every, self.n_steps = dt, substeps, every, n_steps
         self.leader, self.runaway, self.walls = leader, runaway, walls
         self.horizon = obstacle_gaps.horizon
-        n = len(world.present)
-        self._x, self._v = np.empty((n, 2)), np.empty((n, 2))
+        self._shape = len(world.present), 2
         self._clock = np.zeros(1)
         self._size = np.zeros(1, dtype=np.int64)
         self._gaps, self._last, self._summary = np.zeros(3), np.zeros(3), np.zeros(5)
@@ -236,7 +235,7 @@ class Substeps:
         direct = self.world.direct_steps()
         if direct is None:
             return None
-        x, v = np.empty_like(self._x), np.empty_like(self._v)      # new arrays: see loop
+        x, v = np.empty(self._shape), np.empty(self._shape)        # new arrays: see loop
         obstacle_list = self.obstacle_gaps.listed(x)
         agent_list = self.agent_gaps.listed(x)
         if obstacle_list is None or agent_list is None:

@@ -182,8 +182,8 @@ class BatchContactRecorder:
         self._slot_episode: list[ContactEpisode | None] = []
         self._touching = 0
         self.begun_count = np.zeros(1, dtype=np.int64)
-        """Episodes opened so far: a compiled loop stepping the space itself
-        (:class:`DirectSteps`) sees a contact begin by this count."""
+        """Episodes opened so far: the compiled substeps, which step the space themselves
+        (:mod:`pmform.sim.substeps`), see a contact begin by this count."""
         for type_b in (OBSTACLE, AGENT, WALL):
             space.on_collision(AGENT, type_b, begin=self._begin)
 
@@ -214,8 +214,8 @@ class BatchContactRecorder:
 
     def begun_at(self, time: float) -> None:
         """The episodes begun since the last :meth:`record` began at ``time``, and so does
-        anything recorded from now on: for steps taken by :class:`DirectSteps`, during which
-        ``time`` was not kept here."""
+        anything recorded from now on: for steps taken by the compiled substeps
+        (:mod:`pmform.sim.substeps`), during which ``time`` was not kept here."""
         self.time = time
         for episode in self._begun.values():
             episode.begin = time
@@ -396,7 +396,6 @@ class BatchIO:
     _FORCE = pymunk.batch.BodyFields.FORCE
 
     def __init__(self, space: pymunk.Space, bodies: list[pymunk.Body]) -> None:
-        self._space = space
         ids = pymunk.batch.Buffer()
         pymunk.batch.get_space_bodies(space, pymunk.batch.BodyFields.BODY_ID, ids)
         row_of_id = {body_id: row for row, body_id in
