@@ -11,7 +11,7 @@ import pytest
 
 import pmform
 from pmform.output.result import ARRAYS, OPTIONAL_ARRAYS
-from pmform.sim import loop, substeps
+from pmform.sim import kernels, loop, substeps
 from pmform.sim.world import World
 
 PAPER = pmform.load_scenario(pmform.PAPER_SCENARIO)
@@ -106,9 +106,9 @@ def test_the_paper_run_is_the_same_and_reaches_the_goal_between_ticks(monkeypatc
     assert fast.metrics["status"] == "goal_reached"
     # most steps are taken inside the calls: 4 of every 5 between ticks
     assert kept > 0.7 * fast.metrics["steps"]
-    assert why[substeps.TICK] > 1000 and why[substeps.REBUILD] > 0
+    assert why[kernels.GLIDE_TICK] > 1000 and why[kernels.GLIDE_REBUILD] > 0
     # 71.52 s is not a multiple of the 0.05 s period: the call saw the goal itself
-    assert why[substeps.GOAL] == 1
+    assert why[kernels.GLIDE_GOAL] == 1
 
 
 @pytest.mark.parametrize("every", [1, 3, 7])
@@ -118,7 +118,7 @@ def test_a_team_in_formation_is_the_same_whatever_it_records(monkeypatch, every)
                                        monkeypatch)
     _assert_same(fast, reference)
     assert len(fast.t) == len(reference.t) == 203 // every + 1 + (203 % every != 0)
-    assert kept > 100 and why[substeps.TICK] >= 30      # 40 ticks, a few of them rebuilds
+    assert kept > 100 and why[kernels.GLIDE_TICK] >= 30      # 40 ticks, a few of them rebuilds
 
 
 def test_contacts_that_begin_between_ticks_are_the_same_episodes(monkeypatch):
@@ -126,7 +126,7 @@ def test_contacts_that_begin_between_ticks_are_the_same_episodes(monkeypatch):
     _assert_same(fast, reference)
     assert len(fast.contacts) > 5
     # episodes begun inside a call: handed back at their step, begun at its time
-    assert why[substeps.CONTACT] > 0 and kept > 0
+    assert why[kernels.GLIDE_CONTACT] > 0 and kept > 0
     begins = np.array([e.begin for e in fast.contacts])
     assert np.all(np.isin(np.round(begins / 0.01), np.arange(1, 301)))
 
@@ -151,7 +151,7 @@ def test_a_run_that_diverges_between_ticks_says_so_the_same(monkeypatch):
     fast, reference, _, why = _both(team, monkeypatch)
     _assert_same(fast, reference)
     assert fast.metrics["status"] == "diverged"
-    assert why[substeps.DIVERGED] == 1
+    assert why[kernels.GLIDE_DIVERGED] == 1
 
 
 def test_what_the_substeps_cannot_take_is_left_to_the_stages(monkeypatch):

@@ -9,8 +9,13 @@ on disk (``cache=True``), so a run pays the compilation once per installation.
 
 Every kernel computes what the NumPy expression in its docstring computes (up to rounding:
 the order of additions can differ), and the tests check each against that expression or
-against a brute-force oracle. The readable statement of the method stays in ``control.py``,
-``potentials.py`` and ``formation.py``; this module only makes it fast.
+against a brute-force oracle. The last sections are of another kind: the calls into pymunk's
+extension (the batch reads and writes, the step) and the physics steps between two control
+ticks (:func:`glide`), checked against the paths they stand for, bit for bit. They live here
+because they call the kernels above: Numba's cache on disk is made again when a kernel's
+own file changes, not when a function it calls in another file does. The readable
+statement of the method stays in ``control.py``, ``potentials.py`` and ``formation.py``; this
+module only makes it fast.
 """
 
 from __future__ import annotations
@@ -23,8 +28,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from llvmlite import ir
 from numba import cfunc, njit, types
-from numba.extending import overload
+from numba.extending import intrinsic, overload
 
 from ..core import kinds, stops, switching
 
@@ -1456,6 +1462,217 @@ def formation_summary(x: np.ndarray, h: np.ndarray, leader: int,
     return math.sqrt(total / n), cx, cy, spread, leader_distance
 
 
+# ------------------------------------------------- calls into pymunk's extension
+
+# Calls into pymunk's extension from compiled loops: Chipmunk stepped, and the bodies'
+# forces written and state read, through the C entry points pymunk's batch API calls.
+#
+# ``pymunk.batch.set_space_bodies`` and ``get_space_bodies`` each make one call,
+# ``cpSpaceEachBody(space, iterator, data)``, with one of pymunk's batch iterators and a
+# ``pmBatchedData`` naming the fields and the buffer, after a few CFFI steps in Python (a
+# new ``pmBatchedData``, its fields set, the cursor reset and put back): 5–10 µs a call,
+# beside a read of 1000 bodies' state that takes a few µs in C. Here the same calls are
+# made from compiled code with the same data, prepared once
+# (:class:`pmform.sim.world.DirectSteps`: addresses as integers, the buffers' headers as
+# NumPy views), so the bodies get the same forces and give the same state, bit for bit.
+# :class:`pmform.sim.world.BatchIO` writes and reads through :func:`write_forces` and
+# :func:`read_state`, and the compiled substeps (:mod:`pmform.sim.substeps`) step the space
+# with them and :func:`space_step`.
+#
+# The function pointers are called from their addresses (two intrinsics), so a kernel taking
+# them stays cached on disk and its call costs no ctypes conversion (about 2 µs a function
+# pointer).
+#
+# ``handles`` is :attr:`pmform.sim.world.DirectSteps.handles`: the ``cpSpace``, pymunk's set
+# iterator and its data (the force buffer), its get iterator and its data (the state
+# buffer), the address of the state buffer's rows, ``cpSpaceStep`` and ``cpSpaceEachBody``.
+
+
+@intrinsic
+def _space_step(typingctx: object, address: types.Integer, space: types.Integer,
+                dt: types.Float) -> tuple:
+    """``cpSpaceStep(space, dt)``, the function at ``address`` (compiled only)."""
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+        function = ir.FunctionType(ir.VoidType(), [ir.IntType(64), ir.DoubleType()])
+        builder.call(builder.inttoptr(args[0], function.as_pointer()), [args[1], args[2]])
+        return context.get_dummy_value()
+    return types.void(types.uint64, types.uint64, types.float64), codegen
+
+
+@intrinsic
+def _each_body(typingctx: object, address: types.Integer, space: types.Integer,
+               iterator: types.Integer, data: types.Integer) -> tuple:
+    """``cpSpaceEachBody(space, iterator, data)``, the function at ``address`` (compiled
+    only): pointers called from their addresses, so a kernel taking them stays cached on
+    disk and its call costs no ctypes conversion (about 2 µs a function pointer)."""
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+        word = ir.IntType(64)
+        function = ir.FunctionType(ir.VoidType(), [word, word, word])
+        builder.call(builder.inttoptr(args[0], function.as_pointer()), list(args[1:]))
+        return context.get_dummy_value()
+    return types.void(types.uint64, types.uint64, types.uint64, types.uint64), codegen
+
+
+@njit(cache=True)
+def write_forces(handles: np.ndarray, set_count: np.ndarray, force_count: int) -> None:
+    """``pymunk.batch.set_space_bodies(space, FORCE, force buffer)``: every body's force
+    from the force buffer, in Chipmunk's body order (its cursor ``set_count[0]`` from 0,
+    then put back to ``force_count``)."""
+    set_count[0] = 0
+    _each_body(handles[7], handles[0], handles[1], handles[2])
+    set_count[0] = force_count
+
+
+@njit(cache=True)
+def space_step(handles: np.ndarray, dt: float) -> None:
+    """``cpSpaceStep(space, dt)``: what ``Space.step`` calls while nothing waits to be added
+    or removed after it (:meth:`pmform.sim.world.World.direct_steps`)."""
+    _space_step(handles[6], handles[0], dt)
+
+
+@njit(cache=True)
+def read_state(handles: np.ndarray, get_count: np.ndarray, get_buffer: np.ndarray,
+               rows: np.ndarray, agent_rows: np.ndarray, x: np.ndarray,
+               v: np.ndarray) -> None:
+    """``pymunk.batch.get_space_bodies(space, POSITION | VELOCITY, state buffer)`` into a
+    cleared buffer (``get_count[0] = 0``), then the agents' rows of it, ``rows[agent_rows]``,
+    into ``x`` and ``v`` (:func:`gather_state`). The rows must not have
+    moved (``get_buffer[1]``, the buffer's address of them, equal to ``handles[5]``): a read
+    of the same bodies never grows the buffer."""
+    get_count[0] = 0
+    _each_body(handles[7], handles[0], handles[3], handles[4])
+    if get_buffer[1] != handles[5]:
+        raise RuntimeError("pymunk moved its state buffer during a read")
+    gather_state(rows, agent_rows, x, v)
+
+
+# ------------------------------------------ the substeps between two control ticks
+
+GLIDE_TICK, GLIDE_GOAL, GLIDE_CONTACT, GLIDE_REBUILD, GLIDE_DIVERGED = range(5)
+"""Why :func:`glide` stopped at a step: measured, the step of the next control tick (or the
+last) and the goal reached; not measured, a contact began, a clearance list must be built
+again, the state diverged."""
+
+
+@njit(cache=True)
+def _min(a: float, b: float) -> float:
+    """Python's ``min(a, b)``: ``b`` if ``b < a``, else ``a`` (also when one is nan)."""
+    return b if b < a else a
+
+
+@njit(cache=True)
+def glide(handles: np.ndarray, set_count: np.ndarray, get_count: np.ndarray, force_count: int,
+          get_buffer: np.ndarray, rows: np.ndarray, agent_rows: np.ndarray, begun: np.ndarray,
+          clock: np.ndarray, dt: float, first: int, stop: int, every: int, x: np.ndarray,
+          v: np.ndarray, positions: np.ndarray, velocities: np.ndarray, rec_t: np.ndarray,
+          rec_modes: np.ndarray, rec_error: np.ndarray, rec_obstacle: np.ndarray,
+          rec_agents: np.ndarray, rec_walls: np.ndarray, size: np.ndarray, modes: np.ndarray,
+          h: np.ndarray, leader: int, goal: np.ndarray, tolerance: float,
+          formation_tolerance: float, runaway: float, horizon: float, walls: bool,
+          built_at: np.ndarray, starts: np.ndarray, starts0: np.ndarray, agent: np.ndarray,
+          capsule: np.ndarray, ends: np.ndarray, capsule_radius_sum: np.ndarray,
+          is_wall: np.ndarray, obstacle_limit: float, wall_limit: float,
+          pairs_at: np.ndarray, first_agent: np.ndarray, second_agent: np.ndarray,
+          pair_radius_sum: np.ndarray, built_gap: np.ndarray, pair_limit: float,
+          gaps: np.ndarray, last: np.ndarray, summary: np.ndarray) -> tuple[int, int]:
+    """Take physics steps ``first, first + 1, ...`` until one needs the loop's stages
+    (the module's list), and return ``(step, why)`` for that step, taken and read.
+
+    Each step, as :meth:`pmform.sim.world.World.step` and the loop's stages do it:
+
+    1. the held forces written (:func:`write_forces` with
+       ``handles``, ``set_count`` and ``force_count``);
+    2. ``clock[0] += dt`` and the space stepped (:func:`space_step`);
+    3. the state read (:func:`read_state` with ``get_count``,
+       ``get_buffer``, ``rows`` and ``agent_rows``) into the recording's next rows
+       ``positions[k]``, ``velocities[k]`` (``k = size[0]``) on a step that ``every``
+       divides, else into ``x`` and ``v``;
+    4. a new contact (``begun[0]`` changed): stop here (``GLIDE_CONTACT``);
+    5. the summary (:func:`formation_summary` over ``h``, ``leader``,
+       ``goal``): a spread beyond ``runaway`` (or nan) stops here (``GLIDE_DIVERGED``);
+    6. the clearances' minima from their lists, as
+       :meth:`pmform.sim.proximity.ObstacleClearance.min_gaps` (``built_at``, ``starts``,
+       ``starts0``, ``agent``, ``capsule``, ``ends``, ``capsule_radius_sum``, ``is_wall``,
+       ``obstacle_limit``, ``wall_limit``) and
+       :meth:`pmform.sim.proximity.AgentClearance.min_gap` (``pairs_at``, ``first_agent``,
+       ``second_agent``, ``pair_radius_sum``, ``built_gap``, ``pair_limit``; no list when
+       ``pairs_at`` is empty: fewer than two agents) compute them, capped at ``horizon``:
+       a failed bound stops here (``GLIDE_REBUILD``);
+    7. the step is measured, as the measure stage keeps it: ``last`` = the three answers
+       (obstacles, walls, agents), the running minima ``gaps`` (obstacles, agents, walls if
+       ``walls``) lowered;
+    8. the step of the next tick or the last (``step == stop``: ``GLIDE_TICK``), or the goal
+       reached (:func:`pmform.core.stops.in_goal` with ``tolerance`` and
+       ``formation_tolerance``: ``GLIDE_GOAL``): ``summary`` = the summary, and stop here;
+    9. on a recorded step the sample written (``rec_t``, ``rec_modes`` = ``modes``,
+       ``rec_error``, the minima capped as :meth:`pmform.sim.loop._Recorder.append` caps
+       them), ``size[0]`` raised and ``gaps`` set back to inf.
+
+    Of a step that stops at 4–6 nothing is kept but its physics, its clock and its state
+    read: the loop measures it again. One that stops at 8 is measured: the loop goes on
+    from its checks.
+    """
+    begun_before = begun[0]
+    agents = x.shape[0]
+    for step in range(first, stop + 1):
+        write_forces(handles, set_count, force_count)
+        clock[0] += dt
+        space_step(handles, dt)
+        k = size[0]
+        recorded = step % every == 0
+        xs = positions[k] if recorded else x
+        vs = velocities[k] if recorded else v
+        read_state(handles, get_count, get_buffer, rows, agent_rows, xs, vs)
+        if begun[0] != begun_before:
+            return step, GLIDE_CONTACT
+        error, cx, cy, spread, leader_distance = formation_summary(xs, h, leader, goal)
+        if not spread <= runaway:
+            return step, GLIDE_DIVERGED
+        obstacle, wall, moved = listed_capsule_minima(
+            xs, built_at, starts, starts0, agent, capsule, ends, capsule_radius_sum, is_wall)
+        obstacle = _min(obstacle, horizon)
+        wall = _min(wall, horizon)
+        if not (obstacle <= obstacle_limit - moved and wall <= wall_limit - moved):
+            return step, GLIDE_REBUILD
+        pair = horizon
+        if pairs_at.shape[0] == agents and agents >= 2:
+            smallest, moved = listed_pair_gaps(xs, pairs_at, first_agent,
+                                                       second_agent, pair_radius_sum,
+                                                       built_gap)
+            pair = _min(smallest, horizon)
+            if not pair <= pair_limit - 2.0 * moved:
+                return step, GLIDE_REBUILD
+        last[0] = obstacle
+        last[1] = wall
+        last[2] = pair
+        if obstacle < gaps[0]:
+            gaps[0] = obstacle
+        if walls and wall < gaps[2]:
+            gaps[2] = wall
+        if pair < gaps[1]:
+            gaps[1] = pair
+        reached = _in_goal(error, cx, cy, goal[0], goal[1], tolerance,
+                                   formation_tolerance)
+        if step == stop or reached:
+            summary[0] = error
+            summary[1] = cx
+            summary[2] = cy
+            summary[3] = spread
+            summary[4] = leader_distance
+            return step, GLIDE_TICK if step == stop else GLIDE_GOAL
+        if recorded:
+            rec_t[k] = step * dt
+            rec_modes[k] = modes
+            rec_error[k] = error
+            rec_obstacle[k] = _min(gaps[0], horizon)
+            rec_agents[k] = gaps[1]
+            if walls:
+                rec_walls[k] = _min(gaps[2], horizon)
+            size[0] = k + 1
+            gaps[0] = gaps[1] = gaps[2] = math.inf
+    return stop, GLIDE_TICK       # not reached: the loop returns at ``stop``
+
+
 def cached(folder: Path | None = None) -> bool:
     """Whether Numba's cache on disk holds compiled kernels of this module; if not, the first
     call of each compiles it, several seconds in all, once after installing.
@@ -1478,7 +1695,7 @@ def announce_compilation() -> None:
     """Say on stderr why the first run after installing pauses, when it will (see
     :func:`cached`)."""
     if not cached():
-        print("pmform: compiling the simulation kernels, once after installing (about 10 s)",
+        print("pmform: compiling the simulation kernels, once after installing (10–20 s)",
               file=sys.stderr)
 
 

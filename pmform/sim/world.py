@@ -13,8 +13,9 @@ callbacks per contact (:class:`ContactRecorder`, the reference it is tested agai
 
 State is read and forces are written for all agents at once with the calls of
 ``pymunk.batch`` (marked experimental upstream), made from compiled code
-(:mod:`pmform.sim.chipmunk`), kept in :class:`BatchIO`; :class:`PerBodyIO` does the same one
-body at a time and serves as the reference the batch adapter is tested against bit for bit.
+(:func:`pmform.sim.kernels.read_state`, :func:`~pmform.sim.kernels.write_forces`), kept in
+:class:`BatchIO`; :class:`PerBodyIO` does the same one body at a time and serves as the
+reference the batch adapter is tested against bit for bit.
 
 Examples
 --------
@@ -44,7 +45,7 @@ from pymunk._chipmunk import ffi, lib
 
 from ..core.contacts import AGENT_AGENT, AGENT_OBSTACLE, AGENT_WALL, ContactEpisode
 from ..core.unicycle import UnicycleParams
-from . import chipmunk, unicycle
+from . import kernels, unicycle
 from .arbiters import OpenPairs, obstacle_code, wall_code
 
 AGENT = 1
@@ -313,7 +314,8 @@ def _address(cdata: Any) -> int:
 class DirectSteps:
     """What compiled code needs to write a space's forces, read its state and step it:
     Chipmunk's entry points and the batch buffers of a :class:`BatchIO` as integers and
-    NumPy views (:mod:`pmform.sim.chipmunk`).
+    NumPy views (:func:`pmform.sim.kernels.write_forces`, :func:`~pmform.sim.kernels.read_state`
+    and :func:`~pmform.sim.kernels.space_step`).
 
     ``pymunk.batch.set_space_bodies`` is one call of ``cpSpaceEachBody`` with pymunk's set
     iterator over the force buffer, whose ``num`` is its cursor (reset to 0 and put back
@@ -388,8 +390,9 @@ class BatchIO:
     buffers; the force buffer is a NumPy array shared with pymunk: new forces are an in-place
     assignment to its rows once per control period (:meth:`hold_forces`), and each step
     writes them with one ``set_space_bodies`` (:meth:`push_forces`). Both calls are made
-    from compiled code through :attr:`direct` (:mod:`pmform.sim.chipmunk`), the same calls
-    with the same buffers, without pymunk's few microseconds of Python around each.
+    from compiled code through :attr:`direct` (:func:`pmform.sim.kernels.read_state`,
+    :func:`~pmform.sim.kernels.write_forces`), the same calls with the same buffers, without
+    pymunk's few microseconds of Python around each.
     """
 
     _STATE = pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY
@@ -416,7 +419,7 @@ class BatchIO:
         self._write = direct.handles, direct.set_count, direct.force_count
 
     def state(self, x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        chipmunk.read_state(*self._read, x, v)
+        kernels.read_state(*self._read, x, v)
         return x, v
 
     def hold_forces(self, forces: np.ndarray) -> None:
@@ -427,7 +430,7 @@ class BatchIO:
 
     def push_forces(self) -> None:
         """Write the held forces to pymunk (which clears them after each step)."""
-        chipmunk.write_forces(*self._write)
+        kernels.write_forces(*self._write)
 
 
 class UnicycleIO:
